@@ -1,0 +1,41 @@
+# ksb: make test | make demo | make bench
+# Every target installs the virtual environment first when it is missing.
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DELETE_ON_ERROR:
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+WORK ?= work
+
+help:
+	@echo "make test   - install (if needed) and run the test suite"
+	@echo "make demo   - install (if needed) and run the chain on the default config"
+	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test,plot]'
+	@rm -f $(VENV)/.installed-*
+	@touch $@
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q tests
+
+demo: $(STAMP)
+	@mkdir -p $(WORK)/demo
+	$(PY) bin/demo.py --workdir $(WORK)/demo
+
+bench: $(STAMP)
+	$(PY) bin/bench_measure.py
+
+clean:
+	rm -rf $(WORK)
+
+.PHONY: help install test demo bench clean

@@ -1,0 +1,198 @@
+"""The shared tool frame: options, config, errors, exit codes, provenance.
+
+Every console script is a :class:`Tool`.  ``Tool.main(argv)`` never raises
+and returns the exit status, so tests call it directly:
+
+* 0 success (an empty output table is a success);
+* 2 bad input or usage: one line ``TOOL: error: FILE: problem`` on stderr,
+  and no output file;
+* 1 an internal error (a bug): one line, or the traceback with
+  ``KSB_DEBUG=1``;
+* 130 interrupted.
+"""
+
+import os
+import sys
+import traceback
+
+import click
+import numpy as np
+
+from .. import __version__
+from .. import config as cfg
+from .. import provenance
+from ..errors import InputError
+
+CONVENTIONS = (
+    "Conventions: x, y are 1-based FITS pixel coordinates (x along NAXIS1, the "
+    "centre of the first pixel is (1, 1)); sizes in pixels; angles in degrees "
+    "counter-clockwise from +x; ellipticity 1 along x/y, 2 along the diagonals. "
+    "Options may also come from -c FILE.yaml (a command-line option beats the "
+    "file). Bad input: one-line error, exit status 2, no output written."
+)
+
+
+def _fmt_default(o):
+    if o.default is None:
+        return "none"
+    if isinstance(o.default, list):
+        return ",".join(f"{v:g}" for v in o.default)
+    return str(o.default)
+
+
+def _click_option(o):
+    unit = f"{o.unit}; " if o.unit else ""
+    text = f"{o.help} [{unit}default: {_fmt_default(o)}]"
+    name = o.name.replace(".", "__")
+    if o.type is bool:
+        base = o.flag[2:]
+        return click.option(f"--{base}/--no-{base}", name, default=None, help=text)
+    if o.choices:
+        ctype = click.Choice(list(o.choices))
+    else:
+        ctype = {float: float, int: int, str: str, list: str}[o.type]
+    return click.option(o.flag, name, type=ctype, default=None, help=text,
+                        metavar=o.unit.upper() if o.unit and o.type in (float, int) else None)
+
+
+class Run:
+    """What a tool's ``run`` function receives."""
+
+    def __init__(self, tool, inputs, output, config, quiet, argv):
+        self.tool = tool
+        self.inputs = inputs      # role -> path
+        self.output = output      # path of -o
+        self.config = config      # option name -> value (every option)
+        self.quiet = quiet
+        self.argv = argv
+
+    def cards(self, previous=()):
+        """Provenance header cards for an output of this run."""
+        return provenance.cards(self.tool.name, self.argv, self.inputs, self.config, previous)
+
+    def log(self, message):
+        if not self.quiet:
+            print(f"{self.tool.name}: {message}", file=sys.stderr)
+
+
+class Tool:
+    """A console script: options table + positional inputs + run function.
+
+    Parameters
+    ----------
+    name : str
+        ``"ksb-measure"``.
+    section : str
+        Config-file section (``"measure"``).
+    summary : str
+        First paragraph of --help.
+    inputs : sequence of (ROLE, description)
+        Positional input files.
+    options : sequence of ksb.config.Option
+    run : callable(Run) -> None
+        Does the work; raises InputError for bad input.
+    description : str
+        Further --help text (output columns, method), after the summary.
+    seed : bool
+        Whether the tool takes ``--seed N``.
+    """
+
+    def __init__(self, name, section, summary, inputs, options, run, description="",
+                 seed=False):
+        self.name = name
+        self.section = section
+        self.summary = summary
+        self.inputs = list(inputs)
+        self.options = tuple(options)
+        if seed:
+            self.options += (cfg.Option("seed", int, 0, "", "random seed; same inputs + same "
+                                        "seed = identical output", vmin=0),)
+        self.run = run
+        self.description = description
+
+    # -- click -----------------------------------------------------------------
+    def command(self):
+        doc = "\n\n".join(
+            [self.summary]
+            + [f"{role}: {text}" for role, text in self.inputs]
+            + ([self.description] if self.description else [])
+            + [CONVENTIONS]
+        )
+
+        def callback(**kw):
+            return kw
+
+        params = []
+        for role, _ in self.inputs:
+            params.append(click.argument(role.lower(), metavar=role, type=str))
+        params.append(click.option("-o", "--output", "output", required=True, type=str,
+                                   metavar="FILE", help="output file (written atomically)"))
+        params.append(click.option("-c", "--config", "config", type=str, metavar="FILE.yaml",
+                                   default=None, help=f"YAML config: keys are the options "
+                                   f"below (or a '{self.section}:' section holding them)"))
+        for o in self.options:
+            params.append(_click_option(o))
+        params.append(click.option("-q", "--quiet", is_flag=True, default=False,
+                                   help="no progress or messages on stderr"))
+        params.append(click.version_option(__version__, prog_name=self.name))
+        f = callback
+        for p in reversed(params):
+            f = p(f)
+        return click.command(name=self.name, help=doc,
+                             context_settings={"help_option_names": ["-h", "--help"],
+                                               "max_content_width": 100})(f)
+
+    # -- entry point -----------------------------------------------------------
+    def main(self, argv=None):
+        """Run the tool; return the exit status (never raises)."""
+        argv = sys.argv[1:] if argv is None else list(argv)
+        try:
+            return self._main(argv)
+        except InputError as exc:
+            return self._fail(exc.message, 2)
+        except click.exceptions.Exit as exc:
+            return exc.exit_code
+        except click.exceptions.Abort:
+            return self._fail("interrupted", 130)
+        except click.UsageError as exc:
+            return self._fail(" ".join(exc.format_message().split()), 2)
+        except KeyboardInterrupt:
+            return self._fail("interrupted", 130)
+        except Exception as exc:  # a bug: say so in one line
+            if os.environ.get("KSB_DEBUG"):
+                traceback.print_exc()
+            text = " ".join(str(exc).split())[:200]
+            return self._fail(f"internal error: {type(exc).__name__}: {text} "
+                              "(set KSB_DEBUG=1 for the traceback)", 1)
+
+    def _fail(self, message, status):
+        print(f"{self.name}: error: {message}", file=sys.stderr)
+        return status
+
+    def _main(self, argv):
+        cmd = self.command()
+        kw = cmd.main(args=argv, prog_name=self.name, standalone_mode=False)
+        if not isinstance(kw, dict):  # --help / --version handled by click
+            return 0 if kw is None else int(kw)
+        inputs = {}
+        for role, _ in self.inputs:
+            path = kw.pop(role.lower())
+            if not os.path.exists(path):
+                raise InputError("no such file", path)
+            inputs[role] = path
+        output = kw.pop("output")
+        config_path = kw.pop("config")
+        quiet = kw.pop("quiet")
+        for path in inputs.values():
+            if os.path.abspath(path) == os.path.abspath(output):
+                raise InputError("the output would overwrite an input file", output)
+        from_cli = {}
+        for o in self.options:
+            raw = kw.pop(o.name.replace(".", "__"), None)
+            from_cli[o.name] = o.convert(raw, "command line")
+        from_file = cfg.load(config_path, self.options, self.section) if config_path else {}
+        config = cfg.resolve(self.options, from_file, from_cli)
+        run = Run(self, inputs, output, config, quiet, [self.name, *argv])
+        with np.errstate(all="ignore"):
+            self.run(run)
+        return 0

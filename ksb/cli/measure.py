@@ -1,0 +1,131 @@
+"""ksb-measure IMAGE PEAKS -o SHAPES: KSB moments (IMCAT getshapes)."""
+
+import numpy as np
+
+from .. import flags as F
+from ..config import Option
+from ..errors import InputError
+from ..fits import image_meta, read_image, read_table, write_table
+from ..measure import MeasureConfig, measure
+from ..progress import Progress
+from .common import Tool
+
+OPTIONS = (
+    Option("rg", float, None, "pix", "Gaussian weight scale (sigma of W) for every object, "
+           "instead of PEAKS' rg column", vmin=0.05),
+    Option("box_factor", float, 3.0, "rg", "integration box |dx|, |dy| <= box_factor * rg "
+           "(Erben et al.: 3); also the aperture radius for flux and rh", vmin=0.5),
+    Option("max_iter", int, 30, "", "centroid iterations cap (flag NOCONVERGE)", vmin=1),
+    Option("tol", float, 1e-4, "pix", "centroid converged when a step is below this",
+           vmin=0.0),
+    Option("max_shift", float, 3.0, "pix", "flag WANDER and stop when the centroid moves "
+           "further than this from the PEAKS position", vmin=0.0),
+    Option("sky", float, None, "ADU", "fixed sky level to subtract instead of each object's "
+           "annulus estimate (0 for sky-subtracted images)"),
+    Option("sky_inner", float, 5.0, "rg", "inner radius of the sky annulus", vmin=0.0),
+    Option("sky_inner_min", float, 6.0, "pix", "the inner radius is at least this",
+           vmin=0.0),
+    Option("sky_width", float, 10.0, "pix", "width of the sky annulus", vmin=1.0),
+    Option("sigma_sky", float, None, "ADU", "sky noise sigma for snr; default: median of the "
+           "annuli's clipped sigma", vmin=0.0),
+    Option("saturate", float, None, "ADU", "saturation level; default: header SATURATE"),
+    Option("magzp", float, None, "mag", "magnitude zero-point; default: header MAGZP, else "
+           "30"),
+    Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel"),
+)
+
+DESCRIPTION = (
+    "Method (Erben et al. 2001, sect. 2 and step 2 of sect. 5): local sky from "
+    "a clipped annulus (SExtractor's mode estimate), subtracted; weighted "
+    "centroid iterated from the PEAKS position (eq. goodposeq); Gaussian weight "
+    "W(r) = exp(-r^2 / 2 rg^2) in the box |dx|, |dy| <= box_factor rg; "
+    "chi = (Q11 - Q22, 2 Q12) / (Q11 + Q22); smear and shear polarisabilities "
+    "P^sm, P^sh (KSB 1995 appendix, every term at the same sub-pixel offsets); "
+    "snr = sum I W / (sigma_sky sqrt(sum W^2)) (eq. SNratio). "
+    "PEAKS: any FITS table with x, y (1-based) and rg (or give --rg); its other "
+    "columns are carried through, its x, y become xin, yin and its flags are "
+    "ORed in. "
+    "Output columns: id x y xin yin rg nu snr flux mag rh e1 e2 psm11 psm12 "
+    "psm21 psm22 (pix^-2) psh11 psh12 psh21 psh22 a2 b2 (pix^2) dpos sky sigsky "
+    "niter flags; x, y are the weighted centroid. Rows are never dropped: "
+    "failures are NaN plus flag bits " + ", ".join(f"{f.name}={f.bit}" for f in F.FLAGS[:8])
+    + "."
+)
+
+
+def run(r):
+    c = r.config
+    image_path, peaks_path = r.inputs["IMAGE"], r.inputs["PEAKS"]
+    image, header = read_image(image_path)
+    if not np.isfinite(image).any():
+        raise InputError("image has no finite pixels", image_path)
+    peaks, _ = read_table(peaks_path, required=("x", "y"))
+    if c["rg"] is None and "rg" not in peaks.dtype.names:
+        raise InputError("table has no column 'rg'; give --rg PIX", peaks_path)
+    mask = None
+    if c["mask"]:
+        mask, _ = read_image(c["mask"])
+        if mask.shape != image.shape:
+            raise InputError(f"mask shape {mask.shape} differs from the image's "
+                             f"{image.shape}", c["mask"])
+        mask = mask != 0
+    meta = image_meta(header, {"saturate": c["saturate"], "magzp": c["magzp"]},
+                      {"magzp": 30.0})
+    cfg = MeasureConfig(box_factor=c["box_factor"], max_iter=c["max_iter"], tol=c["tol"],
+                        max_shift=c["max_shift"], sky=c["sky"], sky_inner=c["sky_inner"],
+                        sky_inner_min=c["sky_inner_min"], sky_width=c["sky_width"],
+                        sigma_sky=c["sigma_sky"], saturate=meta["saturate"],
+                        magzp=meta["magzp"])
+    rg = c["rg"] if c["rg"] is not None else peaks["rg"].astype(float)
+    with Progress(len(peaks), "ksb-measure", quiet=r.quiet) as bar:
+        shapes = measure(image, peaks["x"], peaks["y"], rg, cfg, mask=mask,
+                         progress=bar.update)
+    table = merge_input(shapes, peaks)
+    cards = r.cards(previous=header.get("HISTORY", []))
+    cards += [("MAGZP", meta["magzp"], "magnitude zero-point used"),
+              ("SIGSKY", float(shapes["sigsky"][0]) if len(shapes) else float("nan"),
+               "sky noise sigma used for snr [ADU]"),
+              ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")]
+    cards += F.header_cards()
+    write_table(r.output, table, header=cards, table_name="shapes")
+    nflag = int((table["flags"] != 0).sum()) if len(table) else 0
+    r.log(f"{len(table)} objects measured, {nflag} flagged -> {r.output}")
+
+
+def merge_input(shapes, peaks):
+    """Shapes columns first, then PEAKS columns that shapes does not define.
+
+    ``id`` and ``nu`` come from PEAKS when present; PEAKS' flags are ORed in.
+    """
+    names = peaks.dtype.names
+    if "id" in names:
+        shapes["id"] = peaks["id"]
+    if "nu" in names:
+        shapes["nu"] = peaks["nu"]
+    if "flags" in names:
+        shapes["flags"] |= peaks["flags"].astype(np.int32)
+    extra = [n for n in names if n not in shapes.dtype.names and n not in ("x", "y")]
+    if not extra:
+        return shapes
+    dt = shapes.dtype.descr + [(n, peaks.dtype[n]) for n in extra]
+    out = np.empty(len(shapes), dtype=dt)
+    for n in shapes.dtype.names:
+        out[n] = shapes[n]
+    for n in extra:
+        out[n] = peaks[n]
+    return out
+
+
+TOOL = Tool(
+    "ksb-measure", "measure",
+    "Measure KSB weighted moments, ellipticities and polarisabilities of the "
+    "objects in PEAKS on IMAGE (IMCAT getshapes, Erben et al. 2001).",
+    [("IMAGE", "FITS image (2-D, sky need not be subtracted; NaN = bad pixel)."),
+     ("PEAKS", "FITS table of positions (e.g. from ksb-findpeaks).")],
+    OPTIONS, run, DESCRIPTION)
+
+
+def main(argv=None):
+    """Console entry point; returns the exit status."""
+    return TOOL.main(argv)
+

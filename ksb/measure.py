@@ -1,0 +1,378 @@
+"""ksb-measure's kernel: KSB shapes of many objects in one image.
+
+For every input position (the paper's step 2, IMCAT getshapes):
+
+1. local sky from an annulus around the object (:mod:`ksb.sky`), subtracted;
+   the sky noise sigma is the median of the annuli's robust sigmas unless
+   given;
+2. the weighted centroid theta_0 of the paper's eq. (goodposeq), iterated
+   from the input position (a Newton step on the centroid condition, which
+   converges in a few iterations even where the plain fixed-point iteration
+   is slow), capped at ``max_iter``; flags NOCONVERGE and WANDER;
+3. the moments with a Gaussian weight of scale rg in the box
+   ``|dx|, |dy| <= box_factor * rg`` (:mod:`ksb.moments`): chi, P^sm, P^sh;
+4. S/N with the weight function (eq. SNratio), aperture flux and magnitude,
+   half-light radius, eigenvalues of Q (eq. ellipseparameq), dpos, flags.
+
+Objects are grouped by stamp size and processed in chunks of stacked
+stamps: there is no Python loop over objects or pixels.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import flags as F
+from . import schema
+from .moments import axis_weights, ksb_from_moments, weighted_moments
+from .sky import clipped_stats
+from .stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
+
+
+@dataclass
+class MeasureConfig:
+    """Parameters of :func:`measure` (the ksb-measure options, same names).
+
+    Attributes
+    ----------
+    box_factor : float
+        Integration box half-size in units of rg (paper: 3).
+    max_iter : int
+        Centroid iterations cap.
+    tol : float
+        Centroid convergence: last step below this (pixels).
+    max_shift : float
+        WANDER when the centroid moves further than this from the input (px).
+    sky : float or None
+        Fixed sky level (ADU) instead of the annulus estimate.
+    sky_inner : float
+        Inner radius of the sky annulus, in units of rg.
+    sky_inner_min : float
+        Inner radius at least this (pixels).
+    sky_width : float
+        Annulus width (pixels).
+    sky_max_pixels : int
+        At most this many annulus pixels are used (evenly thinned).
+    sigma_sky : float or None
+        Sky noise sigma (ADU); default: median of the annuli's robust sigma.
+    saturate : float or None
+        Saturation level (ADU).
+    magzp : float
+        Magnitude zero-point.
+    chunk_pixels : int
+        Pixels per processing chunk (bounds memory: ~25 float64 arrays of
+        this size are alive at once).
+    """
+
+    box_factor: float = 3.0
+    max_iter: int = 30
+    tol: float = 1e-4
+    max_shift: float = 3.0
+    sky: float = None
+    sky_inner: float = 5.0
+    sky_inner_min: float = 6.0
+    sky_width: float = 10.0
+    sky_max_pixels: int = 256
+    sigma_sky: float = None
+    saturate: float = None
+    magzp: float = 30.0
+    chunk_pixels: int = 2_000_000
+
+
+def _half_size(rg, cfg):
+    """Stamp half-size (integer pixels) for objects of scale rg."""
+    return np.ceil(cfg.box_factor * rg + cfg.max_shift).astype(int) + 1
+
+
+def _annulus(rg, cfg):
+    r_in = np.maximum(cfg.sky_inner * rg, cfg.sky_inner_min)
+    return r_in, r_in + cfg.sky_width
+
+
+def local_sky(padded, ix0, iy0, rg, cfg):
+    """Sky level, sigma and pixel count of each object's annulus.
+
+    Objects are grouped by annulus radii rounded to whole pixels, so that
+    each group is one gather at shared offsets.
+    """
+    n = len(ix0)
+    level = np.full(n, np.nan)
+    sigma = np.full(n, np.nan)
+    npix = np.zeros(n, dtype=int)
+    r_in, r_out = _annulus(rg, cfg)
+    key = np.round(r_in).astype(int)
+    for k in np.unique(key):
+        sel = np.flatnonzero(key == k)
+        off = annulus_offsets(float(k), float(k) + cfg.sky_width, cfg.sky_max_pixels)
+        for chunk in np.array_split(sel, max(1, len(sel) * len(off) // cfg.chunk_pixels + 1)):
+            vals = padded.pixels(ix0[chunk], iy0[chunk], off)
+            level[chunk], sigma[chunk], npix[chunk] = clipped_stats(vals)
+    return level, sigma, npix
+
+
+def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
+    """Iterate the weighted centroid (eq. goodposeq) for a batch of stamps.
+
+    ``ox``, ``oy`` are the 0-based image coordinates of stamp pixel (0, 0);
+    returns the centroid (image coordinates), iterations, and the
+    NOCONVERGE / WANDER flags.
+
+    The centroid condition F(c) = sum (x - c) I W(x - c) = 0 has the
+    Jacobian dF/dc = Q / rg^2 - M00 (Q about c), so a Newton step is
+    ``dc = (M00 - Q / rg^2)^-1 M1``.  For a Gaussian object of variance s^2
+    this is the plain step ``M1 / M00`` divided by ``1 - s_e^2 / rg^2``,
+    which the plain iteration only reaches geometrically.  Where the
+    Jacobian is not safely positive (flat or hollow light) we take the plain
+    step; every step is capped at 1 pixel.
+    """
+    n, ny, nx = stamps.shape
+    xc = x0.astype(float).copy()
+    yc = y0.astype(float).copy()
+    niter = np.zeros(n, dtype=np.int32)
+    flag = np.zeros(n, dtype=np.int32)
+    active = np.ones(n, dtype=bool)
+    jx = np.arange(nx)[None, :]
+    iy = np.arange(ny)[None, :]
+    s2 = rg * rg
+    for _ in range(cfg.max_iter):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        dx = ox[idx, None] + jx - xc[idx, None]
+        dy = oy[idx, None] + iy - yc[idx, None]
+        m = weighted_moments(stamps[idx], dx, dy, rg[idx], hb[idx], order=2)
+        m00, m10, m01 = m[:, 0, 0], m[:, 1, 0], m[:, 0, 1]
+        a11 = m00 - m[:, 2, 0] / s2[idx]
+        a22 = m00 - m[:, 0, 2] / s2[idx]
+        a12 = -m[:, 1, 1] / s2[idx]
+        det = a11 * a22 - a12 * a12
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = (m00 > 0) & (a11 > 0.05 * m00) & (a22 > 0.05 * m00) & \
+                (det > (0.05 * m00) ** 2)
+            stx = np.where(newton, (a22 * m10 - a12 * m01) / det, m10 / m00)
+            sty = np.where(newton, (a11 * m01 - a12 * m10) / det, m01 / m00)
+        bad = ~(np.isfinite(stx) & np.isfinite(sty))
+        stx[bad] = 0.0
+        sty[bad] = 0.0
+        step = np.hypot(stx, sty)
+        cap = np.where(step > 1.0, 1.0 / np.maximum(step, 1e-300), 1.0)
+        xc[idx] += stx * cap
+        yc[idx] += sty * cap
+        niter[idx] += 1
+        shift = np.hypot(xc[idx] - x0[idx], yc[idx] - y0[idx])
+        wander = shift > cfg.max_shift
+        if wander.any():
+            w = idx[wander]
+            flag[w] |= F.WANDER
+            # stop at max_shift along the line from the start
+            scale = cfg.max_shift / shift[wander]
+            xc[w] = x0[w] + (xc[w] - x0[w]) * scale
+            yc[w] = y0[w] + (yc[w] - y0[w]) * scale
+        done = (step < cfg.tol) | wander | bad
+        active[idx[done]] = False
+    flag[active] |= F.NOCONVERGE
+    return xc, yc, niter, flag
+
+
+def _photometry(stamps, ox, oy, xc, yc, r_ap):
+    """Aperture flux within r_ap and the radius holding half of it.
+
+    Each pixel counts as a point at its centre; the cumulative flux as a
+    function of radius is built from 0.05-pixel radial bins (bincount, no
+    loop) and r_h is where it crosses half the aperture flux, linearly
+    interpolated between bin edges.
+    """
+    n, ny, nx = stamps.shape
+    dx = ox[:, None] + np.arange(nx)[None, :] - xc[:, None]
+    dy = oy[:, None] + np.arange(ny)[None, :] - yc[:, None]
+    r = np.sqrt(dy[:, :, None] ** 2 + dx[:, None, :] ** 2)
+    inside = r <= r_ap[:, None, None]
+    flux = np.where(inside, stamps, 0.0).sum(axis=(1, 2))
+    step = 0.05
+    nb = int(np.ceil(r_ap.max() / step)) + 2
+    b = np.minimum((r / step).astype(np.int64), nb - 1)
+    b += (np.arange(n) * nb)[:, None, None]
+    prof = np.bincount(b[inside], weights=stamps[inside], minlength=n * nb).reshape(n, nb)
+    cum = np.cumsum(prof, axis=1)
+    half = 0.5 * flux
+    with np.errstate(invalid="ignore"):
+        above = cum >= half[:, None]
+    k = np.argmax(above, axis=1)  # first bin whose cumulative flux reaches half
+    prev = np.where(k > 0, cum[np.arange(n), np.maximum(k - 1, 0)], 0.0)
+    cur = cum[np.arange(n), k]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.clip((half - prev) / (cur - prev), 0.0, 1.0)
+    rh = (k + frac) * step
+    rh = np.where((flux > 0) & above.any(axis=1), rh, np.nan)
+    return flux, rh
+
+
+def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
+    """KSB shapes for objects at (x, y) in ``image``.
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+        The image; sky need not be subtracted; NaN pixels are bad.
+    x, y : array_like (N,)
+        Input positions, **1-based FITS** pixel coordinates.
+    rg : float or array_like (N,)
+        Weight scale (sigma of W, pixels) per object.
+    cfg : MeasureConfig, optional
+    mask : ndarray of bool (ny, nx), optional
+        True for bad pixels.
+    progress : callable(int), optional
+        Called with the number of objects finished in each chunk.
+
+    Returns
+    -------
+    structured ndarray with the ``shapes`` schema columns (x, y are the
+    weighted centroid, 1-based; xin, yin the input positions).  Rows are in
+    input order and never dropped; failures are NaN plus flags.
+    """
+    cfg = cfg or MeasureConfig()
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    y = np.atleast_1d(np.asarray(y, dtype=float))
+    n = len(x)
+    rg = np.broadcast_to(np.asarray(rg, dtype=float), (n,)).copy()
+    out = schema.empty("shapes", n)
+    out["id"] = np.arange(1, n + 1)
+    out["xin"], out["yin"], out["rg"] = x, y, rg
+    if n == 0:
+        return out
+
+    x0 = x - 1.0  # 0-based internally
+    y0 = y - 1.0
+    good_in = np.isfinite(x0) & np.isfinite(y0) & np.isfinite(rg) & (rg > 0)
+    flags = np.zeros(n, dtype=np.int32)
+    flags[~good_in] |= F.EDGE | F.NOCONVERGE
+    ny, nx = image.shape
+    # positions far outside the image: clamp for indexing, flag EDGE
+    ix0 = np.rint(np.where(good_in, x0, 0.0)).astype(np.int64)
+    iy0 = np.rint(np.where(good_in, y0, 0.0)).astype(np.int64)
+    rg_safe = np.where(good_in, rg, 1.0)
+    half = _half_size(rg_safe, cfg)
+    _, r_out = _annulus(rg_safe, cfg)
+    pad = int(max(half.max(), np.ceil(r_out.max()) + 1)) + 1
+    far = (ix0 < -pad) | (ix0 >= nx + pad) | (iy0 < -pad) | (iy0 >= ny + pad)
+    flags[far] |= F.EDGE
+    ix0 = np.clip(ix0, -pad, nx + pad - 1)
+    iy0 = np.clip(iy0, -pad, ny + pad - 1)
+    padded = PaddedImage(image, pad, mask=mask, saturate=cfg.saturate)
+
+    # 1. sky
+    if cfg.sky is None or cfg.sigma_sky is None:
+        level, sig_local, _ = local_sky(padded, ix0, iy0, rg_safe, cfg)
+    if cfg.sky is None:
+        sky = level
+        flags[~np.isfinite(sky)] |= F.NOSKY
+        sky = np.where(np.isfinite(sky), sky, 0.0)
+    else:
+        sky = np.full(n, float(cfg.sky))
+    if cfg.sigma_sky is None:
+        finite = np.isfinite(sig_local)
+        sigma_sky = float(np.median(sig_local[finite])) if finite.any() else np.nan
+    else:
+        sigma_sky = float(cfg.sigma_sky)
+    out["sky"] = sky
+    out["sigsky"] = sigma_sky
+
+    # 2-4 per stamp-size group, in chunks
+    xc_all = np.full(n, np.nan)
+    yc_all = np.full(n, np.nan)
+    for h in np.unique(half):
+        sel = np.flatnonzero(half == h)
+        side = 2 * h + 1
+        nchunk = max(1, int(len(sel) * side * side // cfg.chunk_pixels) + 1)
+        for chunk in np.array_split(sel, nchunk):
+            if chunk.size == 0:
+                continue
+            res = _measure_chunk(padded, chunk, ix0, iy0, x0, y0, rg_safe, sky, sigma_sky,
+                                 int(h), cfg)
+            for key, val in res.items():
+                if key == "flags":
+                    flags[chunk] |= val
+                elif key == "xc":
+                    xc_all[chunk] = val
+                elif key == "yc":
+                    yc_all[chunk] = val
+                else:
+                    out[key][chunk] = val
+            if progress is not None:
+                progress(len(chunk))
+
+    out["x"] = xc_all + 1.0
+    out["y"] = yc_all + 1.0
+    out["dpos"] = np.hypot(xc_all - x0, yc_all - y0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["mag"] = np.where(out["flux"] > 0, cfg.magzp - 2.5 * np.log10(out["flux"]), np.nan)
+    bad_rows = ~good_in
+    for name in out.dtype.names:
+        if out.dtype[name].kind == "f" and name not in ("xin", "yin", "rg"):
+            out[name][bad_rows] = np.nan
+    out["flags"] = flags
+    return out
+
+
+def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
+    """Measure one chunk of objects sharing the stamp half-size ``h``."""
+    stamps, status = padded.stamps(ix0[idx], iy0[idx], h)
+    stamps = stamps - sky[idx, None, None]
+    stamps[(status & (OFF_IMAGE | BAD)) != 0] = 0.0
+    ox = (ix0[idx] - h).astype(float)
+    oy = (iy0[idx] - h).astype(float)
+    r = rg[idx]
+    hb = cfg.box_factor * r
+    xc, yc, niter, flag = _centroid(stamps, ox, oy, x0[idx], y0[idx], r, hb, cfg)
+
+    nx = stamps.shape[2]
+    dx = ox[:, None] + np.arange(nx)[None, :] - xc[:, None]
+    dy = oy[:, None] + np.arange(nx)[None, :] - yc[:, None]
+    m = weighted_moments(stamps, dx, dy, r, hb, order=4)
+    k = ksb_from_moments(m, r)
+
+    # flags from the pixels inside the box at the final centroid
+    inbox_x = (np.abs(dx) <= hb[:, None]).astype(float)
+    inbox_y = (np.abs(dy) <= hb[:, None]).astype(float)
+
+    def touches(bit):
+        hit = ((status & bit) != 0).astype(float)
+        return np.einsum("ni,nij,nj->n", inbox_y, hit, inbox_x) > 0
+
+    flag |= np.where(touches(OFF_IMAGE), F.EDGE, 0)
+    flag |= np.where(touches(BAD), F.MASKED, 0)
+    flag |= np.where(touches(SATURATED), F.SATURATED, 0)
+
+    # S/N with the weight function (eq. SNratio): sum I W / (sigma sqrt(sum W^2))
+    wx = axis_weights(dx, r, hb, 0)[..., 0]
+    wy = axis_weights(dy, r, hb, 0)[..., 0]
+    sum_w2 = (wx**2).sum(axis=1) * (wy**2).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = k["m00"] / (sigma_sky * np.sqrt(sum_w2))
+
+    # eigenvalues of Q normalised by sum I W (eq. ellipseparameq, with the
+    # correct eigenvalue formula: the paper prints 4 Q12^2 under the root)
+    q11, q12, q22, m00 = k["q11"], k["q12"], k["q22"], k["m00"]
+    root = np.sqrt(0.25 * (q11 - q22) ** 2 + q12**2)
+    ev_hi = 0.5 * (q11 + q22) + root
+    ev_lo = 0.5 * (q11 + q22) - root
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a2 = ev_hi / m00
+        b2 = ev_lo / m00
+    negeig = ~(ev_lo > 0)  # eigenvalues of Q itself (sign-safe for m00 < 0)
+    flag |= np.where(negeig, F.NEGEIG, 0)
+
+    flux, rh = _photometry(stamps, ox, oy, xc, yc, hb)
+    flag |= np.where(~(flux > 0) | ~(m00 > 0), F.NEGFLUX, 0)
+
+    e, psm, psh = k["e"], k["psm"], k["psh"]
+    return {
+        "xc": xc, "yc": yc, "niter": niter, "flags": flag,
+        "snr": snr, "flux": flux, "rh": rh,
+        "e1": e[:, 0], "e2": e[:, 1],
+        "psm11": psm[:, 0, 0], "psm12": psm[:, 0, 1], "psm21": psm[:, 1, 0],
+        "psm22": psm[:, 1, 1],
+        "psh11": psh[:, 0, 0], "psh12": psh[:, 0, 1], "psh21": psh[:, 1, 0],
+        "psh22": psh[:, 1, 1],
+        "a2": a2, "b2": b2,
+    }
