@@ -131,6 +131,9 @@ def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
     niter = np.zeros(n, dtype=np.int32)
     flag = np.zeros(n, dtype=np.int32)
     active = np.ones(n, dtype=bool)
+    back_x = np.full(n, np.inf)  # position two iterations back
+    back_y = np.full(n, np.inf)
+    prev_x, prev_y = xc.copy(), yc.copy()
     jx = np.arange(nx)[None, :]
     iy = np.arange(ny)[None, :]
     s2 = rg * rg
@@ -156,9 +159,12 @@ def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
         sty[bad] = 0.0
         step = np.hypot(stx, sty)
         cap = np.where(step > 1.0, 1.0 / np.maximum(step, 1e-300), 1.0)
+        back_x[idx], back_y[idx] = prev_x[idx], prev_y[idx]
+        prev_x[idx], prev_y[idx] = xc[idx], yc[idx]
         xc[idx] += stx * cap
         yc[idx] += sty * cap
         niter[idx] += 1
+        cycle = np.hypot(xc[idx] - back_x[idx], yc[idx] - back_y[idx]) < cfg.tol
         shift = np.hypot(xc[idx] - x0[idx], yc[idx] - y0[idx])
         wander = shift > cfg.max_shift
         if wander.any():
@@ -168,7 +174,7 @@ def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
             scale = cfg.max_shift / shift[wander]
             xc[w] = x0[w] + (xc[w] - x0[w]) * scale
             yc[w] = y0[w] + (yc[w] - y0[w]) * scale
-        done = (step < cfg.tol) | wander | bad
+        done = (step < cfg.tol) | cycle | wander | bad
         active[idx[done]] = False
     flag[active] |= F.NOCONVERGE
     return xc, yc, niter, flag
@@ -241,15 +247,17 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
     if n == 0:
         return out
 
-    x0 = x - 1.0  # 0-based internally
-    y0 = y - 1.0
-    good_in = np.isfinite(x0) & np.isfinite(y0) & np.isfinite(rg) & (rg > 0)
+    good_in = np.isfinite(x) & np.isfinite(y) & np.isfinite(rg) & (rg > 0)
+    # 0-based internally; unusable rows are measured at a dummy position and
+    # blanked at the end
+    x0 = np.where(good_in, x - 1.0, 0.0)
+    y0 = np.where(good_in, y - 1.0, 0.0)
     flags = np.zeros(n, dtype=np.int32)
     flags[~good_in] |= F.EDGE | F.NOCONVERGE
     ny, nx = image.shape
     # positions far outside the image: clamp for indexing, flag EDGE
-    ix0 = np.rint(np.where(good_in, x0, 0.0)).astype(np.int64)
-    iy0 = np.rint(np.where(good_in, y0, 0.0)).astype(np.int64)
+    ix0 = np.rint(np.clip(x0, -2**40, 2**40)).astype(np.int64)
+    iy0 = np.rint(np.clip(y0, -2**40, 2**40)).astype(np.int64)
     rg_safe = np.where(good_in, rg, 1.0)
     half = _half_size(rg_safe, cfg)
     _, r_out = _annulus(rg_safe, cfg)
@@ -306,7 +314,7 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
     out["dpos"] = np.hypot(xc_all - x0, yc_all - y0)
     with np.errstate(divide="ignore", invalid="ignore"):
         out["mag"] = np.where(out["flux"] > 0, cfg.magzp - 2.5 * np.log10(out["flux"]), np.nan)
-    bad_rows = ~good_in
+    bad_rows = ~good_in | far  # nothing measurable there
     for name in out.dtype.names:
         if out.dtype[name].kind == "f" and name not in ("xin", "yin", "rg"):
             out[name][bad_rows] = np.nan
