@@ -24,7 +24,7 @@ import numpy as np
 
 from . import flags as F
 from . import schema
-from .moments import axis_weights, ksb_from_moments, weighted_moments
+from .moments import axis_weights, box_fraction, ksb_from_moments, weighted_moments
 from .sky import clipped_stats
 from .stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
 
@@ -340,8 +340,8 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     k = ksb_from_moments(m, r)
 
     # flags from the pixels inside the box at the final centroid
-    inbox_x = (np.abs(dx) <= hb[:, None]).astype(float)
-    inbox_y = (np.abs(dy) <= hb[:, None]).astype(float)
+    inbox_x = (box_fraction(dx, hb[:, None]) > 0).astype(float)
+    inbox_y = (box_fraction(dy, hb[:, None]) > 0).astype(float)
 
     def touches(bit):
         hit = ((status & bit) != 0).astype(float)

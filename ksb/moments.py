@@ -8,7 +8,8 @@ rg (``s2 = rg**2``)::
 
 and the spin-2 combinations ``x2_1 = x^2 - y^2``, ``x2_2 = 2 x y``, the
 quantities are sums over the pixels of the integration box
-``|x|, |y| <= box_factor * rg`` (the paper: 3 rg):
+``|x|, |y| <= box_factor * rg`` (the paper: 3 rg; pixels straddling its
+edge count by the fraction of them inside, :func:`box_fraction`):
 
 * ``Q_ij = sum I W x_i x_j``; ``chi = (Q11 - Q22, 2 Q12) / Tr Q``;
 * shear polarisability ``P^sh = X^sh / Tr Q - chi e^sh`` with
@@ -43,6 +44,20 @@ import numpy as np
 ORDER = 4
 
 
+def box_fraction(d, half_box):
+    """Fraction of a unit pixel at offset ``d`` inside ``|x| <= half_box``.
+
+    The paper integrates over ``|dx|, |dy| <= 3 rg``.  Counting each pixel in
+    or out by its centre makes every moment jump when the centroid or rg
+    moves a pixel across the box edge (for profiles with wings, such as de
+    Vaucouleurs, enough to change a measured shear by several per cent, and
+    to make the centroid iteration hop between two points); weighting the
+    edge pixels by the fraction of their width inside the box makes the sums
+    continuous, as the integral is.
+    """
+    return np.clip(half_box - np.abs(d) + 0.5, 0.0, 1.0)
+
+
 def axis_weights(offsets, rg, half_box, order):
     """Per-axis Gaussian weight times powers of the offset, box-truncated.
 
@@ -53,7 +68,8 @@ def axis_weights(offsets, rg, half_box, order):
     rg : ndarray (N,)
         Weight scale (sigma of W), pixels.
     half_box : ndarray (N,)
-        Half-size of the integration box, pixels (``box_factor * rg``).
+        Half-size of the integration box, pixels (``box_factor * rg``);
+        edge pixels count by the fraction inside (:func:`box_fraction`).
     order : int
         Highest power of the offset.
 
@@ -64,7 +80,7 @@ def axis_weights(offsets, rg, half_box, order):
     """
     d = offsets
     w = np.exp(-0.5 * (d / rg[:, None]) ** 2)
-    w *= np.abs(d) <= half_box[:, None]
+    w *= box_fraction(d, half_box[:, None])
     out = np.empty(d.shape + (order + 1,))
     out[..., 0] = w
     for k in range(1, order + 1):
@@ -170,8 +186,8 @@ def reference_ksb(stamp, xc, yc, rg, box_factor=3.0):
     yy, xx = np.mgrid[0:ny, 0:nx].astype(float)
     x = xx - xc
     y = yy - yc
-    inbox = (np.abs(x) <= box_factor * rg) & (np.abs(y) <= box_factor * rg)
-    f = np.where(inbox, stamp, 0.0)
+    hb = box_factor * rg
+    f = stamp * box_fraction(x, hb) * box_fraction(y, hb)
     r2 = x * x + y * y
     s2 = rg * rg
     w = np.exp(-0.5 * r2 / s2)

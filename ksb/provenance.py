@@ -9,7 +9,6 @@ configuration, one ``key = value`` per line, wrapped at 72 characters.
 import datetime
 import platform
 import shlex
-import textwrap
 
 from . import __version__
 from .config import dump
@@ -18,9 +17,33 @@ WIDTH = 72
 
 
 def wrap(text, width=WIDTH, indent="  "):
-    """Split ``text`` into FITS HISTORY-sized lines (continuations indented)."""
-    return textwrap.wrap(text, width=width, subsequent_indent=indent,
-                         break_long_words=True, break_on_hyphens=False) or [""]
+    """Split ``text`` into FITS HISTORY-sized lines, losslessly.
+
+    Lines break before a space where possible (else mid-word); continuation
+    lines start with ``indent``, so ``"".join`` of the lines with each
+    ``"\n" + indent`` removed gives back ``text`` exactly.
+    """
+    lines = []
+    room = width
+    while len(text) > room:
+        cut = text.rfind(" ", room // 2, room)
+        cut = room if cut <= 0 else cut
+        lines.append(text[:cut])
+        text = text[cut:]
+        room = width - len(indent)
+    lines.append(text)
+    return [lines[0]] + [indent + line for line in lines[1:]]
+
+
+def unwrap(lines, indent="  "):
+    """Join HISTORY lines written by :func:`wrap` back into records."""
+    out = []
+    for line in lines:
+        if out and line.startswith(indent):
+            out[-1] += line[len(indent):]
+        else:
+            out.append(line)
+    return out
 
 
 def history(tool, argv, inputs, config, previous=()):
