@@ -64,7 +64,9 @@ def read_image(path, hdu=None):
 
     Returns
     -------
-    data : ndarray, float64, shape (NAXIS2, NAXIS1)
+    data : ndarray, shape (NAXIS2, NAXIS1)
+        float32 when the file's values fit it exactly (BITPIX -32, 8, 16),
+        float64 otherwise.
         ``data[iy, ix]`` is the pixel at FITS (x, y) = (ix + 1, iy + 1).
     header : dict
         Header keywords of that HDU (upper case) -> value, plus ``HISTORY``
@@ -83,13 +85,19 @@ def read_image(path, hdu=None):
                     hdr = h.read_header()
                 except (OSError, ValueError) as exc:
                     raise InputError(f"cannot read image ({_short(exc)})", path) from None
-                return native(data).astype(np.float64, copy=False), header_dict(hdr)
+                return _as_float(native(data)), header_dict(hdr)
             if dims and other is None:
                 other = (i, len(dims))
         if other:
             raise InputError(f"HDU {other[0]} is a {other[1]}-D image; a 2-D image is needed",
                              path)
         raise InputError("holds no 2-D image", path)
+
+
+def _as_float(data):
+    if data.dtype == np.float32 or (data.dtype.kind in "iu" and data.dtype.itemsize <= 2):
+        return data.astype(np.float32, copy=False)
+    return data.astype(np.float64, copy=False)
 
 
 def header_dict(hdr):

@@ -21,6 +21,7 @@ stamps: there is no Python loop over objects or pixels.
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from . import flags as F
 from . import schema
@@ -67,7 +68,7 @@ class MeasureConfig:
     box_factor: float = 3.0
     max_iter: int = 30
     tol: float = 1e-4
-    max_shift: float = 3.0
+    max_shift: float = 2.0
     sky: float = None
     sky_inner: float = 5.0
     sky_inner_min: float = 6.0
@@ -180,35 +181,40 @@ def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
     return xc, yc, niter, flag
 
 
-def _photometry(stamps, ox, oy, xc, yc, r_ap):
+def _photometry(stamps, ox, oy, xc, yc, r_ap, nbins=256):
     """Aperture flux within r_ap and the radius holding half of it.
 
-    Each pixel counts as a point at its centre; the cumulative flux as a
-    function of radius is built from 0.05-pixel radial bins (bincount, no
-    loop) and r_h is where it crosses half the aperture flux, linearly
-    interpolated between bin edges.
+    Each pixel counts as a point at its centre.  The cumulative flux is
+    built, with one bincount for the whole batch, in ``nbins`` bins uniform
+    in r^2 / r_ap^2 (equal-area annuli: fine where the light is, no
+    square roots per pixel), and r_h is where it crosses half the aperture
+    flux, interpolated linearly in r^2 within the bin.
     """
     n, ny, nx = stamps.shape
     dx = ox[:, None] + np.arange(nx)[None, :] - xc[:, None]
     dy = oy[:, None] + np.arange(ny)[None, :] - yc[:, None]
-    r = np.sqrt(dy[:, :, None] ** 2 + dx[:, None, :] ** 2)
-    inside = r <= r_ap[:, None, None]
-    flux = np.where(inside, stamps, 0.0).sum(axis=(1, 2))
-    step = 0.05
-    nb = int(np.ceil(r_ap.max() / step)) + 2
-    b = np.minimum((r / step).astype(np.int64), nb - 1)
-    b += (np.arange(n) * nb)[:, None, None]
-    prof = np.bincount(b[inside], weights=stamps[inside], minlength=n * nb).reshape(n, nb)
-    cum = np.cumsum(prof, axis=1)
+    u = (dy**2 / (r_ap**2)[:, None])[:, :, None] + (dx**2 / (r_ap**2)[:, None])[:, None, :]
+    inside = u <= 1.0
+    light = np.where(inside, stamps, 0.0)
+    flux = light.sum(axis=(1, 2))
+    # bin index of every pixel, object k's bins at k * nbins (pixels outside
+    # the aperture land in the last bin with zero weight); in place, to avoid
+    # allocating three more arrays of the stamps' size
+    u *= nbins
+    np.minimum(u, nbins - 1, out=u)
+    u += (np.arange(n, dtype=float) * nbins)[:, None, None]
+    prof = np.bincount(u.astype(np.intp).ravel(), weights=light.ravel(), minlength=n * nbins)
+    cum = np.cumsum(prof.reshape(n, nbins), axis=1)
     half = 0.5 * flux
     with np.errstate(invalid="ignore"):
         above = cum >= half[:, None]
     k = np.argmax(above, axis=1)  # first bin whose cumulative flux reaches half
-    prev = np.where(k > 0, cum[np.arange(n), np.maximum(k - 1, 0)], 0.0)
-    cur = cum[np.arange(n), k]
+    rows = np.arange(n)
+    prev = np.where(k > 0, cum[rows, np.maximum(k - 1, 0)], 0.0)
+    cur = cum[rows, k]
     with np.errstate(invalid="ignore", divide="ignore"):
         frac = np.clip((half - prev) / (cur - prev), 0.0, 1.0)
-    rh = (k + frac) * step
+        rh = r_ap * np.sqrt((k + frac) / nbins)
     rh = np.where((flux > 0) & above.any(axis=1), rh, np.nan)
     return flux, rh
 
@@ -322,17 +328,33 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
     return out
 
 
+def _crop(stamps, status, ox, oy, xc, yc, hb):
+    """Cut the stamps down to the integration box around the centroid."""
+    n = stamps.shape[1]
+    half = min(int(np.ceil(hb.max())) + 1, (n - 1) // 2)
+    m = 2 * half + 1
+    cx = np.clip(np.rint(xc - ox).astype(np.int64) - half, 0, n - m)
+    cy = np.clip(np.rint(yc - oy).astype(np.int64) - half, 0, n - m)
+    rows = np.arange(len(ox))
+    win = sliding_window_view(stamps, (m, m), axis=(1, 2))[rows, cy, cx]
+    st = sliding_window_view(status, (m, m), axis=(1, 2))[rows, cy, cx]
+    return win, st, ox + cx, oy + cy
+
+
 def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     """Measure one chunk of objects sharing the stamp half-size ``h``."""
     stamps, status = padded.stamps(ix0[idx], iy0[idx], h)
-    stamps = stamps - sky[idx, None, None]
-    stamps[(status & (OFF_IMAGE | BAD)) != 0] = 0.0
+    stamps -= sky[idx, None, None]
+    stamps[(status & (OFF_IMAGE | BAD)) != 0] = 0.0  # bad pixels carry no light
     ox = (ix0[idx] - h).astype(float)
     oy = (iy0[idx] - h).astype(float)
     r = rg[idx]
     hb = cfg.box_factor * r
     xc, yc, niter, flag = _centroid(stamps, ox, oy, x0[idx], y0[idx], r, hb, cfg)
 
+    # Everything else needs only the box around the final centroid: crop to
+    # it (the centroid search needed the margin), which saves ~half the work.
+    stamps, status, ox, oy = _crop(stamps, status, ox, oy, xc, yc, hb)
     nx = stamps.shape[2]
     dx = ox[:, None] + np.arange(nx)[None, :] - xc[:, None]
     dy = oy[:, None] + np.arange(nx)[None, :] - yc[:, None]
@@ -340,16 +362,12 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     k = ksb_from_moments(m, r)
 
     # flags from the pixels inside the box at the final centroid
-    inbox_x = (box_fraction(dx, hb[:, None]) > 0).astype(float)
-    inbox_y = (box_fraction(dy, hb[:, None]) > 0).astype(float)
-
-    def touches(bit):
-        hit = ((status & bit) != 0).astype(float)
-        return np.einsum("ni,nij,nj->n", inbox_y, hit, inbox_x) > 0
-
-    flag |= np.where(touches(OFF_IMAGE), F.EDGE, 0)
-    flag |= np.where(touches(BAD), F.MASKED, 0)
-    flag |= np.where(touches(SATURATED), F.SATURATED, 0)
+    inbox = (box_fraction(dy, hb[:, None]) > 0)[:, :, None] & \
+        (box_fraction(dx, hb[:, None]) > 0)[:, None, :]
+    seen = np.bitwise_or.reduce(np.where(inbox, status, 0).reshape(len(idx), -1), axis=1)
+    flag |= np.where(seen & OFF_IMAGE, F.EDGE, 0)
+    flag |= np.where(seen & BAD, F.MASKED, 0)
+    flag |= np.where(seen & SATURATED, F.SATURATED, 0)
 
     # S/N with the weight function (eq. SNratio): sum I W / (sigma sqrt(sum W^2))
     wx = axis_weights(dx, r, hb, 0)[..., 0]

@@ -62,7 +62,7 @@ def _row_searchsorted(s, v, side):
         hi = np.where(active & ~go_right, mid, hi)
 
 
-def clipped_stats(values, nsig=3.0, iters=10, min_pixels=8):
+def clipped_stats(values, nsig=3.0, iters=5, min_pixels=8):
     """Sigma-clipped level (mode estimate), sigma and count per row.
 
     Parameters

@@ -9,6 +9,7 @@ coordinates (x, y) = (ix, iy); FITS coordinates are these plus one.
 """
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 OFF_IMAGE = np.uint8(1)
 BAD = np.uint8(2)
@@ -32,7 +33,7 @@ class PaddedImage:
     """
 
     def __init__(self, image, pad, mask=None, saturate=None):
-        image = np.asarray(image, dtype=np.float64)
+        image = np.asarray(image)
         self.shape = image.shape
         self.pad = int(pad)
         p = self.pad
@@ -44,7 +45,12 @@ class PaddedImage:
         if saturate is not None:
             with np.errstate(invalid="ignore"):
                 status[image >= saturate] |= SATURATED
-        self.data = np.pad(np.where(bad, 0.0, image), p, constant_values=0.0)
+        # A float32 image stays float32 (half the memory traffic of the
+        # gathers); anything else is float64.  Stamps are float64 for the
+        # arithmetic.  Off-image and bad pixels are NaN here, 0 in the stamps.
+        dt = np.float32 if image.dtype == np.float32 else np.float64
+        data = np.where(bad, np.nan, image).astype(dt, copy=False)
+        self.data = np.pad(data, p, constant_values=np.nan)
         self.status = np.pad(status, p, constant_values=OFF_IMAGE)
 
     def stamps(self, ix0, iy0, half):
@@ -62,12 +68,14 @@ class PaddedImage:
         values : ndarray (N, n, n) float64 (bad and off-image pixels are 0)
         status : ndarray (N, n, n) uint8
         """
-        ar = np.arange(-half, half + 1)
-        iy = self._clip(np.asarray(iy0)[:, None] + ar[None, :], 0)
-        ix = self._clip(np.asarray(ix0)[:, None] + ar[None, :], 1)
-        rows = iy[:, :, None]
-        cols = ix[:, None, :]
-        return self.data[rows, cols], self.status[rows, cols]
+        n = 2 * half + 1
+        iy = self._clip(np.asarray(iy0) - half, 0, n)
+        ix = self._clip(np.asarray(ix0) - half, 1, n)
+        # a view of every n x n window; indexing it copies whole rows
+        values = sliding_window_view(self.data, (n, n))[iy, ix].astype(np.float64)
+        values[np.isnan(values)] = 0.0
+        status = sliding_window_view(self.status, (n, n))[iy, ix]
+        return values, status
 
     def pixels(self, ix0, iy0, offsets):
         """Pixel lists at the same (dx, dy) offsets around each centre.
@@ -80,17 +88,18 @@ class PaddedImage:
 
         Returns
         -------
-        values : ndarray (N, m), NaN where the pixel is off-image or bad
+        values : ndarray (N, m) float32, NaN where the pixel is off-image or bad
         """
-        iy = self._clip(np.asarray(iy0)[:, None] + offsets[None, :, 1], 0)
-        ix = self._clip(np.asarray(ix0)[:, None] + offsets[None, :, 0], 1)
-        vals = self.data[iy, ix]
-        st = self.status[iy, ix]
-        return np.where(st & (OFF_IMAGE | BAD), np.nan, vals)
+        width = self.data.shape[1]
+        iy = self._clip(np.asarray(iy0), 0)
+        ix = self._clip(np.asarray(ix0), 1)
+        flat = (iy * width + ix)[:, None] + (offsets[:, 1] * width + offsets[:, 0])[None, :]
+        return np.take(self.data, np.clip(flat, 0, self.data.size - 1))
 
-    def _clip(self, idx, axis):
+    def _clip(self, idx, axis, size=1):
+        """Index into the padded frame, kept inside it (for a window of ``size``)."""
         idx = idx + self.pad
-        return np.clip(idx, 0, self.shape[axis] + 2 * self.pad - 1)
+        return np.clip(idx, 0, self.shape[axis] + 2 * self.pad - size)
 
 
 def annulus_offsets(r_in, r_out, max_pixels=None):

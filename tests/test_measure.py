@@ -209,6 +209,6 @@ def test_half_light_radius_and_flux_of_a_gaussian():
     obj = Mixture([1e4], [np.eye(2) * sig**2], [40.2, 39.7])
     img = obj.image((80, 80))
     out = measure(img, [41.2], [40.7], 2.0 * sig, MeasureConfig(sky=0.0, sigma_sky=1.0))[0]
-    assert out["rh"] == pytest.approx(sig * np.sqrt(2 * np.log(2)), rel=0.03)
+    assert out["rh"] == pytest.approx(sig * np.sqrt(2 * np.log(2)), rel=0.02)
     assert out["flux"] == pytest.approx(1e4 * (1 - np.exp(-0.5 * (6.0) ** 2)), rel=1e-3)
     assert out["mag"] == pytest.approx(30.0 - 2.5 * np.log10(out["flux"]))

@@ -18,7 +18,7 @@ OPTIONS = (
     Option("max_iter", int, 30, "", "centroid iterations cap (flag NOCONVERGE)", vmin=1),
     Option("tol", float, 1e-4, "pix", "centroid converged when a step is below this",
            vmin=0.0),
-    Option("max_shift", float, 3.0, "pix", "flag WANDER and stop when the centroid moves "
+    Option("max_shift", float, 2.0, "pix", "flag WANDER and stop when the centroid moves "
            "further than this from the PEAKS position", vmin=0.0),
     Option("sky", float, None, "ADU", "fixed sky level to subtract instead of each object's "
            "annulus estimate (0 for sky-subtracted images)"),
