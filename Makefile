@@ -32,10 +32,13 @@ demo: $(STAMP)
 	@mkdir -p $(WORK)/demo
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
-bench: $(STAMP)
+# each tool adds its bench-<tool> target here
+bench: bench-measure
+
+bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
 
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench clean
+.PHONY: help install test demo bench bench-measure clean
