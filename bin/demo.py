@@ -24,7 +24,8 @@ def render(path, g, seed, n=512, psf_sigma=1.44, sky=500.0, noise=8.0):
     img = np.full((n, n), sky) + rng.normal(0, noise, (n, n))
     grid = np.arange(24, n - 24, 24.0)
     gx, gy = np.meshgrid(grid, grid)
-    gx, gy = gx.ravel() + rng.uniform(-0.5, 0.5, gx.size), gy.ravel() + rng.uniform(-.5, .5, gy.size)
+    gx = gx.ravel() + rng.uniform(-0.5, 0.5, gx.size)
+    gy = gy.ravel() + rng.uniform(-0.5, 0.5, gy.size)
     is_star = np.zeros(gx.size, bool)
     is_star[::9] = True
     s = np.array([[1 + g[0], g[1]], [g[1], 1 - g[0]]]) / np.sqrt(1 - g[0] ** 2 - g[1] ** 2)

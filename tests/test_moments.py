@@ -73,7 +73,8 @@ def test_round_gaussian_textbook_values():
 def test_mixture_closed_form():
     """A non-Gaussian profile (three Gaussians, different shapes)."""
     obj = Mixture([3e3, 5e3, 2e3],
-                  [covariance(1.6, 1.3, 0.3), covariance(3.0, 1.5, 1.1), covariance(6.0, 5.0, -0.4)],
+                  [covariance(1.6, 1.3, 0.3), covariance(3.0, 1.5, 1.1),
+                   covariance(6.0, 5.0, -0.4)],
                   [N / 2 + 0.2, N / 2 - 0.35])
     rg = 3.0
     got = _measure_stamp(obj, rg, box_factor=10.0)
