@@ -68,6 +68,33 @@ SHAPES = _cols(
     ("niter", I4, "", "centroid iterations"),
 )
 
+CATALOGUE = _cols(
+    ("mag", F8, "mag", "apparent magnitude in the observed band (bulge + disk)"),
+    ("type", I4, "", "Hubble type index into the configured types (0 = E, 1 = S0, "
+     "2 = Sab, 3 = Sbc, 4 = Scd, 5 = Sdm/Irr by default)"),
+    ("hubble_t", F8, "", "de Vaucouleurs Hubble stage T of the type (E -6 ... Irr 10)"),
+    ("z", F8, "", "redshift"),
+    ("absmag", F8, "mag", "absolute magnitude in the reference band, face-on "
+     "(LF variable, for the configured H0)"),
+    ("bt", F8, "", "bulge-to-total flux ratio in the observed band"),
+    ("incl", F8, "deg", "disk inclination (0 = face-on)"),
+    ("bulge_re", F8, "arcsec", "bulge effective radius, semi-major axis, as rendered "
+     "(sheared)"),
+    ("bulge_q", F8, "", "bulge axis ratio b/a, as rendered (sheared)"),
+    ("bulge_pa", F8, "deg", "bulge position angle, CCW from +x, as rendered (sheared)"),
+    ("disk_h", F8, "arcsec", "disk exponential scale length, semi-major axis, as "
+     "rendered (sheared)"),
+    ("disk_q", F8, "", "disk axis ratio b/a, as rendered (sheared)"),
+    ("disk_pa", F8, "deg", "disk position angle, CCW from +x, as rendered (sheared)"),
+    ("bulge_re0", F8, "arcsec", "intrinsic (unsheared) bulge effective radius, "
+     "semi-major axis"),
+    ("bulge_q0", F8, "", "intrinsic bulge axis ratio b/a"),
+    ("bulge_pa0", F8, "deg", "intrinsic bulge position angle, CCW from +x"),
+    ("disk_h0", F8, "arcsec", "intrinsic disk scale length, semi-major axis"),
+    ("disk_q0", F8, "", "intrinsic disk axis ratio b/a"),
+    ("disk_pa0", F8, "deg", "intrinsic disk position angle, CCW from +x"),
+)
+
 #: table name -> ordered column list (the minimum a tool writes)
 TABLES = {
     "peaks": ["id", "x", "y", "xpeak", "ypeak", "rg", "nu", "flags"],
@@ -77,10 +104,20 @@ TABLES = {
         "psh11", "psh12", "psh21", "psh22", "a2", "b2", "dpos", "sky", "sigsky",
         "niter", "flags",
     ],
+    # ksb-stuff; header keys G1, G2 (applied reduced shear), SEED, ROTATE (deg)
+    "catalogue": [
+        "id", "x", "y", "mag", "type", "hubble_t", "z", "absmag", "bt", "incl",
+        "bulge_re", "bulge_q", "bulge_pa", "disk_h", "disk_q", "disk_pa",
+        "bulge_re0", "bulge_q0", "bulge_pa0", "disk_h0", "disk_q0", "disk_pa0",
+    ],
 }
 
 #: table name -> {column: Column} with the table's own definitions first
-_DEFS = {"peaks": {**COMMON, **PEAKS}, "shapes": {**COMMON, **SHAPES}}
+_DEFS = {
+    "peaks": {**COMMON, **PEAKS},
+    "shapes": {**COMMON, **SHAPES},
+    "catalogue": {**COMMON, **CATALOGUE},
+}
 
 
 def column(table, name):
