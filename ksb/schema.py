@@ -95,6 +95,19 @@ CATALOGUE = _cols(
     ("disk_pa0", F8, "deg", "intrinsic disk position angle, CCW from +x"),
 )
 
+SKYLIST = _cols(
+    ("id", I8, "", "line number of the object in the list (1-based, data lines only)"),
+    ("code", I4, "", "SkyMaker object code: 100 = star, 200 = galaxy (de Vaucouleurs "
+     "bulge + exponential disk), 210 = galaxy with a Sersic bulge"),
+    ("bulge_n", F8, "", "bulge Sersic index (4 for code 200)"),
+    ("bulge_re", F8, "arcsec", "bulge effective radius, semi-major axis"),
+    ("bulge_q", F8, "", "bulge axis ratio b/a"),
+    ("bulge_pa", F8, "deg", "bulge position angle, CCW from +x"),
+    ("disk_h", F8, "arcsec", "disk exponential scale length, semi-major axis"),
+    ("disk_q", F8, "", "disk axis ratio b/a"),
+    ("disk_pa", F8, "deg", "disk position angle, CCW from +x"),
+)
+
 #: table name -> ordered column list (the minimum a tool writes)
 TABLES = {
     "peaks": ["id", "x", "y", "xpeak", "ypeak", "rg", "nu", "flags"],
@@ -110,6 +123,11 @@ TABLES = {
         "bulge_re", "bulge_q", "bulge_pa", "disk_h", "disk_q", "disk_pa",
         "bulge_re0", "bulge_q0", "bulge_pa0", "disk_h0", "disk_q0", "disk_pa0",
     ],
+    # SkyMaker's ASCII list (ksb.sim.skylist); galaxy columns NaN for stars
+    "skylist": [
+        "id", "code", "x", "y", "mag", "bt", "bulge_n", "bulge_re", "bulge_q", "bulge_pa",
+        "disk_h", "disk_q", "disk_pa", "z", "hubble_t",
+    ],
 }
 
 #: table name -> {column: Column} with the table's own definitions first
@@ -117,6 +135,7 @@ _DEFS = {
     "peaks": {**COMMON, **PEAKS},
     "shapes": {**COMMON, **SHAPES},
     "catalogue": {**COMMON, **CATALOGUE},
+    "skylist": {**COMMON, **CATALOGUE, **SKYLIST},
 }
 
 
