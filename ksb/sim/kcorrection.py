@@ -145,7 +145,13 @@ def _sed_table(name):
 
 
 def sed_photons(name, wave):
-    """Photon density of the rest-frame SED ``name`` at ``wave`` [nm]; 0 outside."""
+    """Photon density of the rest-frame SED ``name`` at ``wave`` [nm]; 0 outside.
+
+    ``name`` may also be a function of wavelength [nm] returning the photon
+    density (tests use analytic spectra).
+    """
+    if callable(name):
+        return name(np.asarray(wave, dtype=float))
     grid, phot = _sed_table(name)
     return np.interp(wave, grid, phot, left=0.0, right=0.0)
 
@@ -227,8 +233,9 @@ class KTable:
 
     Parameters
     ----------
-    sed : str
-        Template name (``"E"``, ``"Sbc"``, ``"Scd"``, ``"Im"`` or a GalSim file).
+    sed : str or callable
+        Template name (``"E"``, ``"Sbc"``, ``"Scd"``, ``"Im"`` or a GalSim file),
+        or a photon density function of wavelength [nm].
     band, ref : Band
         Observed and reference passbands.
     z : array
