@@ -112,13 +112,16 @@ class Band:
         w[0] *= 0.5
         w[-1] *= 0.5
         self.weights = w * bp(self.wave)
-        try:
-            zp = bp.withZeropoint(magsys).zeropoint
-        except (ValueError, galsim.GalSimError):
-            raise ConfigError(f"unknown magnitude system {magsys!r} (AB or vega)",
-                              "magsys") from None
+        # zero-point spectra as GalSim defines them (3631 Jy; its vega.txt), integrated
+        # with the same weights as every SED so that K is exact for them
+        if magsys.upper() == "AB":
+            zsed = galsim.SED(lambda w: 3631e-23, wave_type="nm", flux_type="fnu")
+        elif magsys.upper() == "VEGA":
+            zsed = galsim.SED("vega.txt", wave_type="nm", flux_type="flambda")
+        else:
+            raise ConfigError(f"unknown magnitude system {magsys!r} (AB or vega)", "magsys")
         #: photon rate of the zero-point spectrum [photons/s/cm^2], GalSim units
-        self.zero_rate = 10.0 ** (0.4 * zp)
+        self.zero_rate = float(self.weights @ zsed(self.wave))
 
 
 def known_bands():

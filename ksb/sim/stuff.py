@@ -357,6 +357,9 @@ def _shapes(out, cat, g1, g2, rotate):
         a0 = cat[f"{comp}_{size}0"]
         q0 = cat[f"{comp}_q0"]
         out[f"{comp}_{size}0"], out[f"{comp}_q0"] = a0, q0
+        if g1 == 0.0 and g2 == 0.0:  # rendered = intrinsic, bit for bit
+            out[f"{comp}_{size}"], out[f"{comp}_q"], out[f"{comp}_pa"] = a0, q0, pa0
+            continue
         # the map is linear in size: shear the unit ellipse, then scale
         a1, q1, pa1 = shear_ellipse(np.ones_like(a0), q0, pa0, g1, g2)
         out[f"{comp}_{size}"] = a0 * a1
