@@ -15,6 +15,7 @@ help:
 	@echo "make test   - install (if needed) and run the test suite"
 	@echo "make demo   - install (if needed) and run the chain on the default config"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -32,10 +33,14 @@ demo: $(STAMP)
 	@mkdir -p $(WORK)/demo
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
-bench: $(STAMP)
+bench: $(STAMP) bench-stuff
 	$(PY) bin/bench_measure.py
+
+# ksb-stuff realism (counts, sizes vs Stuff and the paper) and speed
+bench-stuff: $(STAMP)
+	$(PY) bin/bench_stuff.py
 
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench clean
+.PHONY: help install test demo bench bench-stuff clean

@@ -173,7 +173,9 @@ class Model:
         self.k_obs = {s: KTable(s, self.band, self.ref, zg, self.dm_grid, cfg.igm, cfg.r_v)
                       for s in seds}
         if cfg.limit_band == "reference":
-            self.k_lim = {s: KTable(s, self.ref, self.ref, zg, self.dm_grid, cfg.igm,
+            # Stuff's cut on the redshifted reference band, which it computes without
+            # intergalactic absorption (only the observed bands get it)
+            self.k_lim = {s: KTable(s, self.ref, self.ref, zg, self.dm_grid, False,
                                     cfg.r_v) for s in seds}
         else:
             self.k_lim = self.k_obs
