@@ -70,24 +70,24 @@ SHAPES = _cols(
 
 CATALOGUE = _cols(
     ("mag", F8, "mag", "apparent magnitude in the observed band (bulge + disk)"),
-    ("type", I4, "", "Hubble type index into the configured types (0 = E, 1 = S0, "
-     "2 = Sab, 3 = Sbc, 4 = Scd, 5 = Sdm/Irr by default)"),
+    ("type", I4, "", ("Hubble type index into the configured types (0 = E, 1 = S0, "
+     "2 = Sab, 3 = Sbc, 4 = Scd, 5 = Sdm/Irr by default)")),
     ("hubble_t", F8, "", "de Vaucouleurs Hubble stage T of the type (E -6 ... Irr 10)"),
     ("z", F8, "", "redshift"),
-    ("absmag", F8, "mag", "absolute magnitude in the reference band, face-on "
-     "(LF variable, for the configured H0)"),
+    ("absmag", F8, "mag", ("absolute magnitude in the reference band, face-on "
+     "(LF variable, for the configured H0)")),
     ("bt", F8, "", "bulge-to-total flux ratio in the observed band"),
     ("incl", F8, "deg", "disk inclination (0 = face-on)"),
-    ("bulge_re", F8, "arcsec", "bulge effective radius, semi-major axis, as rendered "
-     "(sheared)"),
+    ("bulge_re", F8, "arcsec", ("bulge effective radius, semi-major axis, as rendered "
+     "(sheared)")),
     ("bulge_q", F8, "", "bulge axis ratio b/a, as rendered (sheared)"),
     ("bulge_pa", F8, "deg", "bulge position angle, CCW from +x, as rendered (sheared)"),
-    ("disk_h", F8, "arcsec", "disk exponential scale length, semi-major axis, as "
-     "rendered (sheared)"),
+    ("disk_h", F8, "arcsec", ("disk exponential scale length, semi-major axis, as "
+     "rendered (sheared)")),
     ("disk_q", F8, "", "disk axis ratio b/a, as rendered (sheared)"),
     ("disk_pa", F8, "deg", "disk position angle, CCW from +x, as rendered (sheared)"),
-    ("bulge_re0", F8, "arcsec", "intrinsic (unsheared) bulge effective radius, "
-     "semi-major axis"),
+    ("bulge_re0", F8, "arcsec", ("intrinsic (unsheared) bulge effective radius, "
+     "semi-major axis")),
     ("bulge_q0", F8, "", "intrinsic bulge axis ratio b/a"),
     ("bulge_pa0", F8, "deg", "intrinsic bulge position angle, CCW from +x"),
     ("disk_h0", F8, "arcsec", "intrinsic disk scale length, semi-major axis"),
@@ -97,8 +97,8 @@ CATALOGUE = _cols(
 
 SKYLIST = _cols(
     ("id", I8, "", "line number of the object in the list (1-based, data lines only)"),
-    ("code", I4, "", "SkyMaker object code: 100 = star, 200 = galaxy (de Vaucouleurs "
-     "bulge + exponential disk), 210 = galaxy with a Sersic bulge"),
+    ("code", I4, "", ("SkyMaker object code: 100 = star, 200 = galaxy (de Vaucouleurs "
+     "bulge + exponential disk), 210 = galaxy with a Sersic bulge")),
     ("bulge_n", F8, "", "bulge Sersic index (4 for code 200)"),
     ("bulge_re", F8, "arcsec", "bulge effective radius, semi-major axis"),
     ("bulge_q", F8, "", "bulge axis ratio b/a"),

@@ -47,7 +47,7 @@ def test_sampler_follows_the_schechter_function(mstar, alpha):
     chi2 = (((counts - expect) ** 2 / expect)[use]).sum()
     assert stats.chi2.sf(chi2, use.sum() - 1) > 1e-3, chi2
     # and the KS distance to the analytic CDF
-    cdf = lambda v: lf.number(m1, v, 1.0, mstar, alpha) / lf.number(m1, m2, 1.0, mstar, alpha)  # noqa: E731
+    cdf = lambda v: lf.number(m1, v, 1.0, mstar, alpha) / lf.number(m1, m2, 1.0, mstar, alpha)
     assert stats.kstest(m[:5000], cdf).pvalue > 1e-3
 
 

@@ -57,6 +57,7 @@ def test_round_source_gets_exactly_g():
     # the moments of a round GalSim profile, after the catalogue's shear: chi = 2g / (1 + g^2)
     for g1, g2 in [(0.05, 0.0), (0.0, -0.08), (0.12, 0.09)]:
         a, q, pa = shear_ellipse(1.0, 1.0, 0.0, g1, g2)
+        assert a * a * q == pytest.approx(1.0)  # area kept
         eps = ellipticity(q, pa)
         assert eps == pytest.approx(complex(g1, g2), abs=1e-12)
         c = chi(moments(galsim_profile("disk", float(a), float(q), float(pa))))
@@ -65,9 +66,9 @@ def test_round_source_gets_exactly_g():
 
 
 def test_sign_convention_g1_stretches_x_and_g2_the_diagonal():
-    a, q, pa = shear_ellipse(1.0, 1.0, 0.0, 0.1, 0.0)
+    _, q, pa = shear_ellipse(1.0, 1.0, 0.0, 0.1, 0.0)
     assert abs(pa) < 1e-12 and q < 1
-    a, q, pa = shear_ellipse(1.0, 1.0, 0.0, 0.0, 0.1)
+    _, q, pa = shear_ellipse(1.0, 1.0, 0.0, 0.0, 0.1)
     assert pa == pytest.approx(45.0)
 
 

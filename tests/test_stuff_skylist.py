@@ -5,8 +5,12 @@ import pytest
 
 from ksb import schema
 from ksb.errors import InputError
-from ksb.sim.skylist import (format_skymaker_list, parse_skymaker_list, read_skymaker_list,
-                             write_skymaker_list)
+from ksb.sim.skylist import (
+    format_skymaker_list,
+    parse_skymaker_list,
+    read_skymaker_list,
+    write_skymaker_list,
+)
 
 # a line as Stuff prints it (13 fields) and one as SkyMaker re-prints it (+ noise area)
 STUFF_LINE = ("200  1021.3456   17.0001  23.1234 0.320     0.412 0.703  +12.34     0.250 "
@@ -19,7 +23,7 @@ def test_fields_in_skymaker_order():
     assert t.dtype == schema.dtype("skylist")
     g, s = t
     assert (g["id"], g["code"], s["id"], s["code"]) == (1, 200, 2, 100)
-    expect = dict(x=1021.3456, y=17.0001, mag=23.1234, bt=0.32, bulge_n=4.0, bulge_re=0.412,
+    expect = dict(x=1021.3456, y=17.0001, mag=23.1234, bt=0.32, bulge_n=4.0, bulge_re=0.412,  # noqa: C408
                   bulge_q=0.703, bulge_pa=12.34, disk_h=0.25, disk_q=0.456, disk_pa=-77.7,
                   z=0.91234, hubble_t=2.0)
     for k, v in expect.items():

@@ -156,10 +156,10 @@ def run(r):
               ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")]
     if c["list"]:
         text = format_skymaker_list(cat, comments=[
-            f"ksb-stuff catalogue, seed {c['seed']}, g = ({c['g1']:g}, {c['g2']:g}), "
-            f"rotate {c['rotate']:g} deg",
-            "200 x y mag bt bulge_re[\"] bulge_q bulge_pa[deg] disk_h[\"] disk_q "
-            "disk_pa[deg] z T"])
+            (f"ksb-stuff catalogue, seed {c['seed']}, g = ({c['g1']:g}, {c['g2']:g}), "
+             f"rotate {c['rotate']:g} deg"),
+            ("200 x y mag bt bulge_re[\"] bulge_q bulge_pa[deg] disk_h[\"] disk_q "
+             "disk_pa[deg] z T")])
         with atomic_output(c["list"]) as tmp:
             with open(tmp, "w", encoding="ascii") as f:
                 f.write(text)

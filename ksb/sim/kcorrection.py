@@ -34,7 +34,7 @@ so that its reference-band dimming is d magnitudes, relative to its own
 dimmed reference-band flux.  They are built once (~0.1 s) and interpolated.
 """
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -133,7 +133,7 @@ def known_bands():
 
 
 # -- SEDs --------------------------------------------------------------------------
-@lru_cache(maxsize=None)
+@cache
 def _sed_table(name):
     galsim = _galsim()
     fname = CWW.get(name, name)

@@ -65,7 +65,7 @@ def _upper_gamma_x(a, x):
         return special.gammaincc(a, x) * special.gamma(a)
     if abs(a - round(a)) < 1e-12:
         # a is a non-positive integer: start from Gamma(0, x) = E1(x)
-        g, b, steps = special.exp1(x), 0.0, int(round(-a))
+        g, b, steps = special.exp1(x), 0.0, round(-a)
     else:
         b = a + int(np.floor(-a)) + 1  # the first a + n > 0
         g, steps = special.gammaincc(b, x) * special.gamma(b), int(np.floor(-a)) + 1

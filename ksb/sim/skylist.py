@@ -166,26 +166,19 @@ def format_skymaker_list(table, comments=()):
            "bulge_re": "%10.5f", "bulge_q": "%7.5f", "bulge_pa": "%+9.4f",
            "disk_h": "%10.5f", "disk_q": "%7.5f", "disk_pa": "%+9.4f", "z": "%8.5f",
            "hubble_t": "%+5.1f"}
-    for code in FIELDS:
+    lines = [None] * n
+    for code, extra in FIELDS.items():
         sel = np.flatnonzero(codes == code)
         if not len(sel):
             continue
-        cols = ("x", "y", "mag") + FIELDS[code]
+        cols = ("x", "y", "mag", *extra)
         line = " ".join([f"{code:3d}"] + [fmt[c] for c in cols]) + "\n"
         data = np.column_stack([np.asarray(table[c], dtype=float)[sel] for c in cols])
-        buf.write((line * len(sel)) % tuple(data.ravel()) if len(sel) else "")
-    text = buf.getvalue()
-    if "code" in names and n:
-        # keep the input's order: the loop above grouped lines by code
-        lines = text.splitlines(keepends=True)
-        ncom = len(comments)
-        body = lines[ncom:]
-        order = np.concatenate([np.flatnonzero(codes == c) for c in FIELDS])
-        sorted_body = [None] * n
-        for k, i in enumerate(order):
-            sorted_body[i] = body[k]
-        text = "".join(lines[:ncom] + sorted_body)
-    return text
+        # one formatting call per code, then the lines go back to the input's order
+        for i, text in zip(sel, ((line * len(sel)) % tuple(data.ravel())).splitlines(True)):
+            lines[i] = text
+    buf.writelines(lines)
+    return buf.getvalue()
 
 
 def write_skymaker_list(path, table, comments=()):
@@ -194,6 +187,5 @@ def write_skymaker_list(path, table, comments=()):
     See :func:`format_skymaker_list` for ``table`` and ``comments``.
     """
     text = format_skymaker_list(table, comments)
-    with atomic_output(path) as tmp:
-        with open(tmp, "w", encoding="ascii") as f:
-            f.write(text)
+    with atomic_output(path) as tmp, open(tmp, "w", encoding="ascii") as f:
+        f.write(text)
