@@ -74,8 +74,8 @@ CATALOGUE = _cols(
      "2 = Sab, 3 = Sbc, 4 = Scd, 5 = Sdm/Irr by default)")),
     ("hubble_t", F8, "", "de Vaucouleurs Hubble stage T of the type (E -6 ... Irr 10)"),
     ("z", F8, "", "redshift"),
-    ("absmag", F8, "mag", ("absolute magnitude in the reference band, face-on "
-     "(LF variable, for the configured H0)")),
+    ("absmag", F8, "mag", ("absolute magnitude in the reference band as seen at the "
+                           "galaxy's inclination (Stuff's LF variable), for the configured H0")),
     ("bt", F8, "", "bulge-to-total flux ratio in the observed band"),
     ("incl", F8, "deg", "disk inclination (0 = face-on)"),
     ("bulge_re", F8, "arcsec", ("bulge effective radius, semi-major axis, as rendered "

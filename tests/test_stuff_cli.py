@@ -95,3 +95,13 @@ def test_defaults_are_the_library_defaults():
     d = StuffConfig()
     cfg = config_from_options({o.name: o.default for o in TOOL.options})
     assert cfg == d
+
+
+def test_an_empty_catalogue_is_a_success(tmp_path):
+    from ksb.fits import read_table
+    out, lst = tmp_path / "e.fits", tmp_path / "e.list"
+    assert main(["--nx", "20", "--ny", "20", "--mag-limits", "16,17", "-o", str(out),
+                 "--list", str(lst), "-q"]) == 0
+    t, h = read_table(str(out))
+    assert len(t) == 0 and h["NGAL"] == 0 and "bulge_re0" in t.dtype.names
+    assert len(read_skymaker_list(lst)) == 0

@@ -88,7 +88,8 @@ OPTIONS = (
            "uniform_angle; the extinction is capped at this inclination", vmin=1.0,
            vmax=90.0),
     Option("g1", float, 0.0, "", "reduced shear g1 applied to bulge and disk exactly "
-           "(GalSim sign: g1 > 0 stretches along x)", vmin=-1.0, vmax=1.0),
+           "(GalSim sign: g1 > 0 stretches along x; areas and magnitudes are kept, no "
+           "convergence)", vmin=-1.0, vmax=1.0),
     Option("g2", float, 0.0, "", "reduced shear g2 (g2 > 0 stretches along x = y)",
            vmin=-1.0, vmax=1.0),
     Option("rotate", float, 0.0, "deg", "add this angle to every intrinsic position angle "
