@@ -112,7 +112,8 @@ def main(argv=None):
             mode = 0.5 * (edges[hist.argmax()] + edges[hist.argmax() + 1])
             print(f"  I <= {lim:4.1f}, sqrt(ab) of {label:>10}: mean {sz.mean():.3f} +- "
                   f"{sz.std():.3f}\", peak {mode:.2f}\", median {np.median(sz):.3f}\"")
-    print("  (paper, sect. 4: 'very peaked at around 0.2\"', mean sqrt(ab) 0.22 +- 0.13\")")
+    print("  (paper, sect. 4: 'very peaked at around 0.2\"', mean sqrt(ab) 0.22 +- 0.13\"; its "
+          "disk profile, sect. 3,\n   exp(-1.678 r / r_d), makes r_d a half-light radius)")
 
     print("\n== 3. Speed: 2048^2 to I = 28 (machine shared: timings are noisy) ==")
     best_model, best_cat = np.inf, np.inf

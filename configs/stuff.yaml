@@ -16,3 +16,8 @@ stuff:
   g1: 0.0
   g2: 0.0
   rotate: 0.0
+  # The paper calls its luminosity functions "non-evolving"; today's Stuff
+  # (and this default) evolves phi* and M* with z.  For no evolution:
+  # lf:
+  #   phistar_evol: [0, 0, 0, 0, 0, 0]
+  #   mstar_evol: [0, 0, 0, 0, 0, 0]
