@@ -15,6 +15,7 @@ help:
 	@echo "make test   - install (if needed) and run the test suite"
 	@echo "make demo   - install (if needed) and run the chain on the default config"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,12 +34,16 @@ demo: $(STAMP)
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure
+bench: bench-measure bench-stuff
 
 bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
 
+# ksb-stuff realism (counts, sizes vs Stuff and the paper) and speed
+bench-stuff: $(STAMP)
+	$(PY) bin/bench_stuff.py
+
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench bench-measure clean
+.PHONY: help install test demo bench bench-measure bench-stuff clean
