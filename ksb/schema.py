@@ -40,6 +40,8 @@ PEAKS = _cols(
     ("ypeak", I4, "pix", "integer pixel of the peak (y)"),
     ("rg", F8, "pix", "object scale: sigma of the Gaussian weight for ksb-measure"),
     ("nu", F8, "", "detection significance nu = peak / sigma_d"),
+    ("rf", F8, "pix", "filter radius (sigma of W_d's inner Gaussian) at the nu maximum"),
+    ("flux", F8, "ADU", "rough flux, 15.29 fs rf^2 (exact for a circular Gaussian)"),
 )
 
 SHAPES = _cols(
@@ -70,7 +72,7 @@ SHAPES = _cols(
 
 #: table name -> ordered column list (the minimum a tool writes)
 TABLES = {
-    "peaks": ["id", "x", "y", "xpeak", "ypeak", "rg", "nu", "flags"],
+    "peaks": ["id", "x", "y", "xpeak", "ypeak", "rg", "nu", "rf", "flux", "flags"],
     "shapes": [
         "id", "x", "y", "xin", "yin", "rg", "nu", "snr", "flux", "mag", "rh",
         "e1", "e2", "psm11", "psm12", "psm21", "psm22",

@@ -1,0 +1,175 @@
+"""A smooth sky background and the sky noise, from an image full of objects.
+
+The method is SExtractor's (Bertin & Arnouts 1996, sect. 3.1), as sep also
+does it:
+
+1. the image is cut into a mesh of cells of about ``mesh`` x ``mesh``
+   pixels; in each cell the pixels are sigma-clipped at +-3 sigma until
+   stable and the sky is SExtractor's mode estimate ``2.5 median - 1.5
+   mean`` (the median where the clipped distribution is too skewed),
+   with :func:`ksb.sky.clipped_stats` doing all cells at once;
+2. cells with too few good pixels are filled from their nearest good
+   neighbour, and the mesh is median-filtered (``filter_size`` cells) so
+   that a cell dominated by one big object does not dent the sky;
+3. the mesh is interpolated to every pixel with a bicubic spline through
+   the cell centres (a separable natural cubic spline, evaluated as two
+   small matrix products), continued by its end polynomials over the half
+   cell between the outermost centres and the borders.
+
+The sky noise ``sigma`` is the median over the cells of the clipped sigma:
+robust against cells that hold objects, gradients or masked regions.
+
+Only a regular subsample of each cell's pixels is used (``step``), which
+leaves the estimates unbiased and costs a fraction of the time: the mode
+of ~1000 pixels is already good to ~0.05 sigma per cell, and the median
+filter and the spline average over several cells.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.interpolate import CubicSpline
+
+from .sky import clipped_stats
+
+
+@dataclass
+class Background:
+    """A background estimate (returned by :func:`estimate`).
+
+    Attributes
+    ----------
+    level : ndarray (ny, nx)
+        Sky level at every pixel (ADU), float64.
+    sigma : float
+        Robust sky noise per pixel (ADU): median of the cells' clipped sigma.
+    mesh_level, mesh_sigma : ndarray (ncy, ncx)
+        Per-cell values after filling and median filtering (level) and the
+        raw per-cell clipped sigma (NaN where a cell had too few pixels).
+    yc, xc : ndarray
+        0-based pixel coordinates of the cell centres along y and x.
+    """
+
+    level: np.ndarray
+    sigma: float
+    mesh_level: np.ndarray
+    mesh_sigma: np.ndarray
+    yc: np.ndarray
+    xc: np.ndarray
+
+
+def _cells(n, mesh, step):
+    """Number of cells and their (equal) size along an axis of n pixels.
+
+    The size is a multiple of ``step`` so that the subsample is regular;
+    the last cell may be partial (its missing pixels are NaN).
+    """
+    ncell = max(1, int(round(n / mesh)))
+    size = step * int(np.ceil(n / (ncell * step)))
+    ncell = int(np.ceil(n / size))
+    return ncell, size
+
+
+def _fill_nearest(values):
+    """Replace NaN cells by the value of the nearest finite cell."""
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return values
+    if bad.all():
+        return values
+    idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
+    return values[tuple(idx)]
+
+
+def spline_matrix(centres, n):
+    """Matrix A (n, len(centres)): A @ v interpolates v to pixels 0..n-1.
+
+    A natural cubic spline through the points (centres, v), extrapolated
+    with its end polynomials; degree drops for fewer than 4 points (one
+    point: constant).  Interpolation is linear in v, so the spline of the
+    identity gives the matrix.
+    """
+    m = len(centres)
+    pix = np.arange(n, dtype=float)
+    if m == 1:
+        return np.ones((n, 1))
+    if m < 4:
+        # linear (2 points) or quadratic (3 points) Lagrange interpolation
+        deg = m - 1
+        coef = np.linalg.solve(np.vander(centres, deg + 1), np.eye(m))  # (deg+1, m)
+        return np.vander(pix, deg + 1) @ coef
+    return CubicSpline(centres, np.eye(m), bc_type="natural", extrapolate=True)(pix)
+
+
+def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fraction=0.3):
+    """Estimate the sky background and noise of ``image``.
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+        The image; NaN and infinite pixels are ignored.
+    mesh : int
+        Cell size in pixels (SExtractor BACK_SIZE, default 64).
+    filter_size : int
+        Median filter width in cells (SExtractor BACK_FILTERSIZE, 3); 1
+        switches the filter off.
+    mask : ndarray of bool, optional
+        True = pixel not to be used (besides NaN).
+    nsig : float
+        Clipping threshold.
+    step : int
+        Use every ``step``-th pixel along each axis of a cell (1 = all).
+    min_fraction : float
+        A cell needs at least this fraction of its sampled pixels good,
+        else it is filled from its neighbours.
+
+    Returns
+    -------
+    Background
+
+    Raises
+    ------
+    ValueError
+        If ``image`` is not 2-D or has no finite pixel.
+    """
+    img = np.asarray(image, dtype=float)
+    if img.ndim != 2:
+        raise ValueError("image must be 2-D")
+    good = np.isfinite(img)
+    if mask is not None:
+        good &= ~np.asarray(mask, dtype=bool)
+    if not good.any():
+        raise ValueError("image has no usable pixel")
+    ny, nx = img.shape
+    step = max(1, int(step))
+    ncy, hy = _cells(ny, mesh, step)
+    ncx, hx = _cells(nx, mesh, step)
+    # every step-th pixel of every cell as a (cells, pixels) array: pad the
+    # image to whole cells with NaN, subsample, reshape
+    padded = np.full((ncy * hy, ncx * hx), np.nan, dtype=np.float32)
+    padded[:ny, :nx] = np.where(good, img, np.nan)
+    off = (step - 1) // 2
+    sub = padded[off::step, off::step]
+    sy, sx = hy // step, hx // step
+    cells = sub.reshape(ncy, sy, ncx, sx).transpose(0, 2, 1, 3).reshape(ncy * ncx, sy * sx)
+    min_pixels = max(8, int(min_fraction * sy * sx))
+    level, sigma, _ = clipped_stats(cells, nsig=nsig, min_pixels=min_pixels)
+    level = level.reshape(ncy, ncx)
+    sigma = sigma.reshape(ncy, ncx)
+    if not np.isfinite(level).any():
+        # too few good pixels per cell everywhere: one global estimate
+        lev, sig, _ = clipped_stats(img[good][None, :], nsig=nsig, min_pixels=2)
+        level = np.full((ncy, ncx), lev[0])
+        sigma = np.full((ncy, ncx), sig[0])
+    filled = _fill_nearest(level)
+    if filter_size > 1 and min(ncy, ncx) > 1:
+        filled = ndimage.median_filter(filled, size=filter_size, mode="nearest")
+    # cell centres: the middle of each cell's pixels that lie in the image
+    yc = np.minimum(np.arange(ncy) * hy + 0.5 * (hy - 1), 0.5 * (ny - 1 + np.arange(ncy) * hy))
+    xc = np.minimum(np.arange(ncx) * hx + 0.5 * (hx - 1), 0.5 * (nx - 1 + np.arange(ncx) * hx))
+    ay = spline_matrix(yc, ny)
+    ax = spline_matrix(xc, nx)
+    full = ay @ filled @ ax.T
+    sig = float(np.nanmedian(sigma)) if np.isfinite(sigma).any() else float("nan")
+    return Background(full, sig, filled, sigma, yc, xc)

@@ -1,0 +1,477 @@
+"""ksb-findpeaks' kernel: hierarchical peak finding (Erben et al. 2001, step 1).
+
+Nick Kaiser's hfindpeaks (IMCAT), on images as they come from a telescope:
+
+1. **Background.**  A smooth sky (:mod:`ksb.background`: SExtractor-style
+   mesh of clipped modes, median-filtered, spline-interpolated) is
+   subtracted, or a constant ``sky``; the sky noise sigma_sky is the
+   median of the mesh cells' clipped sigma unless given.  NaN and masked
+   pixels are set to the sky (zero after subtraction) for the filtering.
+2. **Scale space.**  The image is smoothed with the Mexican hat W_d of
+   filter radius rf (:mod:`ksb.scalespace`) for rf = rf_min exp(i dlnr)
+   (IMCAT: 0.5 .. 20 px, dlnr = 0.2: 19 levels), by FFT.
+3. **Significance.**  nu = smoothed value / sigma_d with sigma_d the rms of
+   the smoothed white sky noise, sigma_sky sqrt(sum W_d^2) (the paper's
+   eq. for sigma_d, evaluated on the discrete filter), or, with
+   ``noise="measured"``, the robust rms of each smoothed image itself
+   (right for correlated noise: resampled or co-added images).
+4. **Peaks.**  In every smoothed image the strict local maxima of its 3x3
+   neighbourhood with nu above ``nu_floor`` are found.  Their position is
+   refined by the paper's Newton-Raphson step delta = -I'/I'' on the
+   smoothed image, from 3x3 finite differences; we take the full 2-D step
+   -H^-1 grad I (the paper's delta_x = -I_x/I_xx, delta_y = -I_y/I_yy when
+   I_xy = 0; without the cross term an object elongated along a diagonal
+   would get a biased position), falling back to the paper's step where H
+   is not negative definite.
+5. **Trajectories.**  A peak at level i joins the trajectory whose peak at
+   level i - 1 is nearest, if closer than ``link * rf_i`` (IMCAT's flink =
+   1, the paper's "coincide within r_g"); each trajectory takes at most one
+   peak per level (the nearest), the others start new trajectories.  A
+   trajectory ends at the first level where it finds no peak.
+6. **Objects.**  Each trajectory gives one object at its peak of nu in
+   scale, provided that peak is not the trajectory's first or last point
+   (as in IMCAT: this drops single-pixel spikes, whose nu peaks at rf_min,
+   and objects bigger than rf_max); nu and rf are interpolated there by a
+   parabola through the three levels in ln rf.  Objects with nu < nu_min
+   are rejected.  Position and integer peak come from the chosen level.
+7. **Scale rg.**  ksb-measure's weight sigma, rg = rg_per_rf * rf with
+   rg_per_rf = 1.107 sqrt(2 / u*) = 1.2032 (ratio 2): for a circular
+   Gaussian I ~ exp(-r^2 / a^2) the interpolated nu peak lies at
+   rf = sqrt(u*) a / sqrt(2) (:func:`ksb.scalespace.gaussian_optimum`), and
+   this gives rg = 1.107 a, the KSB r_g the paper (sect. 4) uses.
+   (IMCAT's own 'rg' column is 0.66 rf, an empirical half-light radius.)
+8. **Flags.**  DET_EDGE: the peak lies within ``footprint * rf`` of the
+   image border; DET_MASKED / DET_SATURATED: a NaN or masked pixel / a
+   pixel at or above ``saturate`` lies within ``footprint * rf`` of it.
+   The footprint radius 2 rf is where W_d changes sign (1.92 rf), i.e. the
+   positive core of the filter.
+
+Everything is array operations: one loop over levels, no loop over
+pixels or peaks; linking uses a k-d tree.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.fft as sfft
+from scipy.spatial import cKDTree
+
+from . import background as bkg
+from . import flags as F
+from . import schema
+from . import scalespace as ss
+from .errors import InputError
+from .sky import robust_sigma
+
+
+@dataclass
+class FindConfig:
+    """Parameters of :func:`detect` (the ksb-findpeaks options, same names).
+
+    Attributes
+    ----------
+    nu_min : float
+        Reject objects with nu below this (IMCAT -n, paper: 4).
+    rf_min, rf_max, dlnr : float
+        Filter radii rf_min exp(i dlnr) up to rf_max (px; IMCAT -r, -d).
+    link : float
+        Link peaks of adjacent levels closer than link * rf (IMCAT -l).
+    ratio : float
+        Ratio of the two Gaussians of W_d (the paper's r_f = 2).
+    nu_floor : float or None
+        Peaks below this nu are not followed (speed); default nu_min / 2.
+    noise : {"white", "measured"}
+        sigma_d from sigma_sky and the filter, or the robust rms of each
+        smoothed image.
+    sigma_sky : float or None
+        Sky noise sigma per pixel (ADU); default from the background mesh.
+    sky : float or None
+        Constant sky level to subtract instead of the mesh background.
+    back_size : int
+        Background mesh cell (px).
+    back_filter : int
+        Median filter of the mesh (cells).
+    saturate : float or None
+        Pixels at or above this (ADU, before sky subtraction) are saturated.
+    footprint : float
+        Radius for the flags, in units of rf.
+    zmax : float
+        Fourier cut for coarse grids (:mod:`ksb.scalespace`).
+    """
+
+    nu_min: float = 4.0
+    rf_min: float = 0.5
+    rf_max: float = 20.0
+    dlnr: float = 0.2
+    link: float = 1.0
+    ratio: float = ss.RATIO
+    nu_floor: float = None
+    noise: str = "white"
+    sigma_sky: float = None
+    sky: float = None
+    back_size: int = 64
+    back_filter: int = 3
+    saturate: float = None
+    footprint: float = 2.0
+    zmax: float = ss.ZMAX
+    nu_estimate: str = "grid"
+
+
+@dataclass
+class Detection:
+    """What :func:`detect` returns.
+
+    Attributes
+    ----------
+    peaks : structured ndarray
+        The ``peaks`` table (:mod:`ksb.schema`), 1-based positions, sorted
+        by decreasing nu.
+    sky : ndarray or float
+        Background subtracted (per pixel, or the constant given).
+    sigma_sky : float
+        Sky noise sigma used (ADU).
+    rf, sigma_d : ndarray
+        Filter radii of the levels and sigma_d at each (ADU).
+    npeaks : ndarray of int
+        Peaks above nu_floor found at each level.
+    nbad, nsaturated : int
+        NaN/masked and saturated pixels.
+    """
+
+    peaks: np.ndarray
+    sky: object
+    sigma_sky: float
+    rf: np.ndarray
+    sigma_d: np.ndarray
+    npeaks: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    nbad: int = 0
+    nsaturated: int = 0
+
+
+def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
+    """Strict 3x3 local maxima of ``s`` above ``threshold`` (not on the border).
+
+    Returns
+    -------
+    j, i : ndarray of int
+        Row and column indices.
+    """
+    my, mx = s.shape
+    jy = my - 1 if ny_valid is None else min(my - 1, ny_valid)
+    ix = mx - 1 if nx_valid is None else min(mx - 1, nx_valid)
+    if jy < 2 or ix < 2:
+        return np.zeros(0, int), np.zeros(0, int)
+    core = s[1:jy, 1:ix]
+    j, i = np.nonzero(core > threshold)
+    j += 1
+    i += 1
+    v = s[j, i]
+    keep = np.ones(len(j), dtype=bool)
+    for dj in (-1, 0, 1):
+        for di in (-1, 0, 1):
+            if dj or di:
+                keep &= s[j + dj, i + di] < v
+    return j[keep], i[keep]
+
+
+def _quadratic_peak(c, xm, xp, ym, yp, pp, pm, mp, mm):
+    """Vertex offset (dy, dx) and value of the quadratic through a 3x3 patch.
+
+    Central differences give the gradient g and Hessian H at the centre;
+    the Newton-Raphson step is delta = -H^-1 g, with the vertex value
+    c + g.delta / 2.  Where H is not negative definite or the step leaves
+    the +-0.75 step box (a patch that is not peak-shaped, e.g. pure noise
+    at sub-pixel filter scales), the paper's per-axis step -f'/f'' is used
+    instead, which for a strict 3x3 maximum lies within +-0.5 and raises
+    the value by at most an eighth of the centre's contrast.
+    ``pp`` is the value at (+1, +1) in (y, x), ``pm`` at (+1, -1), etc.
+    """
+    fx, fy = 0.5 * (xp - xm), 0.5 * (yp - ym)
+    fxx, fyy = xp - 2 * c + xm, yp - 2 * c + ym
+    fxy = 0.25 * (pp - pm - mp + mm)
+    det = fxx * fyy - fxy * fxy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nx_ = -(fyy * fx - fxy * fy) / det
+        ny_ = -(fxx * fy - fxy * fx) / det
+        ax = np.where(fxx < 0, -fx / fxx, 0.0)
+        ay = np.where(fyy < 0, -fy / fyy, 0.0)
+    full = (det > 0) & (fxx < 0) & (np.abs(nx_) <= 0.75) & (np.abs(ny_) <= 0.75)
+    dx = np.where(full, nx_, np.clip(ax, -0.5, 0.5))
+    dy = np.where(full, ny_, np.clip(ay, -0.5, 0.5))
+    value = c + 0.5 * (fx * dx + fy * dy)
+    return dy, dx, np.maximum(value, c)
+
+
+def newton_step(s, j, i):
+    """Sub-grid position of the peak at grid point (j, i), and its value.
+
+    The paper's Newton-Raphson step delta = -I'/I'' on the smoothed image
+    ``s``, from 3x3 central differences (:func:`_quadratic_peak`).  Where
+    the 3x3 values are all positive the step is taken on ln s instead: a
+    smoothed object is close to a Gaussian near its peak, whose logarithm
+    is exactly quadratic, so the offset is then nearly unbiased (for a peak
+    of sigma 2 grid steps the bias drops from 0.013 to 0.003 steps), which
+    matters on the coarse grids of the large filters.  The peak value (of
+    the quadratic, or exp of it) is a smooth function of scale even when
+    the grid point is half a step from the peak, which keeps nu(rf), and so
+    rf at its maximum, accurate.
+
+    Returns
+    -------
+    dy, dx : ndarray
+        Offsets in grid steps.
+    value : ndarray
+        Interpolated peak value.
+    """
+    v = [s[j + a, i + b].astype(float) for a, b in
+         ((0, 0), (0, -1), (0, 1), (-1, 0), (1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1))]
+    positive = np.min(v, axis=0) > 0
+    dy, dx, value = _quadratic_peak(*v)
+    if positive.any():
+        with np.errstate(divide="ignore"):
+            lv = [np.log(np.where(positive, a, 1.0)) for a in v]
+        ly, lx, lval = _quadratic_peak(*lv)
+        dy = np.where(positive, ly, dy)
+        dx = np.where(positive, lx, dx)
+        value = np.where(positive, np.exp(lval), value)
+    return dy, dx, value
+
+
+def _link(prev_xy, new_xy, dmax):
+    """Index into prev of the trajectory each new peak joins (-1: none).
+
+    Each previous peak is taken by at most one new peak, the nearest.
+    """
+    out = np.full(len(new_xy), -1, dtype=np.int64)
+    if len(prev_xy) == 0 or len(new_xy) == 0:
+        return out
+    dist, idx = cKDTree(prev_xy).query(new_xy, k=1, distance_upper_bound=dmax)
+    ok = np.flatnonzero(np.isfinite(dist))
+    if len(ok) == 0:
+        return out
+    order = ok[np.argsort(dist[ok], kind="stable")]
+    _, first = np.unique(idx[order], return_index=True)
+    win = order[first]
+    out[win] = idx[win]
+    return out
+
+
+def _distance_to(pixels, x, y, radius):
+    """Distance from (x, y) to the nearest True pixel, if within ``radius``.
+
+    Returns a bool array: True where some pixel is within radius.  Only the
+    boundary pixels of the True regions are put in the k-d tree (the
+    nearest pixel of a region seen from outside is on its boundary); a
+    point inside a region is caught by its own pixel.
+    """
+    hit = np.zeros(len(x), dtype=bool)
+    if len(x) == 0 or not pixels.any():
+        return hit
+    inner = pixels.copy()
+    inner[1:, :] &= pixels[:-1, :]
+    inner[:-1, :] &= pixels[1:, :]
+    inner[:, 1:] &= pixels[:, :-1]
+    inner[:, :-1] &= pixels[:, 1:]
+    edge = pixels & ~inner
+    edge[[0, -1], :] |= pixels[[0, -1], :]
+    edge[:, [0, -1]] |= pixels[:, [0, -1]]
+    py, px = np.nonzero(edge)
+    tree = cKDTree(np.column_stack([px, py]).astype(float))
+    dist, _ = tree.query(np.column_stack([x, y]), k=1, distance_upper_bound=float(radius.max()))
+    hit = dist <= radius
+    ix = np.clip(np.rint(x).astype(int), 0, pixels.shape[1] - 1)
+    iy = np.clip(np.rint(y).astype(int), 0, pixels.shape[0] - 1)
+    hit |= pixels[iy, ix]
+    return hit
+
+
+def _empty(nlev=0):
+    return schema.empty("peaks", 0)
+
+
+def detect(image, cfg=None, mask=None, progress=None):
+    """Find the objects in ``image`` (the paper's step 1, hfindpeaks).
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+        The image, ``image[iy, ix]`` at FITS (ix + 1, iy + 1); sky need not
+        be subtracted; NaN = bad pixel.
+    cfg : FindConfig, optional
+    mask : ndarray of bool (ny, nx), optional
+        True = bad pixel (in addition to NaN).
+    progress : callable(int), optional
+        Called with 1 after each filter level.
+
+    Returns
+    -------
+    Detection
+
+    Raises
+    ------
+    InputError
+        The image is not 2-D, has no good pixel, or its noise is zero where
+        it is not constant (give ``sigma_sky``).
+    """
+    cfg = cfg or FindConfig()
+    img = np.asarray(image, dtype=float)
+    if img.ndim != 2:
+        raise InputError(f"image must be 2-D, not {img.ndim}-D")
+    bad = ~np.isfinite(img)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != img.shape:
+            raise InputError(f"mask shape {mask.shape} differs from the image's {img.shape}")
+        bad |= mask
+    if bad.all():
+        raise InputError("image has no finite (unmasked) pixels")
+    ny, nx = img.shape
+    saturated = np.zeros_like(bad)
+    if cfg.saturate is not None:
+        with np.errstate(invalid="ignore"):
+            saturated = np.isfinite(img) & (img >= cfg.saturate)
+
+    # 1. background and noise
+    back = None
+    if cfg.sky is None or cfg.sigma_sky is None:
+        back = bkg.estimate(img, mesh=cfg.back_size, filter_size=cfg.back_filter,
+                            mask=bad | saturated)
+    sky = back.level if cfg.sky is None else float(cfg.sky)
+    sigma_sky = back.sigma if cfg.sigma_sky is None else float(cfg.sigma_sky)
+    work = img - sky
+    work[bad] = 0.0
+    rf = ss.levels(cfg.rf_min, cfg.rf_max, cfg.dlnr)
+    if not np.isfinite(sigma_sky) or sigma_sky <= 0:
+        if not np.any(work):  # a constant image: nothing to find
+            return Detection(_empty(), sky, float(sigma_sky), rf, np.full(len(rf), np.nan),
+                             np.zeros(len(rf), int), int(bad.sum()), int(saturated.sum()))
+        raise InputError("the sky noise is zero (a noise-free image?): give sigma_sky")
+
+    # 2. scale space on a fast FFT size (zero padding = sky)
+    py, px = sfft.next_fast_len(ny, real=True), sfft.next_fast_len(nx, real=True)
+    if (py, px) != (ny, nx):
+        work = np.pad(work, ((0, py - ny), (0, px - nx)))
+    space = ss.ScaleSpace(work, ratio=cfg.ratio, zmax=cfg.zmax)
+    del work
+    floor = 0.5 * cfg.nu_min if cfg.nu_floor is None else cfg.nu_floor
+
+    sigma_d = np.zeros(len(rf))
+    npeaks = np.zeros(len(rf), dtype=int)
+    cols = {k: [] for k in ("level", "line", "nu", "nus", "fs", "x", "y", "xpk", "ypk")}
+    prev_xy = np.zeros((0, 2))
+    prev_line = np.zeros(0, dtype=np.int64)
+    next_line = 0
+    for lev, r in enumerate(rf):
+        s, (hy, hx) = space.smooth(r)
+        # grid rows/columns that lie inside the image (not in the padding)
+        jv = int(np.floor((ny - 1) / hy)) + 1
+        iv = int(np.floor((nx - 1) / hx)) + 1
+        if cfg.noise == "measured":
+            sub = s[:jv, :iv]
+            stride = max(1, int(np.sqrt(sub.size / 250_000)))
+            sigma_d[lev] = robust_sigma(sub[::stride, ::stride])
+        else:
+            sigma_d[lev] = sigma_sky * ss.sigma_d_discrete(r, (py, px), cfg.ratio)
+        j, i = local_maxima(s, floor * sigma_d[lev], jv, iv)
+        dy, dx, fs = newton_step(s, j, i)
+        x = (i + dx) * hx
+        y = (j + dy) * hy
+        xy = np.column_stack([x, y])
+        link = _link(prev_xy, xy, cfg.link * r)
+        line = np.full(len(j), -1, dtype=np.int64)
+        line[link >= 0] = prev_line[link[link >= 0]]
+        new = line < 0
+        line[new] = next_line + np.arange(new.sum())
+        next_line += int(new.sum())
+        npeaks[lev] = len(j)
+        for k, v in (("level", np.full(len(j), lev)), ("line", line),
+                     ("nu", s[j, i] / sigma_d[lev]), ("nus", fs / sigma_d[lev]), ("fs", fs), ("x", x), ("y", y), ("xpk", np.rint(i * hx).astype(int)),
+                     ("ypk", np.rint(j * hy).astype(int))):
+            cols[k].append(v)
+        prev_xy, prev_line = xy, line
+        if progress is not None:
+            progress(1)
+    del space
+
+    peaks = _objects({k: np.concatenate(v) for k, v in cols.items()}, rf, cfg)
+    _set_flags(peaks, bad, saturated, cfg)
+    return Detection(peaks, sky, float(sigma_sky), rf, sigma_d, npeaks, int(bad.sum()),
+                     int(saturated.sum()))
+
+
+def _objects(p, rf, cfg):
+    """One object per trajectory at its interior nu maximum (table, 0-based)."""
+    n = len(p["nu"])
+    if n == 0:
+        return _empty()
+    nlev = len(rf)
+    key = p["line"] * nlev + p["level"]
+    order = np.argsort(key, kind="stable")
+    key_sorted = key[order]
+    # the best peak of each line: sort by (line, -nu_s), first of each line
+    by_nu = np.lexsort((-p["nus"], p["line"]))
+    first = np.r_[True, p["line"][by_nu][1:] != p["line"][by_nu][:-1]]
+    best = by_nu[first]
+
+    def find(k):
+        pos = np.searchsorted(key_sorted, k)
+        pos = np.minimum(pos, n - 1)
+        found = key_sorted[pos] == k
+        return np.where(found, order[pos], -1)
+
+    lo = find(key[best] - 1)
+    hi = find(key[best] + 1)
+    # key - 1 at level 0 would be another line's last level: excluded here
+    interior = (lo >= 0) & (hi >= 0) & (p["level"][best] > 0) & (p["level"][best] < nlev - 1)
+    best, lo, hi = best[interior], lo[interior], hi[interior]
+    # the scale of maximum significance: parabola in ln rf through the
+    # sub-pixel peak values (smooth in rf, unlike the grid values)
+    n0, nm, np_ = p["nus"][best], p["nus"][lo], p["nus"][hi]
+    curv = 2 * n0 - nm - np_
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(curv > 0, 0.5 * (np_ - nm) / curv, 0.0)
+    d = np.clip(d, -0.5, 0.5)
+    if cfg.nu_estimate == "grid":
+        nu = p["nu"][best]
+    else:
+        nu = n0 + 0.25 * (np_ - nm) * d
+    f0, fm, fp = p["fs"][best], p["fs"][lo], p["fs"][hi]
+    fs = f0 + 0.5 * d * (fp - fm) + 0.5 * d * d * (fp - 2 * f0 + fm)
+    rf_best = rf[p["level"][best]] * np.exp(d * cfg.dlnr)
+    keep = nu >= cfg.nu_min
+    best, nu, fs, rf_best = best[keep], nu[keep], fs[keep], rf_best[keep]
+    srt = np.argsort(-nu, kind="stable")
+    best, nu, fs, rf_best = best[srt], nu[srt], fs[srt], rf_best[srt]
+    out = schema.empty("peaks", len(best))
+    out["id"] = np.arange(1, len(best) + 1)
+    out["x"] = p["x"][best]
+    out["y"] = p["y"][best]
+    out["xpeak"] = p["xpk"][best]
+    out["ypeak"] = p["ypk"][best]
+    out["nu"] = nu
+    out["rf"] = rf_best
+    out["rg"] = ss.rg_per_rf(cfg.ratio) * rf_best
+    out["flux"] = ss.flux_per_fs(cfg.ratio) * fs * rf_best**2
+    out["flags"] = 0
+    return out
+
+
+def _set_flags(peaks, bad, saturated, cfg):
+    """DET_EDGE, DET_MASKED, DET_SATURATED; then 0-based -> 1-based."""
+    if len(peaks) == 0:
+        return
+    ny, nx = bad.shape
+    x, y = peaks["x"], peaks["y"]
+    rad = cfg.footprint * peaks["rf"]
+    edge = (x < rad) | (y < rad) | (x > nx - 1 - rad) | (y > ny - 1 - rad)
+    flags = np.where(edge, F.DET_EDGE, 0)
+    flags |= np.where(_distance_to(bad, x, y, rad), F.DET_MASKED, 0)
+    flags |= np.where(_distance_to(saturated, x, y, rad), F.DET_SATURATED, 0)
+    peaks["flags"] = flags.astype(np.int32)
+    for c in ("x", "y", "xpeak", "ypeak"):
+        peaks[c] += 1
+
+
+def findpeaks(image, cfg=None, mask=None, progress=None):
+    """The peaks table of ``image`` (:func:`detect`'s ``peaks``)."""
+    return detect(image, cfg, mask, progress).peaks

@@ -1,0 +1,209 @@
+"""The Mexican-hat scale space of hfindpeaks (Erben et al. 2001, step 1).
+
+The image is smoothed with the compensated filter of the paper's step 1
+(sect. "selectionsec"),
+
+    W_d(r) = 1 / (2 pi r_g^2) [exp(-r^2 / 2 r_g^2)
+             - (1 / r_f^2) exp(-r^2 / 2 r_f^2 r_g^2)],
+
+a Gaussian of sigma r_g minus one of sigma r_f r_g, both of unit integral,
+so that int W_d = 0 and a constant sky does not enter.  Names here follow
+IMCAT (hfindpeaks.c), which calls the filter radius ``rf`` (the paper's
+r_g) and the ratio ``rfratio`` = 2 (the paper's r_f); we call it
+``ratio``.  In Fourier space (k in radians per pixel, IMCAT's filters.c)
+
+    T(k) = exp(-k^2 rf^2 / 2) - exp(-k^2 ratio^2 rf^2 / 2).
+
+White noise of sigma_sky per pixel has, after smoothing, the rms
+
+    sigma_d = sigma_sky sqrt(int W_d^2 d^2 theta)
+            = sigma_sky sqrt((1 + 1/ratio^2 - 4/(1 + ratio^2)) / (4 pi rf^2)),
+
+(:func:`sigma_d_continuum`).  The paper prints the prefactor as
+1 / (2 sqrt(pi) r_g), which is not even dimensionally right (int W_d^2 has
+units 1/length^2); the form above follows from int G_a G_b =
+1 / (2 pi (a^2 + b^2)) for unit Gaussians, and the tests check it against
+the numerical integral.  What the code uses is the exact rms of the
+discrete filter, sum_x w(x)^2 = (1/N) sum_k T(k)^2 (Parseval;
+:func:`sigma_d_discrete`), which agrees with the closed form to < 1e-4 for
+rf >= 1 px and is right also for the sub-pixel filters.
+
+Speed: one forward real FFT of the image; each level multiplies the
+spectrum by T(k) (an outer product of 1-D Gaussians, no 2-D exp) and
+transforms back.  Levels with rf large enough are transformed back on a
+coarser grid: the spectrum is cropped to |k_x|, |k_y| < k_c with
+T(k_c) < exp(-zmax) (IMCAT's own cut, zmax = 10, here 12), which gives
+the same band-limited smoothed image sampled every N/M pixels, at a cost
+(M/N)^2 of the full-size transform.
+"""
+
+import numpy as np
+import scipy.fft as sfft
+
+#: Filter ratio r_f of the paper (IMCAT rfratio).
+RATIO = 2.0
+#: Fourier-space cut: drop |k| where the filter is below exp(-ZMAX).
+ZMAX = 12.0
+#: r_g = KSB_RG_PER_A * a for a circular Gaussian I ~ exp(-r^2 / a^2)
+#: (Erben et al. 2001, sect. 4: "r_g = 1.107 sqrt(2) a b / sqrt(a^2 + b^2)").
+KSB_RG_PER_A = 1.107
+
+
+def levels(rf_min=0.5, rf_max=20.0, dlnr=0.2):
+    """Filter radii rf_min * exp(i dlnr), i = 0 .. ceil(ln(rf_max/rf_min)/dlnr) - 1.
+
+    IMCAT's rule: with the defaults, 19 levels from 0.5 to 18.2 px.
+    """
+    if not (rf_min > 0 and rf_max > rf_min and dlnr > 0):
+        raise ValueError("need 0 < rf_min < rf_max and dlnr > 0")
+    n = int(np.ceil(np.log(rf_max / rf_min) / dlnr - 1e-9))
+    return rf_min * np.exp(dlnr * np.arange(max(n, 1)))
+
+
+def w_d(r, rf, ratio=RATIO):
+    """The real-space filter W_d(r) of the paper's step 1 (per pixel^2)."""
+    r2 = np.asarray(r, dtype=float) ** 2
+    return (np.exp(-r2 / (2 * rf**2)) - np.exp(-r2 / (2 * ratio**2 * rf**2)) / ratio**2) / (
+        2 * np.pi * rf**2)
+
+
+def transfer(k2, rf, ratio=RATIO):
+    """Fourier transform T(k) of W_d at squared wavenumber k2 (rad/pix)^2."""
+    return np.exp(-0.5 * k2 * rf**2) - np.exp(-0.5 * k2 * (ratio * rf) ** 2)
+
+
+def sigma_d_continuum(rf, ratio=RATIO):
+    """sqrt(int W_d^2 d^2 theta): sigma_d / sigma_sky for white noise (closed form)."""
+    rf = np.asarray(rf, dtype=float)
+    return np.sqrt((1 + 1 / ratio**2 - 4 / (1 + ratio**2)) / (4 * np.pi * rf**2))
+
+
+def _gauss_1d(n, rf):
+    k = 2 * np.pi * sfft.fftfreq(n)
+    return np.exp(-0.5 * k**2 * rf**2)
+
+
+def sigma_d_discrete(rf, shape, ratio=RATIO):
+    """sqrt(sum_x w(x)^2) of the filter as applied to an image of ``shape``.
+
+    Parseval on the DFT grid; T is separable, so each term is a product of
+    1-D sums.  This is sigma_d / sigma_sky for white pixel noise.
+    """
+    ny, nx = shape
+    out = []
+    for r in np.atleast_1d(rf):
+        a_y, a_x = _gauss_1d(ny, r), _gauss_1d(nx, r)
+        b_y, b_x = _gauss_1d(ny, ratio * r), _gauss_1d(nx, ratio * r)
+        s = (a_y @ a_y) * (a_x @ a_x) - 2 * (a_y @ b_y) * (a_x @ b_x) + (b_y @ b_y) * (b_x @ b_x)
+        out.append(np.sqrt(max(s, 0.0) / (nx * ny)))
+    return np.array(out) if np.ndim(rf) else out[0]
+
+
+def gaussian_optimum(ratio=RATIO):
+    """u* = (rf / s)^2 at which nu peaks for a circular Gaussian of sigma s.
+
+    For I ~ exp(-r^2 / 2 s^2) the smoothed peak is proportional to
+    1/(s^2 + rf^2) - 1/(s^2 + ratio^2 rf^2) and sigma_d to 1/rf, so
+    nu ~ u^(3/2) / ((1 + u)(1 + ratio^2 u)) with u = rf^2 / s^2, largest
+    where ratio^2 u^2 - (1 + ratio^2) u - 3 = 0.  For ratio 2, u* = 1.693,
+    rf* = 1.301 s.
+    """
+    p = 1 + ratio**2
+    return (p + np.sqrt(p * p + 12 * ratio**2)) / (2 * ratio**2)
+
+
+def rg_per_rf(ratio=RATIO):
+    """rg / rf* that gives the KSB r_g = 1.107 a of a circular Gaussian.
+
+    With a = sqrt(2) s and rf* = sqrt(u*) s: 1.107 sqrt(2 / u*) = 1.2032
+    for ratio 2 (IMCAT's hfindpeaks writes 0.66 rf* into its 'rg' column
+    instead, an empirical half-light radius).
+    """
+    return KSB_RG_PER_A * np.sqrt(2.0 / gaussian_optimum(ratio))
+
+
+def flux_per_fs(ratio=RATIO):
+    """Total flux / (fs rf^2) of a circular Gaussian detected at its nu peak.
+
+    fs is the smoothed value at the peak; for ratio 2 this is 15.29
+    (IMCAT's empirical FFACTOR is 15.41).
+    """
+    u = gaussian_optimum(ratio)
+    return 2 * np.pi / (u * (1 / (1 + u) - 1 / (1 + ratio**2 * u)))
+
+
+def _crop_size(n, rf, zmax):
+    """Length of the coarse grid for filter radius rf along an axis of n."""
+    k_c = np.sqrt(2 * zmax) / rf  # positive Gaussian below exp(-zmax) beyond
+    if k_c >= np.pi:
+        return n
+    m = sfft.next_fast_len(int(np.ceil(n * k_c / np.pi)) + 2, real=True)
+    if m > 0.9 * n:  # a small saving, and n may be the faster length
+        return n
+    return max(m, 8)
+
+
+class ScaleSpace:
+    """The spectrum of one image, smoothed on demand at any filter radius.
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+        Background-subtracted image without NaN (fill bad pixels first).
+    ratio : float
+        The paper's r_f (2).
+    zmax : float
+        Fourier cut for the coarse grids (see module doc); ``inf`` keeps
+        every level at full resolution.
+    dtype : numpy dtype
+        float32 (fast; round-off ~1e-7 of the brightest pixel) or float64.
+    """
+
+    def __init__(self, image, ratio=RATIO, zmax=ZMAX, dtype=np.float32):
+        img = np.asarray(image, dtype=dtype)
+        self.shape = img.shape
+        self.ratio = float(ratio)
+        self.zmax = float(zmax)
+        self.dtype = np.dtype(dtype)
+        self.spectrum = sfft.rfft2(img, workers=1)
+        self._ky = (2 * np.pi * sfft.fftfreq(self.shape[0])).astype(dtype)
+        self._kx = (2 * np.pi * sfft.rfftfreq(self.shape[1])).astype(dtype)
+
+    def grid(self, rf):
+        """Coarse grid (my, mx) used for radius rf."""
+        ny, nx = self.shape
+        return _crop_size(ny, rf, self.zmax), _crop_size(nx, rf, self.zmax)
+
+    def smooth(self, rf):
+        """The image smoothed with W_d(rf), on the grid of :meth:`grid`.
+
+        Returns
+        -------
+        s : ndarray (my, mx)
+            ``s[j, i]`` is the smoothed image at pixel position
+            (y, x) = (j * ny / my, i * nx / mx) (0-based, full resolution).
+        step : (float, float)
+            The grid spacing (ny / my, nx / mx) in pixels.
+        """
+        ny, nx = self.shape
+        my, mx = self.grid(rf)
+        # rows of the cropped full-complex axis: frequencies -my//2 .. (my-1)//2
+        hi = (my + 1) // 2
+        lo = my // 2
+        rows = np.r_[0:hi, ny - lo:ny] if my < ny else slice(None)
+        ncol = mx // 2 + 1
+        ky = self._ky[rows]
+        kx = self._kx[:ncol]
+        r1, r2 = float(rf), self.ratio * float(rf)
+        a_y = np.exp(-0.5 * ky * ky * r1 * r1)
+        a_x = np.exp(-0.5 * kx * kx * r1 * r1)
+        b_y = np.exp(-0.5 * ky * ky * r2 * r2)
+        b_x = np.exp(-0.5 * kx * kx * r2 * r2)
+        spec = self.spectrum[rows, :ncol]
+        filt = np.multiply.outer(a_y, a_x)
+        filt -= np.multiply.outer(b_y, b_x)
+        filt = spec * filt
+        out = sfft.irfft2(filt, s=(my, mx), workers=1, overwrite_x=True)
+        if (my, mx) != (ny, nx):
+            out *= (my * mx) / (ny * nx)
+        return out, (ny / my, nx / mx)
