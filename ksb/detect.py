@@ -18,22 +18,31 @@ Nick Kaiser's hfindpeaks (IMCAT), on images as they come from a telescope:
 4. **Peaks.**  In every smoothed image the strict local maxima of its 3x3
    neighbourhood with nu above ``nu_floor`` are found.  Their position is
    refined by the paper's Newton-Raphson step delta = -I'/I'' on the
-   smoothed image, from 3x3 finite differences; we take the full 2-D step
-   -H^-1 grad I (the paper's delta_x = -I_x/I_xx, delta_y = -I_y/I_yy when
-   I_xy = 0; without the cross term an object elongated along a diagonal
-   would get a biased position), falling back to the paper's step where H
-   is not negative definite.
+   smoothed image, from 3x3 finite differences (on ln I where the patch is
+   positive: near-Gaussian peaks are then located without bias even on the
+   coarse grids of large filters); we take the full 2-D step -H^-1 grad I
+   (the paper's delta_x = -I_x/I_xx, delta_y = -I_y/I_yy when I_xy = 0;
+   without the cross term an object elongated along a diagonal would get
+   a biased position), falling back to the paper's step where H is not
+   negative definite.  The same local quadratic gives the sub-pixel peak
+   value I_s.
 5. **Trajectories.**  A peak at level i joins the trajectory whose peak at
    level i - 1 is nearest, if closer than ``link * rf_i`` (IMCAT's flink =
    1, the paper's "coincide within r_g"); each trajectory takes at most one
    peak per level (the nearest), the others start new trajectories.  A
    trajectory ends at the first level where it finds no peak.
-6. **Objects.**  Each trajectory gives one object at its peak of nu in
-   scale, provided that peak is not the trajectory's first or last point
-   (as in IMCAT: this drops single-pixel spikes, whose nu peaks at rf_min,
-   and objects bigger than rf_max); nu and rf are interpolated there by a
-   parabola through the three levels in ln rf.  Objects with nu < nu_min
-   are rejected.  Position and integer peak come from the chosen level.
+6. **Objects.**  Each trajectory gives one object at its maximum of
+   significance in scale, provided that maximum is not the trajectory's
+   first or last point (as in IMCAT: this drops single-pixel spikes, whose
+   nu peaks at rf_min, and objects bigger than rf_max).  The maximum is
+   found on I_s / sigma_d, which varies smoothly with rf, and rf is
+   interpolated there by a parabola through the three levels in ln rf.
+   The reported nu is the paper's: the smoothed value of the peak pixel at
+   that level over sigma_d.  (The sub-pixel value would lift pure-noise
+   peaks at sub-pixel filter scales more than real objects: at the same
+   false-detection rate it finds fewer objects; see bench_findpeaks.py.)
+   Objects with nu < nu_min are rejected.  Position and integer peak come
+   from the chosen level.
 7. **Scale rg.**  ksb-measure's weight sigma, rg = rg_per_rf * rf with
    rg_per_rf = 1.107 sqrt(2 / u*) = 1.2032 (ratio 2): for a circular
    Gaussian I ~ exp(-r^2 / a^2) the interpolated nu peak lies at
@@ -79,7 +88,9 @@ class FindConfig:
     ratio : float
         Ratio of the two Gaussians of W_d (the paper's r_f = 2).
     nu_floor : float or None
-        Peaks below this nu are not followed (speed); default nu_min / 2.
+        Peaks below this nu are not followed (speed); default
+        0.6 nu_min.  (On a 2048^2 field and a pure-noise image the objects
+        found are the same as with a floor of 1, to one object in 600.)
     noise : {"white", "measured"}
         sigma_d from sigma_sky and the filter, or the robust rms of each
         smoothed image.
@@ -114,7 +125,6 @@ class FindConfig:
     saturate: float = None
     footprint: float = 2.0
     zmax: float = ss.ZMAX
-    nu_estimate: str = "grid"
 
 
 @dataclass
@@ -151,6 +161,11 @@ class Detection:
 def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
     """Strict 3x3 local maxima of ``s`` above ``threshold`` (not on the border).
 
+    Only rows < ny_valid and columns < nx_valid are searched (the rest is
+    padding).  Pixels above the threshold are few: they are found with one
+    comparison over the image, and compared with their 8 neighbours by
+    flat-index gathers.
+
     Returns
     -------
     j, i : ndarray of int
@@ -161,17 +176,17 @@ def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
     ix = mx - 1 if nx_valid is None else min(mx - 1, nx_valid)
     if jy < 2 or ix < 2:
         return np.zeros(0, int), np.zeros(0, int)
-    core = s[1:jy, 1:ix]
-    j, i = np.nonzero(core > threshold)
-    j += 1
-    i += 1
-    v = s[j, i]
-    keep = np.ones(len(j), dtype=bool)
-    for dj in (-1, 0, 1):
-        for di in (-1, 0, 1):
-            if dj or di:
-                keep &= s[j + dj, i + di] < v
-    return j[keep], i[keep]
+    flat = s.ravel()
+    idx = np.flatnonzero(flat > threshold)
+    j, i = np.divmod(idx, mx)
+    ok = (j >= 1) & (j < jy) & (i >= 1) & (i < ix)
+    idx = idx[ok]
+    v = flat[idx]
+    keep = np.ones(len(idx), dtype=bool)
+    for off in (-1, 1, -mx, mx, -mx - 1, -mx + 1, mx - 1, mx + 1):
+        keep &= flat[idx + off] < v
+    idx = idx[keep]
+    return np.divmod(idx, mx)
 
 
 def _quadratic_peak(c, xm, xp, ym, yp, pp, pm, mp, mm):
@@ -353,7 +368,7 @@ def detect(image, cfg=None, mask=None, progress=None):
         work = np.pad(work, ((0, py - ny), (0, px - nx)))
     space = ss.ScaleSpace(work, ratio=cfg.ratio, zmax=cfg.zmax)
     del work
-    floor = 0.5 * cfg.nu_min if cfg.nu_floor is None else cfg.nu_floor
+    floor = 0.6 * cfg.nu_min if cfg.nu_floor is None else cfg.nu_floor
 
     sigma_d = np.zeros(len(rf))
     npeaks = np.zeros(len(rf), dtype=int)
@@ -431,10 +446,7 @@ def _objects(p, rf, cfg):
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.where(curv > 0, 0.5 * (np_ - nm) / curv, 0.0)
     d = np.clip(d, -0.5, 0.5)
-    if cfg.nu_estimate == "grid":
-        nu = p["nu"][best]
-    else:
-        nu = n0 + 0.25 * (np_ - nm) * d
+    nu = p["nu"][best]
     f0, fm, fp = p["fs"][best], p["fs"][lo], p["fs"][hi]
     fs = f0 + 0.5 * d * (fp - fm) + 0.5 * d * d * (fp - 2 * f0 + fm)
     rf_best = rf[p["level"][best]] * np.exp(d * cfg.dlnr)

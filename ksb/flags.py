@@ -25,9 +25,9 @@ FLAGS = (
     Flag("WANDER", 1 << 6, "ksb-measure", "weighted centroid moved further than max_shift"),
     Flag("NOSKY", 1 << 7, "ksb-measure", "too few good pixels in the sky annulus"),
     # ksb-findpeaks
-    Flag("DET_EDGE", 1 << 8, "ksb-findpeaks", "peak within the filter radius of the edge"),
-    Flag("DET_MASKED", 1 << 9, "ksb-findpeaks", "filter footprint touches NaN/masked pixels"),
-    Flag("DET_SATURATED", 1 << 10, "ksb-findpeaks", "filter footprint touches saturated pixels"),
+    Flag("DET_EDGE", 1 << 8, "ksb-findpeaks", "peak within 2 rf (the filter core) of the border"),
+    Flag("DET_MASKED", 1 << 9, "ksb-findpeaks", "NaN/masked pixel within 2 rf of the peak"),
+    Flag("DET_SATURATED", 1 << 10, "ksb-findpeaks", "saturated pixel within 2 rf of the peak"),
 )
 
 _BY_NAME = {f.name: f for f in FLAGS}

@@ -1,0 +1,147 @@
+"""ksb-findpeaks IMAGE -o PEAKS: hierarchical object detection (IMCAT hfindpeaks)."""
+
+import os
+
+import numpy as np
+
+from .. import flags as F
+from .. import regions
+from .. import scalespace as ss
+from ..config import Option
+from ..detect import FindConfig, detect
+from ..errors import InputError
+from ..fits import atomic_output, image_meta, read_image, write_table
+from ..progress import Progress
+from .common import Tool
+
+OPTIONS = (
+    Option("nu_min", float, 4.0, "", "reject objects whose significance nu (at their best "
+           "scale) is below this (IMCAT -n; Erben et al.: 4)", vmin=0.0),
+    Option("rf_min", float, 0.5, "pix", "smallest filter radius rf (IMCAT -r)", vmin=0.1),
+    Option("rf_max", float, 20.0, "pix", "filter radii run up to (not including) this",
+           vmin=0.2),
+    Option("dlnr", float, 0.2, "", "step in ln rf between filter levels (IMCAT -d)",
+           vmin=0.01, vmax=1.0),
+    Option("link", float, 1.0, "rf", "peaks of adjacent levels closer than link * rf belong "
+           "to the same object (IMCAT -l)", vmin=0.0),
+    Option("noise", str, "white", "", "sigma_d from sigma_sky and the filter (white pixel "
+           "noise, the paper's eq.) or the robust rms of each smoothed image (measured: "
+           "correlated noise, e.g. resampled or co-added images)",
+           choices=("white", "measured")),
+    Option("sigma_sky", float, None, "ADU", "sky noise sigma per pixel; default: median of "
+           "the background mesh cells' clipped sigma", vmin=0.0),
+    Option("sky", float, None, "ADU", "constant sky level to subtract instead of the mesh "
+           "background (0 for a sky-subtracted image)"),
+    Option("back_size", int, 64, "pix", "background mesh cell size (SExtractor BACK_SIZE)",
+           vmin=4),
+    Option("back_filter", int, 3, "", "median filter of the background mesh, in cells "
+           "(SExtractor BACK_FILTERSIZE; 1 = none)", vmin=1),
+    Option("nu_floor", float, None, "", "peaks below this nu are not followed across "
+           "levels (speed only); default 0.6 * nu_min", vmin=0.0),
+    Option("saturate", float, None, "ADU", "saturation level; default: header SATURATE"),
+    Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel"),
+    Option("regions", str, None, "", "also write a DS9 region file: circles of radius rg "
+           "(red: flagged)"),
+)
+
+DESCRIPTION = (
+    "Method (Erben et al. 2001, step 1; Kaiser's hfindpeaks): a background "
+    "mesh (clipped mode per back_size cell, median-filtered, bicubic spline) is "
+    "subtracted and NaN/masked pixels are set to it; the image is smoothed by "
+    "FFT with the Mexican hat W_d (a unit Gaussian of sigma rf minus one of "
+    "sigma 2 rf) at rf = rf_min exp(i dlnr) (defaults: 19 levels, 0.5 to "
+    "18.3 px); nu = smoothed value / sigma_d, sigma_d = sigma_sky sqrt(sum "
+    "W_d^2); local maxima of every level are linked into trajectories across "
+    "levels and each trajectory gives one object at its maximum of nu in scale "
+    "(not at either end of the trajectory). "
+    "Output columns: id; x, y (1-based FITS pixels: the peak refined by the "
+    "Newton-Raphson step -I'/I'' on the smoothed image); xpeak, ypeak (the "
+    "integer peak pixel); rg (pix): the Gaussian weight sigma for ksb-measure, "
+    f"rg = {ss.rg_per_rf():.4f} rf, chosen so that a circular Gaussian "
+    "exp(-r^2/a^2) gets rg = 1.107 a = 1.566 sigma, the KSB r_g of the paper "
+    "(sect. 4); IMCAT's own 'rg' column would be 0.66 rf; nu; rf (pix): the "
+    "filter radius at the nu maximum, interpolated between levels; flux (ADU): "
+    f"{ss.flux_per_fs():.2f} * smoothed peak * rf^2, exact for a Gaussian, rough "
+    "otherwise; flags: " + ", ".join(f"{f.name}={f.bit} ({f.doc})" for f in F.FLAGS
+                                     if f.tool == "ksb-findpeaks") + "; 2 rf is "
+    "where W_d changes sign. Rows are sorted by decreasing nu. Header: SIGSKY, "
+    "SKYLEVEL (median background), NLEVELS, SATURATE, NBADPIX."
+)
+
+
+def run(r):
+    c = r.config
+    image_path = r.inputs["IMAGE"]
+    image, header = read_image(image_path)
+    if not np.isfinite(image).any():
+        raise InputError("image has no finite pixels", image_path)
+    mask = None
+    if c["mask"]:
+        mask, _ = read_image(c["mask"])
+        if mask.shape != image.shape:
+            raise InputError(f"mask shape {mask.shape} differs from the image's "
+                             f"{image.shape}", c["mask"])
+        mask = mask != 0
+    if c["rf_max"] <= c["rf_min"]:
+        raise InputError(f"rf_max ({c['rf_max']:g}) must exceed rf_min ({c['rf_min']:g})",
+                         "--rf-max")
+    if c["regions"]:
+        reg = os.path.abspath(c["regions"])
+        if not os.path.isdir(os.path.dirname(reg)):
+            raise InputError("output directory does not exist", c["regions"])
+        if reg in (os.path.abspath(image_path), os.path.abspath(r.output)):
+            raise InputError("the region file would overwrite the image or PEAKS", c["regions"])
+    meta = image_meta(header, {"saturate": c["saturate"]})
+    cfg = FindConfig(nu_min=c["nu_min"], rf_min=c["rf_min"], rf_max=c["rf_max"],
+                     dlnr=c["dlnr"], link=c["link"], noise=c["noise"],
+                     sigma_sky=c["sigma_sky"], sky=c["sky"], back_size=c["back_size"],
+                     back_filter=c["back_filter"], nu_floor=c["nu_floor"],
+                     saturate=meta["saturate"])
+    nlev = len(ss.levels(cfg.rf_min, cfg.rf_max, cfg.dlnr))
+    try:
+        with Progress(nlev, "ksb-findpeaks", quiet=r.quiet) as bar:
+            det = detect(image, cfg, mask=mask, progress=bar.update)
+    except InputError as exc:
+        if exc.source is None:
+            raise InputError(exc.problem, image_path) from None
+        raise
+    peaks = det.peaks
+    sky_level = float(np.median(det.sky)) if np.ndim(det.sky) else float(det.sky)
+    cards = r.cards(previous=header.get("HISTORY", []))
+    cards += [("SIGSKY", det.sigma_sky, "sky noise sigma used for nu [ADU]"),
+              ("SKYLEVEL", sky_level, "median background subtracted [ADU]"),
+              ("NLEVELS", len(det.rf), "filter levels"),
+              ("RFMIN", float(det.rf[0]), "smallest filter radius [pix]"),
+              ("RFMAXLEV", float(det.rf[-1]), "largest filter radius [pix]"),
+              ("RGPERRF", float(ss.rg_per_rf(cfg.ratio)), "rg / rf (1.107 a for a Gaussian)"),
+              ("SATURATE", meta["saturate"] if meta["saturate"] is not None else "none",
+               "saturation level used [ADU]"),
+              ("NBADPIX", det.nbad, "NaN or masked pixels"),
+              ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")]
+    cards += F.header_cards()
+    write_table(r.output, peaks, header=cards, table_name="peaks")
+    if c["regions"]:
+        text = regions.circles(peaks["x"], peaks["y"], peaks["rg"],
+                               labels=[str(i) for i in peaks["id"]],
+                               flagged=peaks["flags"] != 0)
+        with atomic_output(c["regions"]) as tmp:
+            with open(tmp, "w") as fh:
+                fh.write(text)
+    nflag = int((peaks["flags"] != 0).sum())
+    r.log(f"{len(peaks)} objects with nu >= {cfg.nu_min:g} ({nflag} flagged), sigma_sky "
+          f"{det.sigma_sky:.4g} ADU -> {r.output}")
+
+
+TOOL = Tool(
+    "ksb-findpeaks", "findpeaks",
+    "Detect objects in IMAGE with Kaiser's hierarchical Mexican-hat peak finder "
+    "(IMCAT hfindpeaks, step 1 of Erben et al. 2001) and write their positions, "
+    "scales rg and significances nu to PEAKS.",
+    [("IMAGE", "FITS image (2-D; sky need not be subtracted; NaN = bad pixel; header "
+      "SATURATE used if present).")],
+    OPTIONS, run, DESCRIPTION)
+
+
+def main(argv=None):
+    """Console entry point; returns the exit status."""
+    return TOOL.main(argv)
