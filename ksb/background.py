@@ -10,7 +10,9 @@ does it:
    with :func:`ksb.sky.clipped_stats` doing all cells at once;
 2. cells with too few good pixels are filled from their nearest good
    neighbour, and the mesh is median-filtered (``filter_size`` cells) so
-   that a cell dominated by one big object does not dent the sky;
+   that a cell dominated by one big object does not dent the sky; both are
+   done about the mesh's best-fitting plane, so that a sky gradient
+   survives at the borders and across masked regions;
 3. the mesh is interpolated to every pixel with a bicubic spline through
    the cell centres (a separable natural cubic spline, evaluated as two
    small matrix products), continued by its end polynomials over the half
@@ -71,15 +73,37 @@ def _cells(n, mesh, step):
     return ncell, size
 
 
-def _fill_nearest(values):
-    """Replace NaN cells by the value of the nearest finite cell."""
-    bad = ~np.isfinite(values)
-    if not bad.any():
-        return values
-    if bad.all():
-        return values
-    idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
-    return values[tuple(idx)]
+def _plane(mesh):
+    """Least-squares plane a + b x + c y through the finite cells."""
+    ny, nx = mesh.shape
+    yy, xx = np.mgrid[0:ny, 0:nx]
+    design = np.column_stack([np.ones(mesh.size), xx.ravel(), yy.ravel()])
+    ok = np.isfinite(mesh.ravel())
+    if ok.sum() < 3:
+        return np.full(mesh.shape, np.nanmedian(mesh))
+    coef, *_ = np.linalg.lstsq(design[ok], mesh.ravel()[ok], rcond=None)
+    return (design @ coef).reshape(mesh.shape)
+
+
+def _fill_and_filter(mesh, size):
+    """Fill NaN cells and median-filter the mesh, both about its plane.
+
+    A missing cell takes the plane plus the residual of its nearest good
+    cell (copying the neighbour's value would flatten a sky gradient over
+    a masked region).  Median filtering the values themselves would clip a
+    gradient at the mesh borders and corners (a border cell is an extreme
+    of its neighbourhood); filtering the residual from the plane leaves
+    gradients intact and still removes cells dented by a big object.
+    """
+    plane = _plane(mesh)
+    resid = mesh - plane
+    bad = ~np.isfinite(resid)
+    if bad.any() and not bad.all():
+        idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
+        resid = resid[tuple(idx)]
+    if size > 1 and min(mesh.shape) > 1:
+        resid = ndimage.median_filter(resid, size=size, mode="nearest")
+    return plane + resid
 
 
 def spline_matrix(centres, n):
@@ -162,9 +186,7 @@ def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fra
         lev, sig, _ = clipped_stats(img[good][None, :], nsig=nsig, min_pixels=2)
         level = np.full((ncy, ncx), lev[0])
         sigma = np.full((ncy, ncx), sig[0])
-    filled = _fill_nearest(level)
-    if filter_size > 1 and min(ncy, ncx) > 1:
-        filled = ndimage.median_filter(filled, size=filter_size, mode="nearest")
+    filled = _fill_and_filter(level, filter_size)
     # cell centres: the middle of each cell's pixels that lie in the image
     yc = np.minimum(np.arange(ncy) * hy + 0.5 * (hy - 1), 0.5 * (ny - 1 + np.arange(ncy) * hy))
     xc = np.minimum(np.arange(ncx) * hx + 0.5 * (hx - 1), 0.5 * (nx - 1 + np.arange(ncx) * hx))

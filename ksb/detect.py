@@ -159,8 +159,13 @@ class Detection:
 
 
 def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
-    """Strict 3x3 local maxima of ``s`` above ``threshold`` (not on the border).
+    """3x3 local maxima of ``s`` above ``threshold`` (not on the border).
 
+    A maximum is higher than its neighbours; ties are broken by position (a
+    pixel must be strictly higher than the neighbours before it in memory
+    order, at least as high as those after it), so that an object centred
+    exactly between two pixels, a symmetric case that float32 rounding
+    makes an exact tie, still has one peak, and so has a flat plateau.
     Only rows < ny_valid and columns < nx_valid are searched (the rest is
     padding).  Pixels above the threshold are few: they are found with one
     comparison over the image, and compared with their 8 neighbours by
@@ -183,8 +188,10 @@ def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
     idx = idx[ok]
     v = flat[idx]
     keep = np.ones(len(idx), dtype=bool)
-    for off in (-1, 1, -mx, mx, -mx - 1, -mx + 1, mx - 1, mx + 1):
+    for off in (-1, -mx - 1, -mx, -mx + 1):  # neighbours before it: strictly lower
         keep &= flat[idx + off] < v
+    for off in (1, mx - 1, mx, mx + 1):  # after it: lower or equal
+        keep &= flat[idx + off] <= v
     idx = idx[keep]
     return np.divmod(idx, mx)
 
@@ -387,6 +394,11 @@ def detect(image, cfg=None, mask=None, progress=None):
             sigma_d[lev] = robust_sigma(sub[::stride, ::stride])
         else:
             sigma_d[lev] = sigma_sky * ss.sigma_d_discrete(r, (py, px), cfg.ratio)
+        if not sigma_d[lev] > 1e-12 * sigma_sky:  # filter larger than the image
+            prev_xy, prev_line = np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+            if progress is not None:
+                progress(1)
+            continue
         j, i = local_maxima(s, floor * sigma_d[lev], jv, iv)
         dy, dx, fs = newton_step(s, j, i)
         x = (i + dx) * hx
