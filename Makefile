@@ -15,6 +15,7 @@ help:
 	@echo "make test   - install (if needed) and run the test suite"
 	@echo "make demo   - install (if needed) and run the chain on the default config"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -32,10 +33,14 @@ demo: $(STAMP)
 	@mkdir -p $(WORK)/demo
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
-bench: $(STAMP)
+bench: bench-findpeaks $(STAMP)
 	$(PY) bin/bench_measure.py
+
+bench-findpeaks: $(STAMP)
+	@mkdir -p $(WORK)/bench_findpeaks
+	$(PY) bin/bench_findpeaks.py --cache $(WORK)/bench_findpeaks
 
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench clean
+.PHONY: help install test demo bench bench-findpeaks clean

@@ -23,7 +23,11 @@ import os
 import sys
 import time
 
-import numpy as np
+# one core: no threaded BLAS behind numpy (scipy.fft runs with workers=1)
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
