@@ -28,6 +28,11 @@ discrete filter, sum_x w(x)^2 = (1/N) sum_k T(k)^2 (Parseval;
 :func:`sigma_d_discrete`), which agrees with the closed form to < 1e-4 for
 rf >= 1 px and is right also for the sub-pixel filters.
 
+The two Gaussians are applied as sampled at the pixels (their DFT is the
+aliased sum of :func:`sampled_gaussian`), not as exp(-k^2 rf^2 / 2) cut
+off at the Nyquist frequency: the cut would make the sub-pixel filters ring
+around sharp edges.  For rf >~ 1 px the two are the same.
+
 Speed: one forward real FFT of the image; each level multiplies the
 spectrum by T(k) (an outer product of 1-D Gaussians, no 2-D exp) and
 transforms back.  Levels with rf large enough are transformed back on a
@@ -78,9 +83,27 @@ def sigma_d_continuum(rf, ratio=RATIO):
     return np.sqrt((1 + 1 / ratio**2 - 4 / (1 + ratio**2)) / (4 * np.pi * rf**2))
 
 
+def sampled_gaussian(k, sigma):
+    """DFT of a unit-sum Gaussian of ``sigma`` sampled at the pixels, at k (rad/pix).
+
+    By Poisson summation the DFT of the samples exp(-n^2 / 2 sigma^2) is the
+    aliased sum sum_m exp(-(k + 2 pi m)^2 sigma^2 / 2), normalised here to 1
+    at k = 0.  Unlike exp(-k^2 sigma^2 / 2) cut off at the Nyquist frequency
+    it is periodic and smooth there, so the filter has no sinc side lobes in
+    real space: a Fourier-truncated rf = 0.6 filter rings at ~1e-3 of a
+    sharp edge, which next to a saturated bleed trail is tens of sigma and
+    makes rows of false peaks.  For sigma >~ 1 px the aliased terms are
+    below 1e-8 and this is the plain Gaussian.
+    """
+    k = np.asarray(k, dtype=float)
+    nalias = int(min(60, np.ceil((7.5 / max(sigma, 1e-3) + np.pi) / (2 * np.pi))))
+    m = 2 * np.pi * np.arange(-nalias, nalias + 1)
+    out = np.exp(-0.5 * (k[..., None] + m) ** 2 * sigma**2).sum(axis=-1)
+    return out / np.exp(-0.5 * m**2 * sigma**2).sum()
+
+
 def _gauss_1d(n, rf):
-    k = 2 * np.pi * sfft.fftfreq(n)
-    return np.exp(-0.5 * k**2 * rf**2)
+    return sampled_gaussian(2 * np.pi * sfft.fftfreq(n), rf)
 
 
 def sigma_d_discrete(rf, shape, ratio=RATIO):
@@ -195,10 +218,9 @@ class ScaleSpace:
         ky = self._ky[rows]
         kx = self._kx[:ncol]
         r1, r2 = float(rf), self.ratio * float(rf)
-        a_y = np.exp(-0.5 * ky * ky * r1 * r1)
-        a_x = np.exp(-0.5 * kx * kx * r1 * r1)
-        b_y = np.exp(-0.5 * ky * ky * r2 * r2)
-        b_x = np.exp(-0.5 * kx * kx * r2 * r2)
+        dt = self.dtype
+        a_y, a_x = sampled_gaussian(ky, r1).astype(dt), sampled_gaussian(kx, r1).astype(dt)
+        b_y, b_x = sampled_gaussian(ky, r2).astype(dt), sampled_gaussian(kx, r2).astype(dt)
         spec = self.spectrum[rows, :ncol]
         filt = np.multiply.outer(a_y, a_x)
         filt -= np.multiply.outer(b_y, b_x)

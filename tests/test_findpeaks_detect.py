@@ -283,6 +283,20 @@ def test_nan_holes_and_saturated_stars_are_flagged():
     del rng
 
 
+def test_bleed_trail_makes_no_rows_of_false_peaks():
+    """A saturated column 60000 ADU on a 1000 ADU sky: peaks on it are
+    flagged, and nothing is found next to it (a filter cut off at the
+    Nyquist frequency would ring there at tens of sigma)."""
+    rng = np.random.default_rng(12)
+    img = 1000.0 + rng.normal(0, 10.0, (384, 384))
+    img[100:180, 190:193] = 60000.0
+    p = findpeaks(img, FindConfig(saturate=60000.0))
+    near = (np.abs(p["x"] - 192) < 15) & (p["y"] > 90) & (p["y"] < 190)
+    assert ((p["flags"][near] & F.DET_SATURATED) != 0).all()
+    assert near.sum() <= 3
+    assert len(p) < 30  # ~ the pure-noise count of a 384^2 image
+
+
 def test_edge_flag():
     img, pos = gaussian_grid(200, 2.0, 3000.0, 40, seed=9, sky=100.0, noise=5.0)
     yy, xx = np.mgrid[0:200, 0:200]

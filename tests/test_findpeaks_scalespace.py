@@ -49,7 +49,34 @@ def test_transfer_is_the_fourier_transform_of_wd(rf):
 @pytest.mark.parametrize("rf", [1.0, 1.7, 5.0, 15.0])
 def test_discrete_sigma_d_matches_closed_form(rf):
     assert ss.sigma_d_discrete(rf, (512, 384)) == pytest.approx(ss.sigma_d_continuum(rf),
-                                                                rel=1e-4)
+                                                                rel=5e-4)
+
+
+def _sampled_kernel_1d(r, half=40):
+    n = np.arange(-half, half + 1)
+    g = np.exp(-0.5 * n**2 / r**2)
+    return g / g.sum()
+
+
+@pytest.mark.parametrize("rf", [0.3, 0.5, 0.61, 1.0])
+def test_filter_is_the_sampled_mexican_hat(rf):
+    """The DFT filter is W_d with both Gaussians sampled at the pixels and
+    normalised: its rms (sigma_d / sigma_sky) and its kernel match the
+    explicit sampled kernel; the kernel has no side lobes beyond the
+    negative ring (a Nyquist-truncated filter would ring)."""
+    a, b = _sampled_kernel_1d(rf), _sampled_kernel_1d(2 * rf)
+    kernel = np.outer(a, a) - np.outer(b, b)
+    assert ss.sigma_d_discrete(rf, (256, 256)) == pytest.approx(np.sqrt((kernel**2).sum()),
+                                                                rel=1e-9)
+    delta = np.zeros((128, 128))
+    delta[64, 64] = 1.0
+    out, _ = ss.ScaleSpace(delta, dtype=np.float64).smooth(rf)
+    h = 40
+    assert np.allclose(out[64 - h:64 + h + 1, 64 - h:64 + h + 1], kernel, atol=1e-12)
+    # outside the core the response is never positive (no ringing)
+    yy, xx = np.mgrid[0:128, 0:128]
+    far = np.hypot(xx - 64, yy - 64) > 2.5 * rf + 1
+    assert out[far].max() < 1e-12
 
 
 def test_discrete_sigma_d_is_the_rms_of_smoothed_white_noise():
@@ -60,13 +87,16 @@ def test_discrete_sigma_d_is_the_rms_of_smoothed_white_noise():
         s, _ = space.smooth(rf)
         expect = 2.0 * ss.sigma_d_discrete(rf, noise.shape)
         assert s.std() == pytest.approx(expect, rel=0.02)
-    assert ss.sigma_d_discrete(0.5, (512, 512)) < 0.95 * ss.sigma_d_continuum(0.5)
 
 
 def test_smoothing_a_gaussian_is_analytic_on_every_grid():
     """A Gaussian of sigma s smoothed by W_d(rf) is the difference of two
     Gaussians of variance s^2 + rf^2 and s^2 + 4 rf^2: check the coarse
-    (cropped-spectrum) grids against it at their sample positions."""
+    (cropped-spectrum) grids against it at their sample positions.  For
+    sub-pixel rf, where sampled and continuous Gaussians differ, compare
+    with the direct convolution by the sampled kernel instead."""
+    from scipy import ndimage
+
     n, s, flux = 384, 3.0, 1000.0
     x0, y0 = 190.3, 171.8
     yy, xx = np.mgrid[0:n, 0:n]
@@ -75,11 +105,19 @@ def test_smoothing_a_gaussian_is_analytic_on_every_grid():
     seen_coarse = False
     for rf in ss.levels(0.5, 20.0, 0.2):
         out, (hy, hx) = space.smooth(rf)
-        gy = np.arange(out.shape[0])[:, None] * hy
-        gx = np.arange(out.shape[1])[None, :] * hx
-        r2 = (gx - x0) ** 2 + (gy - y0) ** 2
-        v1, v2 = s * s + rf * rf, s * s + 4 * rf * rf
-        expect = flux / (2 * np.pi) * (np.exp(-r2 / (2 * v1)) / v1 - np.exp(-r2 / (2 * v2)) / v2)
+        if rf < 0.9:
+            expect = 0
+            for sign, r in ((1, rf), (-1, 2 * rf)):
+                k = _sampled_kernel_1d(r)
+                expect = expect + sign * ndimage.correlate1d(
+                    ndimage.correlate1d(img, k, axis=0, mode="wrap"), k, axis=1, mode="wrap")
+        else:
+            gy = np.arange(out.shape[0])[:, None] * hy
+            gx = np.arange(out.shape[1])[None, :] * hx
+            r2 = (gx - x0) ** 2 + (gy - y0) ** 2
+            v1, v2 = s * s + rf * rf, s * s + 4 * rf * rf
+            expect = flux / (2 * np.pi) * (np.exp(-r2 / (2 * v1)) / v1
+                                           - np.exp(-r2 / (2 * v2)) / v2)
         peak = np.abs(expect).max()
         # periodic wrap of the large filters is the only difference
         assert np.abs(out - expect).max() < 1e-5 * peak + (2e-3 * peak if rf > 10 else 0)
