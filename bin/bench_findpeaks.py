@@ -19,6 +19,7 @@ Timings taken while the machine is busy are noisy.  Usage:
 """
 
 import argparse
+import itertools
 import os
 import sys
 import time
@@ -27,14 +28,14 @@ import time
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
-import sep  # noqa: E402
-from galsim_fields import match, random_field  # noqa: E402
+import sep
+from galsim_fields import match, random_field
 
-from ksb.detect import FindConfig, detect  # noqa: E402
+from ksb.detect import FindConfig, detect
 
 
 def field(n, seed, cache):
@@ -125,7 +126,7 @@ def main():
         print(f"  overall: ksb-findpeaks {f_fp.mean():.3f}  sep {f_sep.mean():.3f}   "
               f"(galaxies {f_fp[gal].mean():.3f} vs {f_sep[gal].mean():.3f})")
         print("   mag    N   findpeaks   sep")
-        for lo, hi in zip(bins[:-1], bins[1:]):
+        for lo, hi in itertools.pairwise(bins):
             sel = gal & (truth["mag"] >= lo) & (truth["mag"] < hi)
             if sel.sum() >= 10:
                 print(f"  {lo:4.1f} {sel.sum():5d}   {f_fp[sel].mean():.3f}     "

@@ -67,7 +67,7 @@ def _cells(n, mesh, step):
     The size is a multiple of ``step`` so that the subsample is regular;
     the last cell may be partial (its missing pixels are NaN).
     """
-    ncell = max(1, int(round(n / mesh)))
+    ncell = max(1, round(n / mesh))
     size = step * int(np.ceil(n / (ncell * step)))
     ncell = int(np.ceil(n / size))
     return ncell, size

@@ -67,8 +67,8 @@ from scipy.spatial import cKDTree
 
 from . import background as bkg
 from . import flags as F
-from . import schema
 from . import scalespace as ss
+from . import schema
 from .errors import InputError
 from .sky import robust_sigma
 
@@ -307,7 +307,7 @@ def _distance_to(pixels, x, y, radius):
     return hit
 
 
-def _empty(nlev=0):
+def _empty():
     return schema.empty("peaks", 0)
 
 
@@ -411,9 +411,12 @@ def detect(image, cfg=None, mask=None, progress=None):
         line[new] = next_line + np.arange(new.sum())
         next_line += int(new.sum())
         npeaks[lev] = len(j)
-        for k, v in (("level", np.full(len(j), lev)), ("line", line),
-                     ("nu", s[j, i] / sigma_d[lev]), ("nus", fs / sigma_d[lev]), ("fs", fs), ("x", x), ("y", y), ("xpk", np.rint(i * hx).astype(int)),
-                     ("ypk", np.rint(j * hy).astype(int))):
+        found = {"level": np.full(len(j), lev), "line": line,
+                 "nu": s[j, i] / sigma_d[lev],  # the paper's nu: the peak pixel
+                 "nus": fs / sigma_d[lev],  # sub-pixel peak value: smooth in rf
+                 "fs": fs, "x": x, "y": y,
+                 "xpk": np.rint(i * hx).astype(int), "ypk": np.rint(j * hy).astype(int)}
+        for k, v in found.items():
             cols[k].append(v)
         prev_xy, prev_line = xy, line
         if progress is not None:

@@ -31,8 +31,8 @@ def circles(x, y, radius, labels=None, flagged=None, color="green", flag_color="
     r = np.broadcast_to(np.asarray(radius, dtype=float), x.shape)
     bad = np.zeros(x.shape, bool) if flagged is None else np.asarray(flagged, dtype=bool)
     lines = ["# Region file format: DS9 version 4.1",
-             f"global color={color} dashlist=8 3 width=1 font=\"helvetica 9 normal roman\" "
-             "select=1 highlite=1 dash=0 fixed=0 edit=1 move=1 delete=1 include=1 source=1",
+             (f"global color={color} dashlist=8 3 width=1 font=\"helvetica 9 normal roman\" "
+             "select=1 highlite=1 dash=0 fixed=0 edit=1 move=1 delete=1 include=1 source=1"),
              "image"]
     for k in range(len(x)):
         extra = []

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from galsim_fields import gaussian_grid, random_field
+
 from ksb import flags as F
 from ksb.cli.findpeaks import main
 from ksb.cli.measure import main as measure_main
@@ -13,7 +13,7 @@ from ksb.fits import read_table, write_image
 
 @pytest.fixture(scope="module")
 def image(tmp_path_factory):
-    img, truth = random_field(n=256, n_gal=60, n_star=10, seed=21, mag_range=(18.0, 24.0),
+    img, _truth = random_field(n=256, n_gal=60, n_star=10, seed=21, mag_range=(18.0, 24.0),
                               star_mag_range=(17.0, 21.0))
     path = tmp_path_factory.mktemp("fp") / "field.fits"
     write_image(str(path), img.astype(np.float32), header=[("SATURATE", 6.0e4, "ADU"),

@@ -1,13 +1,15 @@
 """ksb.detect: hierarchical peak finding on GalSim-rendered fields."""
 
+import itertools
+
 import numpy as np
 import pytest
+from galsim_fields import FWHM, draw, gaussian_grid, match, psf, random_field
 from scipy import ndimage
 
-from galsim_fields import FWHM, draw, gaussian_grid, match, psf, random_field
 from ksb import flags as F
 from ksb import scalespace as ss
-from ksb.detect import (FindConfig, _link, detect, findpeaks, local_maxima, newton_step)
+from ksb.detect import FindConfig, _link, detect, findpeaks, local_maxima, newton_step
 from ksb.errors import InputError
 
 NOISELESS = FindConfig(sigma_sky=1e-3, sky=0.0)
@@ -81,7 +83,7 @@ def test_rg_is_ksb_rg_of_a_circular_gaussian(sigma):
     spacing = int(max(40, 14 * sigma))
     img, pos = gaussian_grid(384, sigma, 1000.0, spacing, seed=2)
     p = findpeaks(img, NOISELESS)
-    det, found = match(p["x"], p["y"], pos[:, 0], pos[:, 1], 0.5)
+    _det, found = match(p["x"], p["y"], pos[:, 0], pos[:, 1], 0.5)
     assert found.all() and len(p) == len(pos)  # one object per Gaussian, nothing else
     ratio = p["rg"] / (1.107 * np.sqrt(2) * sigma)
     assert np.median(ratio) == pytest.approx(1.0, abs=0.012)
@@ -93,7 +95,7 @@ def test_rg_is_ksb_rg_of_a_circular_gaussian(sigma):
 
 def test_rg_with_pixel_response_uses_the_pixelised_size():
     sigma = 1.5
-    img, pos = gaussian_grid(256, sigma, 1000.0, 40, seed=3, method="auto")
+    img, _pos = gaussian_grid(256, sigma, 1000.0, 40, seed=3, method="auto")
     p = findpeaks(img, NOISELESS)
     eff = np.sqrt(sigma**2 + 1 / 12)  # Gaussian convolved with the pixel
     assert np.median(p["rg"]) == pytest.approx(1.107 * np.sqrt(2) * eff, rel=0.012)
@@ -176,8 +178,8 @@ def test_completeness_vs_magnitude(field):
     # completeness falls with magnitude
     edges = [18, 21, 22, 23, 24, 25.5]
     comp = [found[(truth["mag"] >= a) & (truth["mag"] < b)].mean()
-            for a, b in zip(edges[:-1], edges[1:])]
-    assert all(c1 >= c2 - 0.05 for c1, c2 in zip(comp[:-1], comp[1:])), comp
+            for a, b in itertools.pairwise(edges)]
+    assert all(c1 >= c2 - 0.05 for c1, c2 in itertools.pairwise(comp)), comp
     assert np.all(p["nu"] >= 4.0)
     assert np.all(np.diff(p["nu"]) <= 0)  # sorted by decreasing nu
     assert (p["id"] == np.arange(1, len(p) + 1)).all()
@@ -249,8 +251,7 @@ def test_noise_measured_handles_correlated_noise():
 
 
 def test_nan_holes_and_saturated_stars_are_flagged():
-    img, truth = random_field(n=384, n_gal=80, n_star=0, seed=8)
-    rng = np.random.default_rng(8)
+    img, _truth = random_field(n=384, n_gal=80, n_star=0, seed=8)
     # two saturated stars with bleed columns, and a NaN hole
     star = psf().withFlux(3e6)
     for x0, y0 in [(100.3, 250.6), (290.7, 120.2)]:
@@ -280,7 +281,6 @@ def test_nan_holes_and_saturated_stars_are_flagged():
     assert not masked[(dist > 2 * p["rf"] + 2) & (np.hypot(p["x"] - 8, p["y"] - 21) > 50)].any()
     # without the saturation level nothing is flagged saturated
     assert not (findpeaks(img)["flags"] & F.DET_SATURATED).any()
-    del rng
 
 
 def test_bleed_trail_makes_no_rows_of_false_peaks():
@@ -298,7 +298,7 @@ def test_bleed_trail_makes_no_rows_of_false_peaks():
 
 
 def test_edge_flag():
-    img, pos = gaussian_grid(200, 2.0, 3000.0, 40, seed=9, sky=100.0, noise=5.0)
+    img, _pos = gaussian_grid(200, 2.0, 3000.0, 40, seed=9, sky=100.0, noise=5.0)
     yy, xx = np.mgrid[0:200, 0:200]
     img += 3000 / (2 * np.pi * 4) * np.exp(-((xx - 2.0) ** 2 + (yy - 100.0) ** 2) / 8)
     p = findpeaks(img)
@@ -328,6 +328,18 @@ def test_empty_and_bad_images():
         detect(img, FindConfig(sigma_sky=0.0))
     with pytest.raises(InputError, match="mask shape"):
         detect(np.zeros((8, 8)), mask=np.zeros((8, 9), bool))
+
+
+def test_awkward_image_shape_is_padded_not_wrapped():
+    """397 x 383 (not FFT-friendly): zero padding to a fast size, and every
+    object found once, at its place, nothing in the padding."""
+    img, pos = gaussian_grid(400, 2.0, 3000.0, 40, seed=13, sky=100.0, noise=5.0)
+    img = img[:397, :383]
+    inside = (pos[:, 0] < 383 - 10) & (pos[:, 1] < 397 - 10)
+    p = findpeaks(img, FindConfig(nu_min=10))
+    det, found = match(p["x"], p["y"], pos[inside, 0], pos[inside, 1], 0.3)
+    assert found.all() and (det >= 0).sum() == inside.sum()
+    assert p["x"].max() < 383.5 and p["y"].max() < 397.5
 
 
 def test_tiny_image_does_not_crash():

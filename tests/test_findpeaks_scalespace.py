@@ -41,8 +41,8 @@ def test_wd_is_compensated_and_sigma_d_closed_form(rf, ratio):
 def test_transfer_is_the_fourier_transform_of_wd(rf):
     """T(k) = int W_d(r) exp(-i k.x) d^2x (Hankel transform, k in rad/pix)."""
     for k in (0.0, 0.2, 0.7, 1.5):
-        val, _ = integrate.quad(lambda r: 2 * np.pi * r * special.j0(k * r) * ss.w_d(r, rf),
-                                0, 30 * rf, limit=400)
+        val, _ = integrate.quad(lambda r, k=k: 2 * np.pi * r * special.j0(k * r)
+                                * ss.w_d(r, rf), 0, 30 * rf, limit=400)
         assert val == pytest.approx(ss.transfer(k * k, rf), abs=1e-9)
 
 

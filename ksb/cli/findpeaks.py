@@ -124,9 +124,8 @@ def run(r):
         text = regions.circles(peaks["x"], peaks["y"], peaks["rg"],
                                labels=[str(i) for i in peaks["id"]],
                                flagged=peaks["flags"] != 0)
-        with atomic_output(c["regions"]) as tmp:
-            with open(tmp, "w") as fh:
-                fh.write(text)
+        with atomic_output(c["regions"]) as tmp, open(tmp, "w") as fh:
+            fh.write(text)
     nflag = int((peaks["flags"] != 0).sum())
     r.log(f"{len(peaks)} objects with nu >= {cfg.nu_min:g} ({nflag} flagged), sigma_sky "
           f"{det.sigma_sky:.4g} ADU -> {r.output}")
@@ -137,8 +136,8 @@ TOOL = Tool(
     "Detect objects in IMAGE with Kaiser's hierarchical Mexican-hat peak finder "
     "(IMCAT hfindpeaks, step 1 of Erben et al. 2001) and write their positions, "
     "scales rg and significances nu to PEAKS.",
-    [("IMAGE", "FITS image (2-D; sky need not be subtracted; NaN = bad pixel; header "
-      "SATURATE used if present).")],
+    [("IMAGE", ("FITS image (2-D; sky need not be subtracted; NaN = bad pixel; header "
+      "SATURATE used if present)."))],
     OPTIONS, run, DESCRIPTION)
 
 
