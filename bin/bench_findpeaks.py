@@ -108,6 +108,27 @@ def main():
     print("  sep thresh (sigma):     " + "  ".join(
         f"{t:.1f}:{int(c)}" for t, c in zip(sep_thr, sep_false) if abs(t * 2 - round(t * 2)) < 1e-9))
 
+    # position accuracy of isolated, unflagged objects (no other object within 12 px)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.column_stack([truth["x"], truth["y"]]))
+    iso = np.array([len(v) == 1 for v in tree.query_ball_point(
+        np.column_stack([truth["x"], truth["y"]]), 12.0)])
+    d2t, _ = match(det.peaks["x"], det.peaks["y"], truth["x"], truth["y"], 2.0)
+    ok = (d2t >= 0) & iso[np.maximum(d2t, 0)] & (det.peaks["flags"] == 0)
+    off = np.hypot(det.peaks["x"][ok] - truth["x"][d2t[ok]],
+                   det.peaks["y"][ok] - truth["y"][d2t[ok]])
+    nu_ok = det.peaks["nu"][ok]
+    star_ok = truth["is_star"][d2t[ok]]
+    print("\nposition rms (px) of isolated unflagged objects vs nu (stars | galaxies)")
+    for lo, hi in ((4, 7), (7, 15), (15, 50), (50, 200), (200, np.inf)):
+        row = []
+        for sel_t in (star_ok, ~star_ok):
+            sel = sel_t & (nu_ok >= lo) & (nu_ok < hi)
+            row.append(f"{np.sqrt(np.mean(off[sel] ** 2)):.3f} (N={sel.sum()})" if sel.sum()
+                       else "   -   ")
+        print(f"  nu {lo:>3}-{hi:<4}  " + "  |  ".join(row))
+
     bins = np.arange(18.0, 25.51, 0.5)
     gal = ~truth["is_star"]
     print("\ncompleteness (detection within 2 px) at matched false-detection counts")
