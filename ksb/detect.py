@@ -389,12 +389,16 @@ def detect(image, cfg=None, mask=None, progress=None):
         jv = int(np.floor((ny - 1) / hy)) + 1
         iv = int(np.floor((nx - 1) / hx)) + 1
         if cfg.noise == "measured":
-            sub = s[:jv, :iv]
-            stride = max(1, int(np.sqrt(sub.size / 250_000)))
-            sigma_d[lev] = robust_sigma(sub[::stride, ::stride])
+            # robust rms over <= 250000 grid points in the image, off bad pixels
+            stride = max(1, int(np.sqrt(jv * iv / 250_000)))
+            jj, ii = np.arange(0, jv, stride), np.arange(0, iv, stride)
+            rows = np.minimum(np.rint(jj * hy).astype(int), ny - 1)
+            cols_ = np.minimum(np.rint(ii * hx).astype(int), nx - 1)
+            sub = s[np.ix_(jj, ii)][~bad[np.ix_(rows, cols_)]]
+            sigma_d[lev] = robust_sigma(sub) if sub.size > 50 else np.nan
         else:
             sigma_d[lev] = sigma_sky * ss.sigma_d_discrete(r, (py, px), cfg.ratio)
-        if not sigma_d[lev] > 1e-12 * sigma_sky:  # filter larger than the image
+        if not sigma_d[lev] > 1e-12 * sigma_sky:  # filter larger than the image, or no data
             prev_xy, prev_line = np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
             if progress is not None:
                 progress(1)

@@ -23,7 +23,7 @@ OPTIONS = (
     Option("dlnr", float, 0.2, "", "step in ln rf between filter levels (IMCAT -d)",
            vmin=0.01, vmax=1.0),
     Option("link", float, 1.0, "rf", "peaks of adjacent levels closer than link * rf belong "
-           "to the same object (IMCAT -l)", vmin=0.0),
+           "to the same object (IMCAT -l)", vmin=0.1),
     Option("noise", str, "white", "", "sigma_d from sigma_sky and the filter (white pixel "
            "noise, the paper's eq.) or the robust rms of each smoothed image (measured: "
            "correlated noise, e.g. resampled or co-added images)",
