@@ -16,6 +16,7 @@ help:
 	@echo "make demo   - install (if needed) and run the chain on the default config"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
 	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
+	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -34,7 +35,7 @@ demo: $(STAMP)
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure bench-stuff
+bench: bench-measure bench-stuff bench-findpeaks
 
 bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
@@ -43,7 +44,11 @@ bench-measure: $(STAMP)
 bench-stuff: $(STAMP)
 	$(PY) bin/bench_stuff.py
 
+bench-findpeaks: $(STAMP)
+	@mkdir -p $(WORK)/bench_findpeaks
+	$(PY) bin/bench_findpeaks.py --cache $(WORK)/bench_findpeaks
+
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench bench-measure bench-stuff clean
+.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks clean
