@@ -28,6 +28,17 @@ FLAGS = (
     Flag("DET_EDGE", 1 << 8, "ksb-findpeaks", "peak within the filter radius of the edge"),
     Flag("DET_MASKED", 1 << 9, "ksb-findpeaks", "filter footprint touches NaN/masked pixels"),
     Flag("DET_SATURATED", 1 << 10, "ksb-findpeaks", "filter footprint touches saturated pixels"),
+    # selection (ksb.selection, used by ksb-psffit and ksb-shear): why a row was cut
+    Flag("SEL_BORDER", 1 << 12, "ksb-psffit/shear", "closer than border * rg to the image border"),
+    Flag("SEL_DPOS", 1 << 13, "ksb-psffit/shear", "input-to-centroid offset dpos above max_dpos"),
+    Flag("SEL_NEIGHBOUR", 1 << 14, "ksb-psffit/shear", "another object within neighbour * rg"),
+    # ksb-psffit: star selection and PSF fit (STARS table)
+    Flag("STAR_SATURATED", 1 << 15, "ksb-psffit",
+         "star above SATURATE or off the locus's peak/flux line (saturated)"),
+    Flag("PSF_CLIPPED", 1 << 16, "ksb-psffit",
+         "star rejected by the sigma clipping of the q* polynomial fit"),
+    Flag("PSF_RESCALE", 1 << 17, "ksb-psffit",
+         "star dropped at one or more filter scales of the P*sh/P*sm table"),
 )
 
 _BY_NAME = {f.name: f for f in FLAGS}

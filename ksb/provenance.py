@@ -64,3 +64,48 @@ def cards(tool, argv, inputs, config, previous=()):
     ]
     out += [("HISTORY", line, "") for line in history(tool, argv, inputs, config, previous)]
     return out
+
+
+def config_from_history(lines, tool):
+    """The effective configuration a tool recorded in a HISTORY chain.
+
+    The inverse of :func:`history` for the ``TOOL config: key = value``
+    lines: continuation lines (indented) are joined back, values parsed as
+    Python literals (numbers, None, lists, quoted strings).  If the tool
+    ran more than once in the chain, its last run wins.
+
+    Parameters
+    ----------
+    lines : list of str
+        HISTORY of a file.
+    tool : str
+        ``"ksb-measure"``.
+
+    Returns
+    -------
+    dict
+        Option name -> value; empty if the tool is not in the chain.
+    """
+    import ast
+
+    joined = []
+    for line in lines:
+        if line.startswith("  ") and joined:
+            # textwrap breaks at spaces, except inside words longer than a line
+            sep = "" if len(joined[-1]) >= WIDTH else " "
+            joined[-1] += sep + line[2:]
+        else:
+            joined.append(line)
+    out = {}
+    run_marker = f"{tool} "
+    prefix = f"{tool} config: "
+    for line in joined:
+        if line.startswith(run_marker) and " run " in line and not line.startswith(prefix):
+            out = {}  # a new run of the tool starts
+        if line.startswith(prefix):
+            key, _, value = line[len(prefix):].partition(" = ")
+            try:
+                out[key.strip()] = ast.literal_eval(value.strip())
+            except (ValueError, SyntaxError):
+                out[key.strip()] = value.strip()
+    return out

@@ -18,7 +18,7 @@ import numpy as np
 
 Column = namedtuple("Column", "name dtype unit doc")
 
-F8, F4, I4, I8 = "f8", "f4", "i4", "i8"
+F8, F4, I2, I4, I8 = "f8", "f4", "i2", "i4", "i8"
 
 
 def _cols(*specs):
@@ -68,6 +68,73 @@ SHAPES = _cols(
     ("niter", I4, "", "centroid iterations"),
 )
 
+#: ksb-psffit, HDU STARS: the stellar-locus candidates and the stars used
+STARS = _cols(
+    ("rg", F8, "pix", "weight scale of the star's own measurement (from SHAPES)"),
+    ("snr", F8, "", "S/N with the weight function (from SHAPES)"),
+    ("rh", F8, "pix", "half-light radius (from SHAPES)"),
+    ("e1", F8, "", "chi*_1 measured at the star's own rg"),
+    ("e2", F8, "", "chi*_2 measured at the star's own rg"),
+    ("psm11", F8, "pix-2", "P*sm_11 at the star's own rg"),
+    ("psm12", F8, "pix-2", "P*sm_12"),
+    ("psm21", F8, "pix-2", "P*sm_21"),
+    ("psm22", F8, "pix-2", "P*sm_22"),
+    ("peak", F8, "ADU", "highest sky-subtracted pixel within 2 px of the centroid"),
+    ("q1", F8, "pix2", "q*_1 of (P*sm)^-1 chi* (Erben et al. sect. shearestsec)"),
+    ("q2", F8, "pix2", "q*_2 of (P*sm)^-1 chi*"),
+    ("q1fit", F8, "pix2", "q*_1(x, y) of the final polynomial at the star"),
+    ("q2fit", F8, "pix2", "q*_2(x, y) of the final polynomial at the star"),
+    ("dq1", F8, "pix2", "residual q1 - q1fit"),
+    ("dq2", F8, "pix2", "residual q2 - q2fit"),
+    ("e1cor", F8, "", "chi*_1 - (P*sm q*(x, y))_1: anisotropy-corrected"),
+    ("e2cor", F8, "", "chi*_2 - (P*sm q*(x, y))_2: anisotropy-corrected"),
+    ("nscale", I4, "", "filter scales at which the star entered the PSHPSM table"),
+    ("used", I2, "", "1 = used in the final q* fit, 0 = not"),
+)
+
+#: ksb-psffit, HDU QPOLY: q*_a(x, y) = sum_ij c_a,ij u^i v^j,
+#: u = (x - XOFF) / XSCALE, v = (y - YOFF) / YSCALE (header keywords)
+QPOLY = _cols(
+    ("xpow", I4, "", "power i of u = (x - XOFF) / XSCALE"),
+    ("ypow", I4, "", "power j of v = (y - YOFF) / YSCALE"),
+    ("q1", F8, "pix2", "coefficient of u^i v^j in q*_1(x, y)"),
+    ("q2", F8, "pix2", "coefficient of u^i v^j in q*_2(x, y)"),
+)
+
+#: ksb-psffit, HDU PSHPSM: the stars remeasured at each filter scale
+PSHPSM = _cols(
+    ("rg", F8, "pix", "filter scale: sigma of the Gaussian weight"),
+    ("pshpsm", F8, "pix2", "mean over stars of tr[P*sh] / tr[P*sm]"),
+    ("pshpsm_sig", F8, "pix2", "scatter (standard deviation) of tr[P*sh] / tr[P*sm]"),
+    ("pshpsm_err", F8, "pix2", "error of the mean, pshpsm_sig / sqrt(nstar)"),
+    ("nstar", I4, "", "stars without problems at this scale"),
+)
+
+#: ksb-shear: one row per selected galaxy
+SHEAR = _cols(
+    ("rg", F8, "pix", "sigma of the Gaussian weight (from SHAPES)"),
+    ("snr", F8, "", "S/N with the weight function (from SHAPES)"),
+    ("rh", F8, "pix", "half-light radius (from SHAPES)"),
+    ("e1", F8, "", "observed chi_1 (from SHAPES)"),
+    ("e2", F8, "", "observed chi_2 (from SHAPES)"),
+    ("q1", F8, "pix2", "PSF model q*_1(x, y) at the galaxy"),
+    ("q2", F8, "pix2", "PSF model q*_2(x, y) at the galaxy"),
+    ("e1_aniso", F8, "", "chi^aniso_1 = (chi - P^sm q*)_1"),
+    ("e2_aniso", F8, "", "chi^aniso_2 = (chi - P^sm q*)_2"),
+    ("pshpsm", F8, "pix2", "<tr P*sh / tr P*sm> interpolated to the galaxy's rg"),
+    ("pg11", F8, "", "P^g_11 = (P^sh - P^sm <tr P*sh / tr P*sm>)_11"),
+    ("pg12", F8, "", "P^g_12"),
+    ("pg21", F8, "", "P^g_21"),
+    ("pg22", F8, "", "P^g_22"),
+    ("pg", F8, "", "scalar P^g_s = tr(P^g) / 2"),
+    ("g1", F8, "", "tensor estimate ((P^g)^-1 chi^aniso)_1"),
+    ("g2", F8, "", "tensor estimate ((P^g)^-1 chi^aniso)_2"),
+    ("g1_scalar", F8, "", "scalar estimate chi^aniso_1 / P^g_s"),
+    ("g2_scalar", F8, "", "scalar estimate chi^aniso_2 / P^g_s"),
+    ("weight", F8, "", "U = 1 / sigma_g^2 of the tensor estimate (kNN in rg, S/N)"),
+    ("weight_scalar", F8, "", "U = 1 / sigma_g^2 of the scalar estimate"),
+)
+
 #: table name -> ordered column list (the minimum a tool writes)
 TABLES = {
     "peaks": ["id", "x", "y", "xpeak", "ypeak", "rg", "nu", "flags"],
@@ -77,10 +144,24 @@ TABLES = {
         "psh11", "psh12", "psh21", "psh22", "a2", "b2", "dpos", "sky", "sigsky",
         "niter", "flags",
     ],
+    "stars": [
+        "id", "x", "y", "mag", "flux", "rh", "rg", "snr", "e1", "e2",
+        "psm11", "psm12", "psm21", "psm22", "peak", "q1", "q2", "q1fit", "q2fit",
+        "dq1", "dq2", "e1cor", "e2cor", "nscale", "used", "flags",
+    ],
+    "qpoly": ["xpow", "ypow", "q1", "q2"],
+    "pshpsm": ["rg", "pshpsm", "pshpsm_sig", "pshpsm_err", "nstar"],
+    "shear": [
+        "id", "x", "y", "rg", "snr", "mag", "rh", "e1", "e2", "q1", "q2",
+        "e1_aniso", "e2_aniso", "pshpsm", "pg11", "pg12", "pg21", "pg22", "pg",
+        "g1", "g2", "g1_scalar", "g2_scalar", "weight", "weight_scalar", "flags",
+    ],
 }
 
 #: table name -> {column: Column} with the table's own definitions first
-_DEFS = {"peaks": {**COMMON, **PEAKS}, "shapes": {**COMMON, **SHAPES}}
+_DEFS = {"peaks": {**COMMON, **PEAKS}, "shapes": {**COMMON, **SHAPES},
+         "stars": {**COMMON, **STARS}, "qpoly": QPOLY, "pshpsm": PSHPSM,
+         "shear": {**COMMON, **SHEAR}}
 
 
 def column(table, name):

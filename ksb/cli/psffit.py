@@ -1,0 +1,191 @@
+"""ksb-psffit SHAPES IMAGE -o PSFMODEL: star selection, q* polynomial, P*sh/P*sm table."""
+
+import os
+from dataclasses import replace
+
+import numpy as np
+
+from .. import flags as F
+from ..config import Option
+from ..errors import ConfigError, InputError
+from ..fits import read_image, read_table
+from ..measure import MeasureConfig
+from ..provenance import config_from_history
+from ..psffile import write as write_psfmodel
+from ..psfmodel import FitConfig, build
+from ..selection import DEFAULT_REJECT, REQUIRED, SelectionConfig
+from ..starsel import StarSelectConfig
+from .common import Tool
+from .measure import OPTIONS as MEASURE_OPTIONS
+
+#: ksb-measure options that matter when the stars are remeasured; default:
+#: the value SHAPES' HISTORY records for ksb-measure, else ksb-measure's default.
+_REMEASURE = ("box_factor", "max_iter", "tol", "max_shift", "sky", "sky_inner",
+              "sky_inner_min", "sky_width", "sigma_sky", "mask")
+
+SELECTION_OPTIONS = (
+    Option("border", float, 3.0, "rg", "cut objects closer than this to the image border "
+           "(Erben et al. step 3; 0 = off)", vmin=0.0),
+    Option("max_dpos", float, 0.1, "pix", "cut objects whose weighted centroid is further "
+           "than this from the PEAKS position (step 3; blends; 0 = off)", vmin=0.0),
+    Option("neighbour", float, 3.0, "rg", "cut objects with another object closer than "
+           "this (step 4; 0 = off)", vmin=0.0),
+    Option("reject_flags", int, DEFAULT_REJECT, "", "cut objects with any of these flag "
+           "bits (see README; NEGEIG and NEGFLUX are always cut)", vmin=0),
+)
+
+STAR_OPTIONS = (
+    Option("rh_min", float, None, "pix", "lower r_h edge of the stellar locus; default: "
+           "found automatically", vmin=0.0),
+    Option("rh_max", float, None, "pix", "upper r_h edge of the stellar locus; default: "
+           "found automatically", vmin=0.0),
+    Option("mag_bright", float, None, "mag", "brightest star magnitude; default: the "
+           "brightest clean locus object (saturated stars are removed separately)"),
+    Option("mag_faint", float, None, "mag", "faintest star magnitude; default: where the "
+           "locus merges with galaxies and noise"),
+    Option("bright_fraction", float, 0.5, "", "fraction of the clean objects (brightest "
+           "first) searched for the locus r_h", vmin=0.01, vmax=1.0),
+    Option("locus_nsigma", float, 3.0, "", "half-width of the locus band in units of its "
+           "robust scatter in log r_h", vmin=0.5),
+    Option("merge_ratio", float, 0.5, "", "faint end: side-band / band object density above "
+           "which stars and galaxies have merged", vmin=0.0),
+    Option("saturate", float, None, "ADU", "saturation level of IMAGE; default: header "
+           "SATURATE, else found from the flattening of the locus"),
+    Option("sat_drop", float, 0.1, "", "relative drop of a star's peak/flux ratio that "
+           "marks it saturated (at least 3x the locus's scatter)", vmin=0.0, vmax=1.0),
+    Option("star_snr_min", float, None, "", "minimum S/N of a star (off by default)",
+           vmin=0.0),
+)
+
+FIT_OPTIONS = (
+    Option("order", int, 2, "", "order of the 2-D polynomials for q*_1(x, y), q*_2(x, y) "
+           "(Erben et al.: 2)", vmin=0, vmax=6),
+    Option("clip_nsigma", float, 1.0, "sigma_q", "reject stars deviating by more than this "
+           "in q*_1 or q*_2 and refit (Erben et al.: 1; 0 = no clipping)", vmin=0.0),
+    Option("clip_iter", int, 1, "", "reject-and-refit rounds (Erben et al.: 1)", vmin=0),
+    Option("scales", list, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0], "pix",
+           "filter scales rg at which the kept stars are remeasured for "
+           "<tr P*sh / tr P*sm> (comma-separated)", vmin=0.05),
+    Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
+           "(needs matplotlib: pip install 'ksb[plot]')"),
+)
+
+
+def _remeasure_options():
+    out = []
+    for o in MEASURE_OPTIONS:
+        if o.name in _REMEASURE:
+            out.append(replace(o, default=None, help=o.help + ". For the remeasurement of "
+                               "the stars; default: as SHAPES' HISTORY records for "
+                               "ksb-measure"))
+    return tuple(out)
+
+
+OPTIONS = SELECTION_OPTIONS + STAR_OPTIONS + FIT_OPTIONS + _remeasure_options()
+
+DESCRIPTION = (
+    "Method (Erben et al. 2001, steps 3-6 of sect. 5): the cuts of step 3-4 "
+    "(border, negative eigenvalue of Q, negative flux, dpos, neighbours, flags); "
+    "the stellar locus found automatically in the r_h - mag diagram (the densest "
+    "narrow band in log r_h among the bright objects; its faint end where the side "
+    "bands fill up; saturated stars from SATURATE or the drop of their peak/flux "
+    "ratio); q* = (P*sm)^-1 chi* per star at its own rg (pix^2; with ksb's moments a "
+    "star has chi* = P*sm q*, and ksb-shear corrects chi^aniso = chi - P^sm q*); "
+    "2-D polynomials in u = (x - XOFF)/XSCALE, v = (y - YOFF)/YSCALE (u, v in [-1, 1] "
+    "over the image), the stars deviating by more than clip_nsigma sigma_q rejected "
+    "and the fit repeated; the kept stars remeasured on IMAGE at every filter scale "
+    "(the stars with problems at a scale dropped) and the mean, scatter and count of "
+    "tr[P*sh]/tr[P*sm] stored per scale. "
+    "Output: HDU STARS (every object in the locus box: q1 q2 q1fit q2fit dq1 dq2 "
+    "e1cor e2cor, used = 1 for the final fit, flags with the reasons for the others: "
+    + ", ".join(f"{f.name}={f.bit}" for f in F.FLAGS if f.bit >= F.SEL_BORDER)
+    + "), HDU QPOLY (xpow ypow q1 q2), HDU PSHPSM (rg pshpsm pshpsm_sig pshpsm_err "
+    "nstar). The STARS header records ORDER, NSTARS, the locus bounds (RHMIN RHMAX "
+    "MAGBRI MAGFNT MAGSAT) and how each was chosen, and the counts of every cut. "
+    "Too few stars for the polynomial: one-line error, exit status 2."
+)
+
+
+def measure_config(c, history, shapes_path, log):
+    """MeasureConfig for the remeasurement: option > SHAPES HISTORY > default."""
+    recorded = config_from_history(history, "ksb-measure")
+    if not recorded:
+        log(f"{shapes_path}: no ksb-measure config in HISTORY; remeasuring with the "
+            "ksb-measure defaults unless options say otherwise")
+    values = {}
+    for name in _REMEASURE:
+        if c[name] is not None:
+            values[name] = c[name]
+        elif recorded.get(name) is not None:
+            values[name] = recorded[name]
+    mask = values.pop("mask", None)
+    return MeasureConfig(**values), mask
+
+
+def run(r):
+    c = r.config
+    shapes_path, image_path = r.inputs["SHAPES"], r.inputs["IMAGE"]
+    shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "sky"),
+                               nonempty=True)
+    image, ihead = read_image(image_path)
+    if not np.isfinite(image).any():
+        raise InputError("image has no finite pixels", image_path)
+    mcfg, mask_path = measure_config(c, shead.get("HISTORY", []), shapes_path, r.log)
+    mask = None
+    if mask_path:
+        if not os.path.exists(mask_path):
+            raise InputError("mask recorded in SHAPES' HISTORY (or given) does not exist; "
+                             "give --mask", mask_path)
+        mask, _ = read_image(mask_path)
+        if mask.shape != image.shape:
+            raise InputError(f"mask shape {mask.shape} differs from the image's "
+                             f"{image.shape}", mask_path)
+        mask = mask != 0
+    saturate = c["saturate"]
+    if saturate is None and ihead.get("SATURATE") is not None:
+        try:
+            saturate = float(ihead["SATURATE"])
+        except (TypeError, ValueError):
+            saturate = None
+    mcfg.saturate = saturate
+    if c["rh_min"] is not None and c["rh_max"] is not None and c["rh_min"] >= c["rh_max"]:
+        raise ConfigError("must be below --rh-max", "--rh-min")
+    if len(set(c["scales"])) != len(c["scales"]):
+        raise ConfigError("filter scales must be distinct", "--scales")
+    selcfg = SelectionConfig(border=c["border"] or None, max_dpos=c["max_dpos"] or None,
+                             neighbour=c["neighbour"] or None, reject_flags=c["reject_flags"])
+    starcfg = StarSelectConfig(rh_min=c["rh_min"], rh_max=c["rh_max"],
+                               mag_bright=c["mag_bright"], mag_faint=c["mag_faint"],
+                               bright_fraction=c["bright_fraction"],
+                               nsigma=c["locus_nsigma"], merge_ratio=c["merge_ratio"],
+                               saturate=saturate, sat_drop=c["sat_drop"],
+                               snr_min=c["star_snr_min"])
+    fitcfg = FitConfig(order=c["order"], clip_nsigma=c["clip_nsigma"],
+                       clip_iter=c["clip_iter"], scales=tuple(sorted(c["scales"])))
+    model, stars, locus, info = build(shapes, image, selcfg, starcfg, fitcfg, mcfg,
+                                      mask=mask, source=shapes_path)
+    if c["plot"]:
+        from ..plots import psffit_plots
+        psffit_plots(c["plot"], shapes, stars, locus, model)
+    cards = r.cards(previous=shead.get("HISTORY", []))
+    write_psfmodel(r.output, model, stars, cards, locus, info)
+    r.log(f"{info['nstars']} stars kept of {info['ncand']} in the locus "
+          f"(r_h {locus.rh_min:.3f}-{locus.rh_max:.3f} px, mag {locus.mag_bright:.2f}-"
+          f"{locus.mag_faint:.2f}); sigma_q = {model.sigma_q[0]:.3g}, "
+          f"{model.sigma_q[1]:.3g} pix^2 -> {r.output}")
+
+
+TOOL = Tool(
+    "ksb-psffit", "psffit",
+    "Select stars, fit the PSF anisotropy kernel q*(x, y) with 2-D polynomials and "
+    "tabulate <tr P*sh / tr P*sm> at filter scales rg = 1..9 px (Erben et al. 2001, "
+    "IMCAT efit).",
+    [("SHAPES", "FITS table from ksb-measure for the whole image."),
+     ("IMAGE", "The FITS image SHAPES was measured on (the stars are remeasured at "
+               "every filter scale).")],
+    OPTIONS, run, DESCRIPTION)
+
+
+def main(argv=None):
+    """Console entry point; returns the exit status."""
+    return TOOL.main(argv)

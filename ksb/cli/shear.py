@@ -1,0 +1,119 @@
+"""ksb-shear SHAPES PSFMODEL -o SHEAR: PSF correction, shear estimators, field means."""
+
+import json
+import math
+
+import numpy as np
+
+from ..config import Option
+from ..errors import InputError
+from ..fits import read_table, write_table
+from ..psffile import read as read_psfmodel
+from ..selection import REQUIRED, SelectionConfig
+from ..shear import ShearConfig, estimate
+from .common import Tool
+from .psffit import SELECTION_OPTIONS
+
+OPTIONS = SELECTION_OPTIONS + (
+    Option("snr_min", float, None, "", "cut galaxies below this S/N (off by default: the "
+           "paper uses all objects, the weights take care of the noisy ones)", vmin=0.0),
+    Option("rh_min", float, None, "pix", "galaxies have r_h above this; default: the upper "
+           "edge of the stellar locus in PSFMODEL (RHMAX)", vmin=0.0),
+    Option("mag_min", float, None, "mag", "galaxies are fainter than this; default: the "
+           "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one"),
+    Option("pg_min", float, 0.0, "", "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
+           "(P^g <= 0 objects carry no shear signal)"),
+    Option("knn", int, 20, "", "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
+           "the galaxy itself included (Erben et al.: 20)", vmin=1),
+    Option("snr_axis", str, "log", "", "S/N axis of the weight space: log10(S/N) or S/N, "
+           "divided by its robust spread (rg is divided by its own)",
+           choices=("log", "linear")),
+    Option("nboot", int, 200, "", "bootstrap resamplings for the errors of the field means",
+           vmin=2),
+)
+
+#: header keyword -> (FieldShear attribute, component)
+SUMMARY = (("G1", "g", 0), ("G2", "g", 1), ("G1ERR", "g_err", 0), ("G2ERR", "g_err", 1),
+           ("G1S", "g_s", 0), ("G2S", "g_s", 1), ("G1SERR", "g_s_err", 0),
+           ("G2SERR", "g_s_err", 1))
+
+DESCRIPTION = (
+    "Method (Erben et al. 2001, sect. 2.1 and steps 3, 4, 7, 8 of sect. 5): the cuts of "
+    "step 3-4 (as ksb-psffit), galaxies = objects with r_h above the stellar locus; "
+    "anisotropy correction chi^aniso = chi - P^sm q*(x, y) with q* from PSFMODEL "
+    "(ksb's sign: a star has chi* = P*sm q*); P^g = P^sh - P^sm <tr P*sh/tr P*sm>(rg), "
+    "the ratio linearly interpolated in PSFMODEL's PSHPSM table at the galaxy's rg "
+    "(the end values outside it); tensor estimate g = (P^g)^-1 chi^aniso and scalar "
+    "g = chi^aniso / P^g_s, P^g_s = tr(P^g)/2; weights U = 1/sigma_g^2, sigma_g^2 = mean "
+    "|g|^2 of the knn nearest neighbours in (rg/s_rg, log10(S/N)/s_snr), s the robust "
+    "(3-sigma clipped) spread of each axis over the galaxies, separately for tensor "
+    "and scalar; field means sum(g U)/sum(U), errors the standard deviation of "
+    "nboot bootstrap resamplings of the galaxies (weights fixed; --seed). "
+    "Output: one row per galaxy: id x y rg snr mag rh e1 e2 q1 q2 e1_aniso e2_aniso "
+    "pshpsm pg11 pg12 pg21 pg22 pg g1 g2 g1_scalar g2_scalar weight weight_scalar flags; "
+    "header G1 G2 G1ERR G2ERR (tensor), G1S G2S G1SERR G2SERR (scalar), NGAL and the "
+    "counts removed by each cut (NCUT...). stdout: the same summary as one JSON line "
+    "(keys in lower case: g1 g2 g1err ... ngal, and cuts)."
+)
+
+
+def _num(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def run(r):
+    c = r.config
+    shapes_path, model_path = r.inputs["SHAPES"], r.inputs["PSFMODEL"]
+    shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "id"))
+    model, _, _ = read_psfmodel(model_path)
+    if not np.isfinite(model.coef).all():
+        raise InputError("q* coefficients are not finite", model_path)
+    selcfg = SelectionConfig(border=c["border"] or None, max_dpos=c["max_dpos"] or None,
+                             neighbour=c["neighbour"] or None, reject_flags=c["reject_flags"],
+                             snr_min=c["snr_min"])
+    cfg = ShearConfig(pg_min=c["pg_min"], knn=c["knn"], snr_axis=c["snr_axis"],
+                      nboot=c["nboot"], seed=c["seed"])
+    table, fs, counts = estimate(shapes, model, selcfg, cfg, rh_min=c["rh_min"],
+                                 mag_min=c["mag_min"])
+    nrgext = int(model.rg_outside(table["rg"]).sum()) if len(table) else 0
+    summary = {key.lower(): _num(getattr(fs, attr)[k]) for key, attr, k in SUMMARY}
+    summary["ngal"] = int(fs.ngal)
+    summary["nobj"] = int(len(shapes))
+    summary["nboot"] = int(cfg.nboot)
+    summary["cuts"] = counts
+    if fs.ngal == 0:
+        r.log("warning: no galaxy survived the cuts; the field means are NaN")
+    cards = r.cards(previous=shead.get("HISTORY", []))
+    texts = ("tensor weighted mean g1", "tensor weighted mean g2", "bootstrap error of G1",
+             "bootstrap error of G2", "scalar weighted mean g1", "scalar weighted mean g2",
+             "bootstrap error of G1S", "bootstrap error of G2S")
+    cards += [(key, float(getattr(fs, attr)[k]), text)
+              for (key, attr, k), text in zip(SUMMARY, texts)]
+    cards += [("NGAL", int(fs.ngal), "galaxies used"),
+              ("NOBJ", int(len(shapes)), "objects in SHAPES"),
+              ("NBOOT", int(cfg.nboot), "bootstrap resamplings"),
+              ("NRGEXT", nrgext, "galaxies with rg outside the PSHPSM scales")]
+    for name, count in counts.items():
+        cards.append((f"NCUT{name[:4].upper()}", int(count), f"objects removed by '{name}'"))
+    cards.append(("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)"))
+    write_table(r.output, table, header=cards, table_name="shear")
+    print(json.dumps(summary), flush=True)
+    r.log(f"{fs.ngal} galaxies; tensor g = ({fs.g[0]:+.4f} +- {fs.g_err[0]:.4f}, "
+          f"{fs.g[1]:+.4f} +- {fs.g_err[1]:.4f}), scalar g = ({fs.g_s[0]:+.4f} +- "
+          f"{fs.g_s_err[0]:.4f}, {fs.g_s[1]:+.4f} +- {fs.g_s_err[1]:.4f}) -> {r.output}")
+
+
+TOOL = Tool(
+    "ksb-shear", "shear",
+    "Correct the galaxies of SHAPES for the PSF with PSFMODEL and estimate the shear "
+    "with the tensor and scalar KSB estimators (Erben et al. 2001); write one row per "
+    "galaxy and the weighted field means with bootstrap errors.",
+    [("SHAPES", "FITS table from ksb-measure."),
+     ("PSFMODEL", "PSF model from ksb-psffit for the same image.")],
+    OPTIONS, run, DESCRIPTION, seed=True)
+
+
+def main(argv=None):
+    """Console entry point; returns the exit status."""
+    return TOOL.main(argv)

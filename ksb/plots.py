@@ -1,0 +1,98 @@
+"""Diagnostic plots of ksb-psffit (matplotlib, an optional extra: ``pip install 'ksb[plot]'``).
+
+* ``PREFIX_rhmag.png``: the r_h - magnitude diagram (Erben et al. fig.
+  rhmagfig) with the stellar locus box, the stars used, the stars rejected
+  by the q* clipping and the saturated ones;
+* ``PREFIX_whiskers.png``: star ellipticities across the field before and
+  after the anisotropy correction chi - P*sm q*(x, y).
+"""
+
+import numpy as np
+
+from . import flags as F
+from .errors import ConfigError
+from .fits import atomic_output
+
+
+def _pyplot():
+    try:
+        import matplotlib
+    except ImportError:
+        raise ConfigError("needs matplotlib: pip install 'ksb[plot]'", "--plot") from None
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path):
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+
+
+def _whiskers(ax, x, y, e1, e2, scale, **kw):
+    mod = np.hypot(e1, e2)
+    ang = 0.5 * np.arctan2(e2, e1)
+    dx = 0.5 * scale * mod * np.cos(ang)
+    dy = 0.5 * scale * mod * np.sin(ang)
+    segs = np.stack([np.column_stack([x - dx, y - dy]), np.column_stack([x + dx, y + dy])], 1)
+    from matplotlib.collections import LineCollection
+    ax.add_collection(LineCollection(segs, **kw))
+
+
+def psffit_plots(prefix, shapes, stars, locus, model):
+    """Write ``PREFIX_rhmag.png`` and ``PREFIX_whiskers.png``.
+
+    Parameters
+    ----------
+    prefix : str
+    shapes : structured ndarray (SHAPES)
+    stars : structured ndarray (STARS)
+    locus : ksb.starsel.Locus
+    model : ksb.psfmodel.PSFModel
+    """
+    plt = _pyplot()
+    used = stars["used"] == 1
+    clipped = (stars["flags"] & F.PSF_CLIPPED) != 0
+    sat = (stars["flags"] & F.STAR_SATURATED) != 0
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.scatter(shapes["mag"], shapes["rh"], s=3, c="0.6", label="all objects")
+    ax.scatter(stars["mag"][used], stars["rh"][used], s=12, c="C3", label="stars used")
+    ax.scatter(stars["mag"][clipped], stars["rh"][clipped], s=16, c="C1", marker="x",
+               label="clipped in the q* fit")
+    ax.scatter(stars["mag"][sat], stars["rh"][sat], s=16, c="C0", marker="^",
+               label="saturated")
+    ax.add_patch(plt.Rectangle((locus.mag_bright, locus.rh_min),
+                               locus.mag_faint - locus.mag_bright, locus.rh_max - locus.rh_min,
+                               fill=False, ec="C3", lw=0.8))
+    rh = shapes["rh"][np.isfinite(shapes["rh"])]
+    if rh.size:
+        ax.set_ylim(0, min(np.nanpercentile(rh, 99) * 1.2, 5 * locus.rh_max))
+    ax.set_xlabel("mag")
+    ax.set_ylabel("r_h [pix]")
+    ax.set_title(f"stellar locus: r_h {locus.rh_min:.2f}-{locus.rh_max:.2f} px, "
+                 f"mag {locus.mag_bright:.1f}-{locus.mag_faint:.1f}")
+    ax.legend(fontsize=8, loc="upper left")
+    _save(fig, f"{prefix}_rhmag.png")
+    plt.close(fig)
+
+    ny, nx = model.image_shape
+    scale = 0.08 * max(nx, ny) / 0.1  # an ellipticity of 0.1 is 8 % of the field
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.5), sharey=True)
+    for ax, (c1, c2, title) in zip(axes, [("e1", "e2", "chi* before correction"),
+                                          ("e1cor", "e2cor", "after: chi* - P*sm q*(x, y)")]):
+        _whiskers(ax, stars["x"][used], stars["y"][used], stars[c1][used], stars[c2][used],
+                  scale, colors="k", linewidths=1.2)
+        _whiskers(ax, stars["x"][~used], stars["y"][~used], stars[c1][~used],
+                  stars[c2][~used], scale, colors="0.6", linewidths=0.8)
+        _whiskers(ax, np.array([0.1 * nx]), np.array([-0.04 * ny]), np.array([0.1]),
+                  np.array([0.0]), scale, colors="C3", linewidths=2)
+        ax.text(0.1 * nx, -0.07 * ny, "0.1", ha="center", va="top", color="C3")
+        ax.set_xlim(0.5, nx + 0.5)
+        ax.set_ylim(-0.1 * ny, ny + 0.5)
+        ax.set_aspect("equal")
+        ax.set_title(title)
+        ax.set_xlabel("x [pix]")
+    axes[0].set_ylabel("y [pix]")
+    _save(fig, f"{prefix}_whiskers.png")
+    plt.close(fig)

@@ -1,0 +1,186 @@
+"""The PSF model file written by ksb-psffit and read by ksb-shear.
+
+Layout (one FITS file, tables from :mod:`ksb.schema`)::
+
+    HDU 0          empty primary
+    HDU 1 STARS    the stellar-locus objects; ``used`` marks the stars of the
+                   final fit.  Header: provenance, ORDER, NSTARS (kept),
+                   the locus bounds and how they were chosen, the image
+                   size, the q* normalisation, SIGQ1/SIGQ2, diagnostics.
+    HDU 2 QPOLY    one row per term u^i v^j: xpow, ypow, q1, q2
+                   (coefficients of q*_1 and q*_2); header ORDER and the
+                   normalisation u = (x - XOFF) / XSCALE,
+                   v = (y - YOFF) / YSCALE.
+    HDU 3 PSHPSM   one row per filter scale: rg, pshpsm (mean of
+                   tr[P*sh] / tr[P*sm]), pshpsm_sig, pshpsm_err, nstar.
+
+Keywords of the STARS header that ksb-shear uses: RHMAX (upper edge of
+the locus: galaxies lie above it), MAGSAT (saturation magnitude, when the
+star selection found one), IMNAXIS1 / IMNAXIS2 (the image size, for the
+border cut).
+"""
+
+import numpy as np
+
+from . import schema
+from .errors import InputError
+from .fits import read_table, write_table
+from .psfmodel import Normalisation, PshPsmTable, PSFModel
+
+
+def _f(v):
+    return float(v) if v is not None and np.isfinite(v) else float("nan")
+
+
+def model_cards(model, locus=None, info=None):
+    """Header cards describing the model (for the STARS HDU)."""
+    m = model.meta
+    ny, nx = model.image_shape
+    cards = [
+        ("ORDER", int(model.order), "order of the q* polynomials"),
+        ("NSTARS", int(m.get("nstars", 0)), "stars kept in the final q* fit"),
+        ("SIGQ1", _f(model.sigma_q[0]), "sigma of q*_1 about the fit [pix2]"),
+        ("SIGQ2", _f(model.sigma_q[1]), "sigma of q*_2 about the fit [pix2]"),
+        ("IMNAXIS1", int(nx), "NAXIS1 of the image measured"),
+        ("IMNAXIS2", int(ny), "NAXIS2 of the image measured"),
+        ("XOFF", model.norm.xoff, "u = (x - XOFF) / XSCALE"),
+        ("XSCALE", model.norm.xscale, "u = (x - XOFF) / XSCALE"),
+        ("YOFF", model.norm.yoff, "v = (y - YOFF) / YSCALE"),
+        ("YSCALE", model.norm.yscale, "v = (y - YOFF) / YSCALE"),
+        ("RHLOCUS", _f(m.get("rh_centre")), "r_h at the centre of the stellar locus [pix]"),
+        ("RHMIN", _f(m.get("rh_min")), "lower r_h edge of the stellar locus [pix]"),
+        ("RHMAX", _f(m.get("rh_max")), "upper r_h edge; galaxies lie above [pix]"),
+        ("MAGBRI", _f(m.get("mag_bright")), "bright magnitude limit of the stars"),
+        ("MAGFNT", _f(m.get("mag_faint")), "faint magnitude limit of the stars"),
+        ("MAGSAT", _f(m.get("mag_sat")), "faintest saturated star (nan: none found)"),
+        ("SATLEVEL", _f(m.get("sat_level")), "saturation level used/estimated [ADU]"),
+    ]
+    if locus is not None:
+        how = locus.how
+        cards += [
+            ("RHSRC", how.get("rh", ""), "how the r_h band was chosen"),
+            ("MAGBSRC", how.get("mag_bright", ""), "how MAGBRI was chosen"),
+            ("MAGFSRC", how.get("mag_faint", ""), "how MAGFNT was chosen"),
+            ("SATSRC", how.get("saturation", ""), "where saturation came from"),
+        ]
+    if info is not None:
+        cards += [
+            ("NCAND", int(info["ncand"]), "objects inside the locus box"),
+            ("NUSABLE", int(info["nusable"]), "clean, unsaturated locus objects"),
+            ("NSATSTAR", int(info["nsat"]), "locus objects rejected as saturated"),
+            ("NCLIP", int(info["nclip"]), "stars removed by the q* clipping"),
+            ("E1STAR", _f(info["e_mean"][0]), "mean chi*_1 of the stars used"),
+            ("E2STAR", _f(info["e_mean"][1]), "mean chi*_2 of the stars used"),
+            ("E1COR", _f(info["ecor_mean"][0]), "mean corrected chi*_1 of the stars used"),
+            ("E2COR", _f(info["ecor_mean"][1]), "mean corrected chi*_2 of the stars used"),
+            ("E1CORERR", _f(info["ecor_err"][0]), "error of E1COR"),
+            ("E2CORERR", _f(info["ecor_err"][1]), "error of E2COR"),
+        ]
+        for name, count in info["counts"].items():
+            cards.append((f"NCUT{name[:4].upper()}", int(count),
+                          f"objects removed by the '{name}' cut"))
+    cards.append(("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)"))
+    return cards
+
+
+def qpoly_table(model):
+    """The QPOLY table of ``model``."""
+    t = schema.empty("qpoly", len(model.terms))
+    t["xpow"] = [i for i, _ in model.terms]
+    t["ypow"] = [j for _, j in model.terms]
+    t["q1"] = model.coef[:, 0]
+    t["q2"] = model.coef[:, 1]
+    return t
+
+
+def pshpsm_table(model):
+    """The PSHPSM table of ``model``."""
+    p = model.pshpsm
+    t = schema.empty("pshpsm", len(p.rg))
+    t["rg"], t["pshpsm"], t["pshpsm_sig"] = p.rg, p.mean, p.sigma
+    t["pshpsm_err"], t["nstar"] = p.err, p.nstar
+    return t
+
+
+def write(path, model, stars, cards=(), locus=None, info=None):
+    """Write the PSF model file (atomically).
+
+    Parameters
+    ----------
+    path : str
+    model : ksb.psfmodel.PSFModel
+    stars : structured ndarray, ``stars`` schema
+    cards : list of (key, value, comment)
+        Provenance (and other) cards for the STARS header.
+    locus, info : optional
+        From :func:`ksb.psfmodel.build`, recorded in the header.
+    """
+    head = list(cards) + model_cards(model, locus, info)
+    norm = model.norm
+    qcards = [("ORDER", int(model.order), "order of the q* polynomials"),
+              ("XOFF", norm.xoff, "u = (x - XOFF) / XSCALE"),
+              ("XSCALE", norm.xscale, "u = (x - XOFF) / XSCALE"),
+              ("YOFF", norm.yoff, "v = (y - YOFF) / YSCALE"),
+              ("YSCALE", norm.yscale, "v = (y - YOFF) / YSCALE"),
+              ("COMMENT", "q*_a(x, y) = sum over rows of q_a u^xpow v^ypow [pix2]", "")]
+    pcards = [("NSCALE", len(model.pshpsm.rg), "filter scales"),
+              ("COMMENT", "mean over stars of tr[P*sh]/tr[P*sm] at each filter scale rg", "")]
+    write_table(path, stars, header=head, table_name="stars", extname="STARS",
+                extra_hdus=[(qpoly_table(model), "QPOLY", qcards, "qpoly"),
+                            (pshpsm_table(model), "PSHPSM", pcards, "pshpsm")])
+
+
+def _key(header, key, path, cast=float):
+    if key not in header:
+        raise InputError(f"PSF model header has no {key} (not written by ksb-psffit?)", path)
+    try:
+        return cast(header[key])
+    except (TypeError, ValueError):
+        raise InputError(f"PSF model header {key} = {header[key]!r} is not a number",
+                         path) from None
+
+
+def read(path):
+    """Read a PSF model file.
+
+    Returns
+    -------
+    model : ksb.psfmodel.PSFModel
+    stars : structured ndarray
+    header : dict (STARS header)
+
+    Raises
+    ------
+    InputError
+        Not a PSF model file, or a part is missing.
+    """
+    stars, head = read_table(path, ext="STARS")
+    qpoly, qhead = read_table(path, ext="QPOLY", required=("xpow", "ypow", "q1", "q2"),
+                              nonempty=True)
+    pshpsm, _ = read_table(path, ext="PSHPSM", required=("rg", "pshpsm", "nstar"),
+                           nonempty=True)
+    norm = Normalisation(_key(qhead, "XOFF", path), _key(qhead, "XSCALE", path),
+                         _key(qhead, "YOFF", path), _key(qhead, "YSCALE", path))
+    terms = [(int(i), int(j)) for i, j in zip(qpoly["xpow"], qpoly["ypow"])]
+    coef = np.column_stack([qpoly["q1"], qpoly["q2"]]).astype(float)
+    n = len(pshpsm)
+    table = PshPsmTable(rg=pshpsm["rg"].astype(float), mean=pshpsm["pshpsm"].astype(float),
+                        sigma=(pshpsm["pshpsm_sig"].astype(float)
+                               if "pshpsm_sig" in pshpsm.dtype.names else np.full(n, np.nan)),
+                        err=(pshpsm["pshpsm_err"].astype(float)
+                             if "pshpsm_err" in pshpsm.dtype.names else np.full(n, np.nan)),
+                        nstar=pshpsm["nstar"].astype(np.int32))
+    shape = (_key(head, "IMNAXIS2", path, int), _key(head, "IMNAXIS1", path, int))
+    meta = {}
+    for key, name in (("RHMIN", "rh_min"), ("RHMAX", "rh_max"), ("RHLOCUS", "rh_centre"),
+                      ("MAGBRI", "mag_bright"), ("MAGFNT", "mag_faint"),
+                      ("MAGSAT", "mag_sat"), ("SATLEVEL", "sat_level"), ("NSTARS", "nstars")):
+        try:
+            meta[name] = float(head.get(key, "nan"))
+        except (TypeError, ValueError):
+            meta[name] = float("nan")
+    sigma_q = np.array([float(head.get("SIGQ1", "nan")), float(head.get("SIGQ2", "nan"))])
+    model = PSFModel(order=int(qhead.get("ORDER", max(i + j for i, j in terms))), terms=terms,
+                     coef=coef, norm=norm, pshpsm=table, image_shape=shape, sigma_q=sigma_q,
+                     meta=meta)
+    return model, stars, head

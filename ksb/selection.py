@@ -1,0 +1,185 @@
+"""The paper's object cuts (Erben et al. 2001, steps 3 and 4 of sect. selectionsec).
+
+Before stars or galaxies are used, objects "with obvious problems during the
+analysis process" are removed:
+
+1. closer than ``border`` rg (3) to the image border;
+2. an eigenvalue A^2, B^2 of Q_ij (eq. ellipseparameq) not positive;
+3. negative total flux;
+4. peak-to-centroid offset ``dpos`` above ``max_dpos`` (0.1 px; the paper's
+   fig. posdifffig: an efficient way to reject blends, since the detection
+   position comes from the smoothed and the centroid from the raw image);
+5. a neighbour within ``neighbour`` rg (3) (step 4);
+
+and, which the paper does not list because its catalogues had no such
+rows, objects carrying any of the measurement / detection flags in
+``reject_flags`` (off the image, masked or saturated pixels, no
+convergence, no sky) or with non-finite ellipticity / polarisabilities.
+
+Each cut can be switched off (``None``).  :func:`select` returns the
+per-object reasons as :mod:`ksb.flags` bits and the number of objects each
+cut removed, counted in the order above (each cut counts only the objects
+that survived the previous ones, so the counts add up to the total cut).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import flags as F
+
+#: measurement / detection flags that make an object unusable by default
+DEFAULT_REJECT = F.mask("EDGE", "MASKED", "SATURATED", "NOCONVERGE", "WANDER", "NOSKY",
+                        "DET_EDGE", "DET_MASKED", "DET_SATURATED")
+
+#: the columns every cut needs
+REQUIRED = ("x", "y", "rg", "e1", "e2", "psm11", "psm12", "psm21", "psm22",
+            "psh11", "psh12", "psh21", "psh22", "flux", "flags")
+
+
+@dataclass
+class SelectionConfig:
+    """Parameters of :func:`select` (``None`` switches a cut off).
+
+    Attributes
+    ----------
+    border : float or None
+        Minimum distance of the centroid from the image border, in rg.
+    max_dpos : float or None
+        Maximum distance between input (detection) position and weighted
+        centroid, pixels.
+    neighbour : float or None
+        Reject objects with another object closer than this many rg (their
+        own rg).
+    reject_flags : int
+        Rows with any of these flag bits are cut ("flags").
+    snr_min : float or None
+        Optional minimum S/N (not one of the paper's cuts; off by default).
+    """
+
+    border: float = 3.0
+    max_dpos: float = 0.1
+    neighbour: float = 3.0
+    reject_flags: int = DEFAULT_REJECT
+    snr_min: float = None
+
+
+@dataclass
+class Selection:
+    """Result of :func:`select`.
+
+    Attributes
+    ----------
+    keep : ndarray of bool
+        Objects passing every cut.
+    reasons : ndarray of int32
+        SEL_* / NEGEIG / NEGFLUX flag bits of the cuts each object fails
+        (all that apply, not only the first).
+    counts : dict
+        Cut name -> number of objects it removed (sequential, in order).
+    """
+
+    keep: np.ndarray
+    reasons: np.ndarray
+    counts: dict
+
+
+def _col(table, name, default=np.nan):
+    if name in table.dtype.names:
+        return np.asarray(table[name], dtype=float)
+    return np.full(len(table), default)
+
+
+def positions(table):
+    """Centroid (x, y), falling back to the input position where it is NaN."""
+    x, y = _col(table, "x"), _col(table, "y")
+    xin, yin = _col(table, "xin"), _col(table, "yin")
+    bad = ~(np.isfinite(x) & np.isfinite(y))
+    x = np.where(bad, xin, x)
+    y = np.where(bad, yin, y)
+    return x, y
+
+
+def border_distance(x, y, shape):
+    """Distance (pixels) of 1-based (x, y) from the nearest image border.
+
+    The image covers FITS coordinates 0.5 .. NAXIS + 0.5 on each axis.
+    """
+    ny, nx = shape
+    return np.minimum.reduce([x - 0.5, nx + 0.5 - x, y - 0.5, ny + 0.5 - y])
+
+
+def nearest_neighbour(x, y):
+    """Distance from each object to the nearest other object (inf if alone).
+
+    Objects without a finite position are neither neighbours nor measured.
+    """
+    n = len(x)
+    d = np.full(n, np.inf)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 2:
+        return d
+    pts = np.column_stack([x[ok], y[ok]])
+    dist, _ = cKDTree(pts).query(pts, k=2)
+    d[ok] = dist[:, 1]
+    return d
+
+
+def select(table, image_shape, cfg=None, mask=None):
+    """Apply the paper's cuts to a SHAPES table.
+
+    Parameters
+    ----------
+    table : structured ndarray
+        ksb-measure output (columns :data:`REQUIRED`, plus ``dpos``,
+        ``b2``, ``snr`` where those cuts are on).
+    image_shape : (ny, nx)
+        Shape of the measured image (for the border cut).
+    cfg : SelectionConfig, optional
+    mask : ndarray of bool, optional
+        Only these rows are candidates (e.g. the stellar locus); all rows
+        still count as neighbours.
+
+    Returns
+    -------
+    Selection
+    """
+    cfg = cfg or SelectionConfig()
+    n = len(table)
+    x, y = positions(table)
+    rg = _col(table, "rg")
+    flags = np.asarray(table["flags"], dtype=np.int64)
+    cand = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).copy()
+    reasons = np.zeros(n, dtype=np.int32)
+    fails = {}  # cut name -> bool array (True = cut)
+
+    with np.errstate(invalid="ignore"):
+        if cfg.border is not None:
+            fails["border"] = ~(border_distance(x, y, image_shape) >= cfg.border * rg)
+            reasons[fails["border"]] |= F.SEL_BORDER
+        b2 = _col(table, "b2", default=1.0)
+        fails["negeig"] = ((flags & F.NEGEIG) != 0) | ~(b2 > 0)
+        reasons[fails["negeig"]] |= F.NEGEIG
+        fails["negflux"] = ((flags & F.NEGFLUX) != 0) | ~(_col(table, "flux") > 0)
+        reasons[fails["negflux"]] |= F.NEGFLUX
+        if cfg.max_dpos is not None:
+            fails["dpos"] = ~(_col(table, "dpos", default=0.0) <= cfg.max_dpos)
+            reasons[fails["dpos"]] |= F.SEL_DPOS
+        if cfg.neighbour is not None:
+            fails["neighbour"] = ~(nearest_neighbour(x, y) >= cfg.neighbour * rg)
+            reasons[fails["neighbour"]] |= F.SEL_NEIGHBOUR
+        fails["flags"] = (flags & int(cfg.reject_flags)) != 0
+        finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(rg) & (rg > 0)
+        for name in REQUIRED[3:-2]:
+            finite &= np.isfinite(_col(table, name))
+        fails["nonfinite"] = ~finite
+        if cfg.snr_min is not None:
+            fails["snr"] = ~(_col(table, "snr") >= cfg.snr_min)
+
+    keep = cand.copy()
+    counts = {}
+    for name, bad in fails.items():
+        counts[name] = int((keep & bad).sum())
+        keep &= ~bad
+    return Selection(keep=keep, reasons=reasons, counts=counts)

@@ -1,0 +1,344 @@
+"""KSB shear estimators, weights and field means (Erben et al. 2001, sect. applicationref).
+
+For every galaxy (steps 7 and 8 of sect. selectionsec):
+
+* PSF anisotropy correction with the stellar kernel q*(x, y) of the PSF
+  model (:mod:`ksb.psfmodel` explains the sign)::
+
+      chi^aniso = chi - P^sm q*(x, y)
+
+* the pre-seeing shear polarisability (eq. correctionformula) with the
+  scalar ratio of the stars' traces at the galaxy's rg, as the paper uses
+  it (step 6: the mean of tr[P*sh] / tr[P*sm])::
+
+      P^g = P^sh - P^sm <tr P*sh / tr P*sm>(rg)
+
+* the tensor estimate g = (P^g)^-1 chi^aniso (eq. tensorpgamma) and the
+  scalar one g = chi^aniso / P^g_s with P^g_s = tr(P^g) / 2
+  (eq. scalarpgamma);
+* weights U = 1 / sigma_g^2, sigma_g^2 = (1/N) sum |g|^2 over the galaxy's
+  N (20) nearest neighbours in the parameter space pi_U = (rg, S/N), with
+  the distance of the paper's eq. (Sect. applicationref), separately for
+  the tensor and the scalar estimate.  The axes are made comparable
+  before distances are taken: rg is divided by its robust spread, and
+  S/N -- spread over decades -- is used as log10(S/N) divided by *its*
+  robust spread (``snr_axis="linear"`` uses S/N itself).  The galaxy
+  itself is one of its N neighbours, which bounds the weight of a wild
+  estimate by N / |g|^2;
+* field means with the weighted mean of eq. (weightmean), and errors from
+  bootstrap resampling of the galaxies (sect. numericsection, 200
+  resamplings), weights kept fixed.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import schema
+from .psfmodel import anisotropy_correction, psh_matrix, psm_matrix, solve2
+from .selection import select
+from .sky import robust_sigma
+
+
+def pre_seeing_polarisability(psh, psm, ratio):
+    """P^g = P^sh - P^sm <tr P*sh / tr P*sm> (eq. correctionformula), (N, 2, 2)."""
+    return psh - psm * np.asarray(ratio, dtype=float)[:, None, None]
+
+
+def tensor_estimate(pg, e_aniso):
+    """g = (P^g)^-1 chi^aniso (eq. tensorpgamma); NaN where P^g is singular."""
+    return solve2(pg, e_aniso)
+
+
+def scalar_pg(pg):
+    """P^g_s = tr(P^g) / 2 (eq. scalarpgamma)."""
+    return 0.5 * (pg[:, 0, 0] + pg[:, 1, 1])
+
+
+def scalar_estimate(pg, e_aniso):
+    """g = chi^aniso / P^g_s (eq. scalarpgamma)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(e_aniso, dtype=float) / scalar_pg(pg)[:, None]
+
+
+def _spread(v):
+    s = robust_sigma(v)
+    if not (np.isfinite(s) and s > 0):
+        s = float(np.std(v)) if len(v) > 1 else 0.0
+    return s if s > 0 else 1.0
+
+
+def weight_space(rg, snr, snr_axis="log"):
+    """The scaled parameter space pi_U = (rg, S/N) for the neighbour search.
+
+    Each axis is divided by its robust spread (3-sigma-clipped standard
+    deviation); S/N enters as log10(S/N) for ``snr_axis="log"``.
+
+    Returns
+    -------
+    ndarray (N, 2)
+    """
+    rg = np.asarray(rg, dtype=float)
+    snr = np.asarray(snr, dtype=float)
+    if snr_axis == "log":
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.log10(np.where(snr > 0, snr, np.nan))
+    elif snr_axis == "linear":
+        s = snr
+    else:
+        raise ValueError(f"snr_axis must be 'log' or 'linear', not {snr_axis!r}")
+    return np.column_stack([rg / _spread(rg), s / _spread(s)])
+
+
+def knn_weights(points, g, k=20):
+    """U = 1 / sigma_g^2 with sigma_g^2 = mean |g|^2 of the k nearest neighbours.
+
+    Parameters
+    ----------
+    points : ndarray (N, M)
+        Scaled parameter space (:func:`weight_space`).
+    g : ndarray (N, 2)
+        Shear estimates.
+    k : int
+        Neighbours, the galaxy itself included (fewer if N < k).
+
+    Returns
+    -------
+    ndarray (N,)
+    """
+    n = len(points)
+    if n == 0:
+        return np.zeros(0)
+    k = int(min(k, n))
+    _, idx = cKDTree(points).query(points, k=k)
+    idx = np.asarray(idx).reshape(n, k)
+    g2 = (np.asarray(g, dtype=float) ** 2).sum(axis=1)
+    sigma2 = g2[idx].mean(axis=1)
+    with np.errstate(divide="ignore"):
+        return 1.0 / sigma2
+
+
+def weighted_mean(g, w):
+    """<g> = sum g U / sum U and sigma^2 = 1 / sum U (eq. weightmean)."""
+    w = np.asarray(w, dtype=float)
+    sw = w.sum()
+    mean = (np.asarray(g, dtype=float) * w[:, None]).sum(axis=0) / sw
+    return mean, np.full(mean.shape, 1.0 / np.sqrt(sw))
+
+
+def bootstrap_means(estimates, nboot=200, rng=None, chunk_entries=4_000_000):
+    """Weighted means of bootstrap resamplings of the galaxies.
+
+    Each resampling draws N galaxies out of N with replacement (the
+    paper's sect. numericsection); all estimators are resampled with the
+    same draws.  Draws are an (Nboot, N) index matrix, processed in
+    chunks of about ``chunk_entries`` entries.
+
+    Parameters
+    ----------
+    estimates : sequence of (g (N, 2), w (N,))
+        The estimators to resample together.
+    nboot : int
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    list of ndarray (nboot, 2): the resampled weighted means per estimator
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    n = len(estimates[0][1])
+    out = [np.full((nboot, 2), np.nan) for _ in estimates]
+    if n == 0 or nboot == 0:
+        return out
+    prepared = [(np.asarray(w, dtype=float), np.asarray(g, dtype=float)
+                 * np.asarray(w, dtype=float)[:, None]) for g, w in estimates]
+    step = max(1, int(chunk_entries // n))
+    for b0 in range(0, nboot, step):
+        nb = min(step, nboot - b0)
+        idx = rng.integers(0, n, size=(nb, n))
+        for k, (w, gw) in enumerate(prepared):
+            sw = w[idx].sum(axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                out[k][b0:b0 + nb, 0] = gw[idx, 0].sum(axis=1) / sw
+                out[k][b0:b0 + nb, 1] = gw[idx, 1].sum(axis=1) / sw
+    return out
+
+
+def bootstrap_error(means):
+    """sigma^2 = (1/Nboot) sum (g_boot - <g_boot>)^2 (sect. numericsection)."""
+    return np.sqrt(np.nanmean((means - np.nanmean(means, axis=0)) ** 2, axis=0))
+
+
+@dataclass
+class ShearConfig:
+    """Parameters of :func:`estimate`.
+
+    Attributes
+    ----------
+    pg_min : float or None
+        Galaxies with P^g_s <= pg_min are cut (the paper: P^g < 0 objects
+        carry no shear signal).
+    knn : int
+        Neighbours for the weights (the paper: N = 20).
+    snr_axis : str
+        "log" or "linear" S/N axis of the weight space.
+    nboot : int
+        Bootstrap resamplings.
+    seed : int
+    """
+
+    pg_min: float = 0.0
+    knn: int = 20
+    snr_axis: str = "log"
+    nboot: int = 200
+    seed: int = 0
+
+
+@dataclass
+class Galaxies:
+    """Per-galaxy quantities of :func:`galaxy_shears` (arrays over the galaxies)."""
+
+    q: np.ndarray          # (N, 2) q*(x, y)
+    e_aniso: np.ndarray    # (N, 2)
+    ratio: np.ndarray      # (N,) <tr P*sh / tr P*sm>(rg)
+    pg: np.ndarray         # (N, 2, 2)
+    pg_s: np.ndarray       # (N,)
+    g: np.ndarray          # (N, 2) tensor
+    g_s: np.ndarray        # (N, 2) scalar
+
+
+def galaxy_shears(table, model):
+    """Anisotropy correction, P^g and both estimates for the rows of ``table``.
+
+    Parameters
+    ----------
+    table : structured ndarray
+        SHAPES rows (x, y, rg, e1, e2, psm.., psh..).
+    model : ksb.psfmodel.PSFModel
+    """
+    e = np.column_stack([table["e1"], table["e2"]]).astype(float)
+    psm = psm_matrix(table)
+    psh = psh_matrix(table)
+    q = model.q(table["x"], table["y"]) if len(table) else np.zeros((0, 2))
+    e_aniso = anisotropy_correction(e, psm, q)
+    ratio = model.pshpsm_at(table["rg"])
+    pg = pre_seeing_polarisability(psh, psm, ratio)
+    return Galaxies(q=q, e_aniso=e_aniso, ratio=ratio, pg=pg, pg_s=scalar_pg(pg),
+                    g=tensor_estimate(pg, e_aniso), g_s=scalar_estimate(pg, e_aniso))
+
+
+@dataclass
+class FieldShear:
+    """Field means and bootstrap errors of both estimators."""
+
+    g: np.ndarray            # (2,) tensor weighted mean
+    g_err: np.ndarray        # (2,) bootstrap error
+    g_s: np.ndarray          # (2,) scalar
+    g_s_err: np.ndarray
+    w: np.ndarray            # (N,) tensor weights
+    w_s: np.ndarray          # (N,) scalar weights
+    ngal: int
+    boot: list               # [(nboot, 2), (nboot, 2)]
+
+
+def field_shear(rg, snr, g, g_s, cfg=None):
+    """Weights, weighted means and bootstrap errors for the selected galaxies.
+
+    Parameters
+    ----------
+    rg, snr : ndarray (N,)
+    g, g_s : ndarray (N, 2)
+        Tensor and scalar estimates (finite).
+    cfg : ShearConfig
+    """
+    cfg = cfg or ShearConfig()
+    n = len(rg)
+    if n == 0:
+        nan = np.full(2, np.nan)
+        return FieldShear(nan, nan, nan, nan, np.zeros(0), np.zeros(0), 0,
+                          [np.full((cfg.nboot, 2), np.nan)] * 2)
+    pts = weight_space(rg, snr, cfg.snr_axis)
+    w = knn_weights(pts, g, cfg.knn)
+    w_s = knn_weights(pts, g_s, cfg.knn)
+    mean, _ = weighted_mean(g, w)
+    mean_s, _ = weighted_mean(g_s, w_s)
+    rng = np.random.default_rng(cfg.seed)
+    boot = bootstrap_means([(g, w), (g_s, w_s)], cfg.nboot, rng)
+    return FieldShear(g=mean, g_err=bootstrap_error(boot[0]), g_s=mean_s,
+                      g_s_err=bootstrap_error(boot[1]), w=w, w_s=w_s, ngal=n, boot=boot)
+
+
+def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=None):
+    """Select the galaxies of a SHAPES table and estimate the field's shear.
+
+    Parameters
+    ----------
+    shapes : structured ndarray
+        ksb-measure output.
+    model : ksb.psfmodel.PSFModel
+    selection_cfg : ksb.selection.SelectionConfig
+        The paper's step-3/4 cuts.
+    cfg : ShearConfig
+    rh_min : float, optional
+        Galaxies have r_h above this (pixels); default: the upper edge of
+        the stellar locus recorded in the PSF model (``RHMAX``).
+    mag_min : float, optional
+        Galaxies are fainter than this; default: the magnitude where the
+        star selection found saturation (``MAGSAT``), if it did.
+
+    Returns
+    -------
+    table : structured ndarray, ``shear`` schema, one row per galaxy
+    field : FieldShear
+    counts : dict
+        Cut name -> objects removed (sequential; see :mod:`ksb.selection`).
+    """
+    cfg = cfg or ShearConfig()
+    sel = select(shapes, model.image_shape, selection_cfg)
+    keep = sel.keep.copy()
+    counts = dict(sel.counts)
+    rh = np.asarray(shapes["rh"], dtype=float)
+    mag = np.asarray(shapes["mag"], dtype=float)
+    if rh_min is None:
+        rh_min = model.meta.get("rh_max", np.nan)
+    if mag_min is None:
+        mag_min = model.meta.get("mag_sat", np.nan)
+    with np.errstate(invalid="ignore"):
+        cut = ~(rh > rh_min) if np.isfinite(rh_min) else ~np.isfinite(rh)
+        counts["locus"] = int((keep & cut).sum())
+        keep &= ~cut
+        if mag_min is not None and np.isfinite(mag_min):
+            cut = ~(mag > mag_min)
+            counts["saturated"] = int((keep & cut).sum())
+            keep &= ~cut
+    rows = shapes[keep]
+    gal = galaxy_shears(rows, model)
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.isfinite(gal.g).all(axis=1) & np.isfinite(gal.g_s).all(axis=1))
+        if cfg.pg_min is not None:
+            bad |= ~(gal.pg_s > cfg.pg_min)
+    counts["pg"] = int(bad.sum())
+    good = ~bad
+    rows = rows[good]
+    for name in ("q", "e_aniso", "ratio", "pg", "pg_s", "g", "g_s"):
+        setattr(gal, name, getattr(gal, name)[good])
+    fs = field_shear(rows["rg"], rows["snr"], gal.g, gal.g_s, cfg)
+    return shear_table(rows, gal, fs), fs, counts
+
+
+def shear_table(rows, gal, fs):
+    """The ``shear`` schema table from SHAPES rows and their estimates."""
+    out = schema.empty("shear", len(rows))
+    for name in ("id", "x", "y", "rg", "snr", "mag", "rh", "e1", "e2", "flags"):
+        out[name] = rows[name]
+    out["q1"], out["q2"] = gal.q[:, 0], gal.q[:, 1]
+    out["e1_aniso"], out["e2_aniso"] = gal.e_aniso[:, 0], gal.e_aniso[:, 1]
+    out["pshpsm"] = gal.ratio
+    out["pg11"], out["pg12"] = gal.pg[:, 0, 0], gal.pg[:, 0, 1]
+    out["pg21"], out["pg22"] = gal.pg[:, 1, 0], gal.pg[:, 1, 1]
+    out["pg"] = gal.pg_s
+    out["g1"], out["g2"] = gal.g[:, 0], gal.g[:, 1]
+    out["g1_scalar"], out["g2_scalar"] = gal.g_s[:, 0], gal.g_s[:, 1]
+    out["weight"], out["weight_scalar"] = fs.w, fs.w_s
+    return out

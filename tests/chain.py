@@ -1,0 +1,76 @@
+"""End-to-end driver for the tests and bin/bench_shear.py: image -> peaks -> shapes -> PSF -> shear.
+
+Every step runs the console tool's ``main(argv)`` on files, as a user's
+Makefile would.  Where the positions and scales come from is one function,
+``peaks``: until ksb-findpeaks exists it is :func:`galsim_fields.peaks_from_truth`
+(truth positions, rg from adaptive moments); swap it for a function that runs
+ksb-findpeaks on the image.
+"""
+
+import contextlib
+import io
+import json
+import os
+
+import fitsio
+import numpy as np
+
+from ksb.cli import measure as measure_cli
+from ksb.cli import psffit as psffit_cli
+from ksb.cli import shear as shear_cli
+
+import galsim_fields as gf
+
+
+def truth_peaks(image_path, image, header, truth, spec):
+    """Position/scale source: truth positions and rg from adaptive moments."""
+    return gf.peaks_from_truth(image, truth, spec.sky)
+
+
+def run_tool(main, argv):
+    """Run a tool's main(argv); return (status, stdout)."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        status = main(argv)
+    return status, out.getvalue()
+
+
+def run_chain(workdir, spec, peaks=truth_peaks, psffit_args=(), shear_args=(),
+              measure_args=(), render=None):
+    """Render ``spec``, run ksb-measure -> ksb-psffit -> ksb-shear; return the summary.
+
+    Returns
+    -------
+    dict with the JSON summary of ksb-shear plus ``paths``.
+    """
+    os.makedirs(workdir, exist_ok=True)
+    image, header, truth = render(spec) if render else gf.render(spec)
+    paths = {k: os.path.join(workdir, f"{k}.fits")
+             for k in ("image", "peaks", "shapes", "psf", "shear")}
+    gf.write_field(paths["image"], image, header)
+    pk = peaks(paths["image"], image, header, truth, spec)
+    fitsio.write(paths["peaks"], pk, clobber=True)
+    st, _ = run_tool(measure_cli.main, [paths["image"], paths["peaks"], "-o", paths["shapes"],
+                                        "-q", *measure_args])
+    assert st == 0, "ksb-measure failed"
+    st, _ = run_tool(psffit_cli.main, [paths["shapes"], paths["image"], "-o", paths["psf"],
+                                       "-q", *psffit_args])
+    assert st == 0, "ksb-psffit failed"
+    st, out = run_tool(shear_cli.main, [paths["shapes"], paths["psf"], "-o", paths["shear"],
+                                        "-q", *shear_args])
+    assert st == 0, "ksb-shear failed"
+    summary = json.loads(out)
+    summary["paths"] = paths
+    summary["truth"] = truth
+    return summary
+
+
+def fit_m_c(g_true, g_meas, err=None):
+    """Least-squares fit g_meas = (1 + m) g_true + c; returns m, c, sigma_m, sigma_c."""
+    g_true = np.asarray(g_true, dtype=float)
+    g_meas = np.asarray(g_meas, dtype=float)
+    w = np.ones_like(g_true) if err is None else 1.0 / np.asarray(err, dtype=float) ** 2
+    a = np.column_stack([g_true, np.ones_like(g_true)])
+    cov = np.linalg.inv(a.T @ (a * w[:, None]))
+    slope, c = cov @ (a.T @ (w * g_meas))
+    return slope - 1.0, c, np.sqrt(cov[0, 0]), np.sqrt(cov[1, 1])
