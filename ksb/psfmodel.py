@@ -421,6 +421,14 @@ def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=Non
         with np.errstate(invalid="ignore"):
             clean &= snr >= star_cfg.snr_min
     locus = find_locus(rh, mag, clean, star_cfg, source)
+    # saturated stars in the band are clean too when SATURATE is unknown, and
+    # flagged SATURATED by ksb-measure otherwise: both belong to the locus box
+    other = sel.reasons | (np.asarray(shapes["flags"]) & selection_cfg.reject_flags)
+    only_sat = (~clean) & ((other & ~F.SATURATED) == 0) & ((shapes["flags"] & F.SATURATED) != 0)
+    with np.errstate(invalid="ignore"):
+        band = (rh >= locus.rh_min) & (rh <= locus.rh_max) & (mag <= locus.mag_faint)
+    if locus.how.get("mag_bright") == "auto" and (band & (clean | only_sat)).any():
+        locus.mag_bright = float(np.min(mag[band & (clean | only_sat)]))
     cand = np.flatnonzero(in_locus(rh, mag, locus))
     rows = shapes[cand]
     stars = schema.empty("stars", len(cand))

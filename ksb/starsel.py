@@ -23,10 +23,11 @@ without user bounds:
    more than ``merge_ratio`` times as many objects as the band itself:
    there stars and galaxies merge.
 3. **Bright end (saturation).**  A star is saturated if its highest pixel
-   reaches the header's SATURATE (times ``sat_fraction``), or -- when
-   the saturation level is unknown or wrong -- where the locus flattens:
-   a saturated star's peak stops growing with its flux, so its peak/flux
-   ratio drops below the ratio the unsaturated stars share.  Every star
+   reaches the header's SATURATE (times ``sat_fraction``); without one, if
+   the brightest stars peak on a common plateau; and -- also when the
+   level is wrong -- where the locus flattens: a saturated star's peak
+   stops growing with its flux, so its peak/flux ratio drops below the
+   ratio the unsaturated stars share.  Every star
    at least as bright as the faintest star found that way is rejected,
    and that magnitude is reported (``mag_sat``) so that ksb-shear can keep
    saturated stars out of the galaxy sample.
@@ -79,6 +80,9 @@ class StarSelectConfig:
     sat_drop : float
         Relative drop of peak/flux below the locus's median that marks a
         saturated (flattened) star; at least 3 times the ratio's scatter.
+    plateau_tol : float
+        Without a saturation level, raw peaks of two or more stars equal to
+        this relative tolerance at the top mark a saturation plateau.
     snr_min : float or None
         Optional minimum S/N for stars.
     """
@@ -98,6 +102,7 @@ class StarSelectConfig:
     saturate: float = None
     sat_fraction: float = 1.0
     sat_drop: float = 0.1
+    plateau_tol: float = 1e-3
     snr_min: float = None
 
 
@@ -204,6 +209,16 @@ def faint_end(lr, mag, centre, half, cfg):
 def saturated(peak_raw, peak, flux, mag, cfg, known=None):
     """Saturated stars among locus candidates (step 3).
 
+    Three signs, any of which marks a star: its raw peak reaches the given
+    saturation level (``cfg.saturate`` times ``sat_fraction``); its raw peak
+    sits on a *plateau* -- two or more of the brightest stars peak at the
+    same value to within ``plateau_tol`` (pixels clipped at a common
+    level); or its peak/flux ratio has dropped by more than ``sat_drop``
+    (and 3 times the ratio's scatter) below the ratio shared by the
+    fainter half of the stars (the peak stops growing with the flux).
+    Every star at least as bright as the faintest saturated one is then
+    rejected too.
+
     Parameters
     ----------
     peak_raw : ndarray
@@ -223,18 +238,26 @@ def saturated(peak_raw, peak, flux, mag, cfg, known=None):
     mag_sat : float
         Magnitude of the faintest saturated star (NaN if none).
     level : float
-        Saturation level used (header) or estimated from the flattening
-        (the lowest raw peak of a flattened star), ADU; NaN if none.
+        Saturation level used (header) or estimated (plateau, or the lowest
+        raw peak of a flattened star), ADU; NaN if none.
     how : str
-        "option/header", "locus" or "none".
+        "header", "plateau", "locus" or "none".
     """
     n = len(flux)
     sat = np.zeros(n, dtype=bool) if known is None else np.asarray(known, dtype=bool).copy()
     level, how = np.nan, "none"
+    finite = np.isfinite(peak_raw)
     if cfg.saturate is not None:
         with np.errstate(invalid="ignore"):
             sat |= peak_raw >= cfg.sat_fraction * cfg.saturate
         level, how = float(cfg.saturate), "header"
+    elif finite.sum() >= 2:
+        top = float(np.max(peak_raw[finite]))
+        with np.errstate(invalid="ignore"):
+            plateau = peak_raw >= top * (1.0 - cfg.plateau_tol)
+        if top > 0 and plateau.sum() >= 2:
+            sat |= plateau
+            level, how = top, "plateau"
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = peak / flux
     ok = np.isfinite(ratio) & (ratio > 0) & ~sat

@@ -1,0 +1,168 @@
+"""ksb.starsel and ksb.psfmodel.build on GalSim-rendered fields: the stellar locus."""
+
+import numpy as np
+import pytest
+
+import galsim_fields as gf
+from ksb import flags as F
+from ksb.errors import InputError
+from ksb.measure import MeasureConfig, measure
+from ksb.psfmodel import FitConfig, build
+from ksb.selection import SelectionConfig
+from ksb.starsel import StarSelectConfig, faint_end, find_locus, saturated
+
+SAT = 60000.0
+
+
+def _measured(spec):
+    image, header, truth = gf.render(spec)
+    pk = gf.peaks_from_truth(image, truth, spec.sky)
+    mcfg = MeasureConfig(saturate=header.get("SATURATE"), magzp=spec.magzp)
+    shapes = measure(image.astype(float), pk["x"], pk["y"], pk["rg"], mcfg)
+    shapes["id"] = pk["id"]
+    is_star = truth["is_star"][np.searchsorted(truth["id"], pk["id"])]
+    return image.astype(float), header, truth, shapes, is_star, mcfg
+
+
+def _build(image, shapes, mcfg, saturate=None, **star_kw):
+    return build(shapes, image, SelectionConfig(), StarSelectConfig(saturate=saturate, **star_kw),
+                 FitConfig(), mcfg)
+
+
+def _truly_saturated(image, shapes):
+    ix = np.rint(shapes["x"] - 1).astype(int)
+    iy = np.rint(shapes["y"] - 1).astype(int)
+    peak = np.array([image[j - 2:j + 3, i - 2:i + 3].max() for i, j in zip(ix, iy)])
+    return peak >= SAT
+
+
+@pytest.fixture(scope="module")
+def plain():
+    spec = gf.FieldSpec(n=640, npairs=90, nstars=45, psf=gf.kolmogorov(g1=0.03, g2=0.02),
+                        seed=21)
+    return _measured(spec)
+
+
+def test_locus_found_without_bounds(plain):
+    image, header, truth, shapes, is_star, mcfg = plain
+    model, stars, locus, info = _build(image, shapes, mcfg)
+    rh_star = np.median(shapes["rh"][is_star])
+    assert locus.rh_min < rh_star < locus.rh_max
+    assert locus.how["rh"] == "auto" and locus.how["mag_faint"] == "auto"
+    ids_star = set(shapes["id"][is_star])
+    usable = stars[(stars["flags"] & (F.SEL_BORDER | F.SEL_DPOS | F.SEL_NEIGHBOUR
+                                      | F.STAR_SATURATED)) == 0]
+    purity = np.mean([i in ids_star for i in usable["id"]])
+    assert purity >= 0.95
+    used = stars[stars["used"] == 1]
+    assert all(i in ids_star for i in used["id"])
+    # most clean stars brighter than the faint end are candidates
+    bright = is_star & (shapes["mag"] <= locus.mag_faint) & (shapes["flags"] == 0)
+    assert np.isin(shapes["id"][bright], stars["id"]).mean() >= 0.85
+    # no saturation in this field
+    assert np.isnan(locus.mag_sat) and info["nsat"] == 0
+
+
+def test_bounds_given_are_used(plain):
+    image, header, truth, shapes, is_star, mcfg = plain
+    rh_star = np.median(shapes["rh"][is_star])
+    model, stars, locus, info = _build(image, shapes, mcfg, rh_min=0.9 * rh_star,
+                                       rh_max=1.1 * rh_star, mag_bright=18.0, mag_faint=20.5)
+    assert locus.how == {"rh": "option", "mag_faint": "option", "mag_bright": "option",
+                         "saturation": "none"}
+    assert (stars["mag"] >= 18.0).all() and (stars["mag"] <= 20.5).all()
+    assert (stars["rh"] >= 0.9 * rh_star).all() and (stars["rh"] <= 1.1 * rh_star).all()
+
+
+def test_polynomial_of_the_field_corrects_the_stars(plain):
+    image, header, truth, shapes, is_star, mcfg = plain
+    model, stars, locus, info = _build(image, shapes, mcfg)
+    used = stars["used"] == 1
+    e = np.column_stack([stars["e1"], stars["e2"]])[used]
+    ecor = np.column_stack([stars["e1cor"], stars["e2cor"]])[used]
+    err = ecor.std(axis=0, ddof=1) / np.sqrt(used.sum())
+    assert np.abs(e.mean(axis=0)).min() > 0.02            # a real anisotropy ...
+    assert (np.abs(ecor.mean(axis=0)) < 3 * err + 1e-4).all()  # ... removed
+    assert model.pshpsm.nstar.min() >= 5
+
+
+@pytest.mark.parametrize("header_saturate", [True, False])
+def test_saturated_stars_are_rejected(header_saturate):
+    spec = gf.FieldSpec(n=640, npairs=80, nstars=40, nsat_stars=8, saturate=SAT,
+                        header_saturate=header_saturate, psf=gf.kolmogorov(g1=0.03), seed=22)
+    image, header, truth, shapes, is_star, mcfg = _measured(spec)
+    sat_true = _truly_saturated(image, shapes) & is_star
+    assert sat_true.sum() >= 4
+    model, stars, locus, info = _build(image, shapes, mcfg, saturate=header.get("SATURATE"))
+    used_ids = stars["id"][stars["used"] == 1]
+    assert not np.isin(shapes["id"][sat_true], used_ids).any()
+    assert np.isfinite(locus.mag_sat)
+    assert locus.mag_sat >= shapes["mag"][sat_true].max() - 0.5
+    # the locus itself is still found at the unsaturated stars' r_h
+    rh_star = np.median(shapes["rh"][is_star & ~sat_true])
+    assert locus.rh_min < rh_star < locus.rh_max
+    if header_saturate:
+        assert locus.how["saturation"] == "header"
+    else:
+        # only the image can tell: the clipped stars of the band are flagged
+        in_box = np.isin(stars["id"], shapes["id"][sat_true])
+        assert in_box.any()
+        assert ((stars["flags"][in_box] & F.STAR_SATURATED) != 0).all()
+        assert locus.how["saturation"] in ("plateau", "locus")
+        assert 0.5 * SAT < locus.sat_level <= SAT
+
+
+def _synthetic_stars(seed=0):
+    rng = np.random.default_rng(seed)
+    mag = np.sort(rng.uniform(15, 21, 60))
+    flux = 10 ** (-0.4 * (mag - 30))
+    peak_true = 0.06 * flux * (1 + rng.normal(0, 0.02, 60))
+    sat_level = 0.06 * 10 ** (-0.4 * (16.0 - 30))
+    return rng, mag, flux, peak_true, sat_level
+
+
+def test_saturation_plateau_without_a_level():
+    rng, mag, flux, peak_true, sat_level = _synthetic_stars()
+    peak_raw = np.minimum(peak_true + 100, sat_level)   # clipped at one level
+    sat, mag_sat, level, how = saturated(peak_raw, peak_raw - 100, flux, mag,
+                                         StarSelectConfig())
+    assert sat[peak_raw >= sat_level].all()
+    assert how == "plateau" and level == pytest.approx(sat_level)
+    assert not sat[mag > 16.1].any()
+
+
+def test_flattening_detects_saturation_from_peak_over_flux():
+    rng, mag, flux, peak_true, sat_level = _synthetic_stars(1)
+    # saturated pixels scatter by 2 % (flat field): no plateau, but the peak stops growing
+    clip = sat_level * (1 + rng.normal(0, 0.02, 60))
+    peak_raw = np.minimum(peak_true + 100, clip)
+    sat, mag_sat, level, how = saturated(peak_raw, peak_raw - 100, flux, mag,
+                                         StarSelectConfig())
+    assert how == "locus"
+    assert sat[peak_true > 1.2 * sat_level].all()    # clearly flattened stars
+    assert not sat[mag > 16.3].any()                 # unsaturated ones stay
+    assert 0.9 * sat_level < level < 1.1 * sat_level
+    # with the level given, every star reaching it goes
+    sat_h, _, level_h, how_h = saturated(peak_raw, peak_raw - 100, flux, mag,
+                                         StarSelectConfig(saturate=0.97 * sat_level))
+    assert how_h == "header" and sat_h[peak_raw >= 0.97 * sat_level].all()
+
+
+def test_faint_end_where_galaxies_fill_the_side_bands():
+    rng = np.random.default_rng(1)
+    c, half = np.log10(2.0), 0.02
+    mag_s = rng.uniform(17, 23, 200)
+    lr_s = c + rng.normal(0, half / 3, 200)
+    # galaxies near the locus only fainter than 21.5
+    mag_g = rng.uniform(21.5, 24, 400)
+    lr_g = c + rng.uniform(-3 * half, 3 * half, 400)
+    lr = np.r_[lr_s, lr_g]
+    mag = np.r_[mag_s, mag_g]
+    m_faint = faint_end(lr, mag, c, half, StarSelectConfig())
+    assert 21.0 < m_faint < 22.3
+
+
+def test_too_few_objects_is_an_input_error():
+    with pytest.raises(InputError, match="too few"):
+        find_locus(np.array([2.0, 2.1]), np.array([18.0, 19.0]), np.ones(2, bool),
+                   StarSelectConfig(), "s.fits")
