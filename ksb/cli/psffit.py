@@ -10,7 +10,7 @@ from ..config import Option
 from ..errors import ConfigError, InputError
 from ..fits import read_image, read_table
 from ..measure import MeasureConfig
-from ..provenance import config_from_history
+from ..provenance import config_from_history, wrap
 from ..psffile import write as write_psfmodel
 from ..psfmodel import FitConfig, build
 from ..selection import DEFAULT_REJECT, REQUIRED, SelectionConfig
@@ -168,6 +168,12 @@ def run(r):
         from ..plots import psffit_plots
         psffit_plots(c["plot"], shapes, stars, locus, model)
     cards = r.cards(previous=shead.get("HISTORY", []))
+    # the measurement actually used for the stars at every filter scale
+    cards += [("HISTORY", line, "") for item in
+              (f"{k} = {getattr(mcfg, k)!r}" for k in _REMEASURE if k != "mask")
+              for line in wrap(f"ksb-psffit remeasure: {item}")]
+    cards += [("HISTORY", line, "") for line in wrap(f"ksb-psffit remeasure: mask = "
+                                                      f"{mask_path!r}")]
     write_psfmodel(r.output, model, stars, cards, locus, info)
     r.log(f"{info['nstars']} stars kept of {info['ncand']} in the locus "
           f"(r_h {locus.rh_min:.3f}-{locus.rh_max:.3f} px, mag {locus.mag_bright:.2f}-"

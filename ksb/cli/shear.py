@@ -66,7 +66,7 @@ def run(r):
     c = r.config
     shapes_path, model_path = r.inputs["SHAPES"], r.inputs["PSFMODEL"]
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "id"))
-    model, _, _ = read_psfmodel(model_path)
+    model, _, mhead = read_psfmodel(model_path)
     if not np.isfinite(model.coef).all():
         raise InputError("q* coefficients are not finite", model_path)
     selcfg = SelectionConfig(border=c["border"] or None, max_dpos=c["max_dpos"] or None,
@@ -84,7 +84,8 @@ def run(r):
     summary["cuts"] = counts
     if fs.ngal == 0:
         r.log("warning: no galaxy survived the cuts; the field means are NaN")
-    cards = r.cards(previous=shead.get("HISTORY", []))
+    # the PSF model's HISTORY holds SHAPES' chain and the ksb-psffit step
+    cards = r.cards(previous=mhead.get("HISTORY") or shead.get("HISTORY", []))
     texts = ("tensor weighted mean g1", "tensor weighted mean g2", "bootstrap error of G1",
              "bootstrap error of G2", "scalar weighted mean g1", "scalar weighted mean g2",
              "bootstrap error of G1S", "bootstrap error of G2S")

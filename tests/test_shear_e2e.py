@@ -1,0 +1,93 @@
+"""End to end on GalSim fields: ksb-measure -> ksb-psffit -> ksb-shear recovers the shear.
+
+The fields (tests/galsim_fields.py) have a Kolmogorov PSF (FWHM 0.7", 0.2"/px)
+made anisotropic by a shear, sky not subtracted, Gaussian noise, stars on a
+locus and galaxies (exponential discs) in 90-degree ring pairs.  Positions and
+rg come from tests/chain.py's position source (adaptive moments started at
+the truth, until ksb-findpeaks is wired in).
+
+The bounds below were measured: over five sets of seeds of the m/c test,
+the tensor estimator gave m = +0.06 +- 0.05 and the scalar one
+m = -0.03 +- 0.04 (scatter of a single set: pairs broken by the cuts bring
+back some shape noise), the scalar always 0.06-0.13 below the tensor (the
+paper: the scalar underestimates by 10-15 %, the tensor is near 0 for an
+isotropic PSF and overestimates along a PSF anisotropy); and an additive
+residual c_1 = +0.010 +- 0.001 (tensor), +0.007 (scalar) for a PSF with
+chi* = (0.063, -0.031): q* measured at the stars' own scale (the paper's
+procedure) under-corrects galaxies measured with larger weights by ~15 %.
+"""
+
+import numpy as np
+import pytest
+
+import chain
+import galsim_fields as gf
+from ksb import psffile
+from ksb.fits import read_table
+
+SHEARS = [(0.05, -0.03), (-0.04, 0.045), (0.0, 0.0), (0.025, 0.05)]
+
+
+def _run(tmp_path, name, **kw):
+    spec = gf.FieldSpec(**kw)
+    return chain.run_chain(str(tmp_path / name), spec)
+
+
+@pytest.mark.parametrize("psf_g", [(0.08, -0.03), (-0.02, 0.07)])
+def test_anisotropy_correction_end_to_end(tmp_path, psf_g):
+    """g = 0 and a strongly anisotropic PSF: the stars' corrected ellipticity
+    vanishes within its error, and the galaxies' mean chi^aniso is a small
+    fraction of their raw mean (the wrong sign would double it)."""
+    s = _run(tmp_path, "aniso", n=640, npairs=110, nstars=45, noise=1.0, seed=41,
+             psf=gf.kolmogorov(g1=psf_g[0], g2=psf_g[1]))
+    _, stars, head = psffile.read(s["paths"]["psf"])
+    used = stars["used"] == 1
+    for k in (1, 2):
+        assert abs(head[f"E{k}COR"]) < 3 * head[f"E{k}CORERR"] + 1e-4
+        assert abs(head[f"E{k}STAR"]) > 0.02
+        assert np.mean(stars[f"e{k}cor"][used]) == pytest.approx(head[f"E{k}COR"])
+    table, _ = read_table(s["paths"]["shear"])
+    raw = np.array([table["e1"].mean(), table["e2"].mean()])
+    aniso = np.array([table["e1_aniso"].mean(), table["e2_aniso"].mean()])
+    print(f"\nPSF g {psf_g}: raw <chi> {raw.round(4)}, <chi^aniso> {aniso.round(4)}, "
+          f"tensor g ({s['g1']:+.4f}, {s['g2']:+.4f}), scalar ({s['g1s']:+.4f}, "
+          f"{s['g2s']:+.4f})")
+    big = np.argmax(np.abs(raw))
+    assert abs(raw[big]) > 0.03
+    assert abs(aniso[big]) < 0.3 * abs(raw[big])
+    assert np.abs(aniso).max() < 0.012
+    assert max(abs(s["g1"]), abs(s["g2"]), abs(s["g1s"]), abs(s["g2s"])) < 0.025
+
+
+def _fit(results):
+    out = {}
+    for est, suffix in (("tensor", ""), ("scalar", "s")):
+        for comp in (1, 2):
+            gt = [sh[comp - 1] for sh in SHEARS]
+            gm = [r[f"g{comp}{suffix}"] for r in results]
+            m, c, _, _ = chain.fit_m_c(gt, gm)
+            out[est, comp] = (m, c)
+    return out
+
+
+def test_shear_recovery_m_and_c(tmp_path):
+    results = [_run(tmp_path, f"g{k}", n=768, npairs=150, nstars=50, noise=2.0, seed=k,
+                    g1=g1, g2=g2, psf=gf.kolmogorov(g1=0.05, g2=-0.025))
+               for k, (g1, g2) in enumerate(SHEARS)]
+    fit = _fit(results)
+    print()
+    for (est, comp), (m, c) in fit.items():
+        print(f"{est:6s} g{comp}: m = {m:+.4f}  c = {c:+.5f}")
+    for comp in (1, 2):
+        m_t, c_t = fit["tensor", comp]
+        m_s, c_s = fit["scalar", comp]
+        assert abs(m_t) < 0.2 and abs(m_s) < 0.15
+        assert m_s < m_t - 0.02          # the scalar estimate is the lower one
+        assert abs(c_t) < 0.02 and abs(c_s) < 0.015
+    assert all(r["ngal"] > 200 for r in results)
+
+
+def test_isotropic_psf_has_no_additive_bias(tmp_path):
+    s = _run(tmp_path, "iso", n=640, npairs=110, nstars=40, noise=1.0, seed=43,
+             psf=gf.kolmogorov())
+    assert max(abs(s["g1"]), abs(s["g2"]), abs(s["g1s"]), abs(s["g2s"])) < 0.01
