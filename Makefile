@@ -15,6 +15,7 @@ help:
 	@echo "make test   - install (if needed) and run the test suite"
 	@echo "make demo   - install (if needed) and run the chain on the default config"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -32,10 +33,15 @@ demo: $(STAMP)
 	@mkdir -p $(WORK)/demo
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
-bench: $(STAMP)
+bench: $(STAMP) bench-shear
 	$(PY) bin/bench_measure.py
+
+# shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
+bench-shear: $(STAMP)
+	@mkdir -p $(WORK)/bench_shear
+	$(PY) bin/bench_shear.py --workdir $(WORK)/bench_shear --json $(WORK)/bench_shear/results.json
 
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench clean
+.PHONY: help install test demo bench bench-shear clean

@@ -27,6 +27,18 @@ def truth_peaks(image_path, image, header, truth, spec):
     return gf.peaks_from_truth(image, truth, spec.sky)
 
 
+def findpeaks_peaks(image_path, image, header, truth, spec):
+    """Position/scale source: ksb-findpeaks on the image (when it exists)."""
+    try:
+        from ksb.cli import findpeaks as findpeaks_cli
+    except ImportError:
+        raise RuntimeError("ksb-findpeaks is not installed on this branch") from None
+    out = os.path.splitext(image_path)[0] + "_peaks_fp.fits"
+    status, _ = run_tool(findpeaks_cli.main, [image_path, "-o", out, "-q"])
+    assert status == 0, "ksb-findpeaks failed"
+    return fitsio.read(out)
+
+
 def run_tool(main, argv):
     """Run a tool's main(argv); return (status, stdout)."""
     out = io.StringIO()

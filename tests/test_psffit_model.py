@@ -240,3 +240,21 @@ def test_remeasure_is_one_call_over_all_scales():
         one = measure(img, [48.5], [48.5], rg, MeasureConfig(sky=0.0, sigma_sky=1.0))
         np.testing.assert_allclose(ratio[k, 0], (one["psh11"] + one["psh22"])
                                    / (one["psm11"] + one["psm22"]), rtol=1e-12)
+
+
+def test_linear_interpolation_of_the_trace_ratio_is_accurate_at_galaxy_scales():
+    """<tr P*sh / tr P*sm> at rg between the integer scales, linearly
+    interpolated, agrees with a direct measurement to 0.5 % for rg >= 2
+    (galaxies are larger than the stars, rg ~ 2.5 px here)."""
+    n = 96
+    psf = galsim.Kolmogorov(fwhm=3.5).shear(g1=0.05)
+    img = psf.withFlux(1e5).drawImage(nx=n, ny=n, scale=1.0).array.astype(float)
+    cfg = MeasureConfig(sky=0.0, sigma_sky=1.0)
+    grid = np.arange(1.0, 10.0)
+    ratio, good, _ = remeasure(img, [48.7], [48.3], grid, cfg, SelectionConfig(max_dpos=None))
+    m = PSFModel(order=0, terms=[(0, 0)], coef=np.zeros((1, 2)),
+                 norm=Normalisation.for_image(img.shape),
+                 pshpsm=pshpsm_table(grid, ratio, good), image_shape=img.shape)
+    fine = np.arange(2.0, 9.0, 0.25)
+    direct = remeasure(img, [48.7], [48.3], fine, cfg, SelectionConfig(max_dpos=None))[0][:, 0]
+    np.testing.assert_allclose(m.pshpsm_at(fine), direct, rtol=5e-3)

@@ -1,0 +1,112 @@
+#!/usr/bin/env python
+"""Shear recovery of ksb-measure -> ksb-psffit -> ksb-shear on 2048^2 GalSim fields.
+
+For each PSF (isotropic; a constant anisotropy; Kolmogorov x OpticalPSF with
+astigmatism and coma, whose anisotropy sits in the core; a spatially varying
+anisotropy) and each shear of the paper's table summary2table, render a
+2048 x 2048 field (0.2"/px, FWHM 0.7", sky not subtracted, Gaussian noise,
+stars on a locus, galaxies in 90-degree ring pairs), run the chain, and fit
+g_meas = (1 + m) g_true + c per component for the tensor and the scalar
+estimator.  Prints one table; --json FILE also writes the numbers.
+
+Not part of CI (minutes of CPU).  Run with ``make bench-shear``.
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+
+import chain  # noqa: E402
+import galsim_fields as gf  # noqa: E402
+
+#: the paper's shears (table summary2table)
+SHEARS = [(0.01, 0.007), (0.03, 0.05), (0.25, 0.2), (0.08, 0.14), (0.2, 0.27), (0.2, 0.14),
+          (0.14, 0.2)]
+
+
+def varying_psf(n):
+    """Anisotropy varying across the field: PSF shear = polynomial in u, v."""
+    def psf(x, y):
+        u, v = (x - 0.5 * (n + 1)) / (0.5 * n), (y - 0.5 * (n + 1)) / (0.5 * n)
+        g1 = 0.04 + 0.03 * u - 0.02 * v * v
+        g2 = -0.02 + 0.03 * v + 0.02 * u * v
+        return gf.kolmogorov(g1=g1, g2=g2)
+    return psf
+
+
+def psfs(n):
+    import galsim
+    optics = galsim.OpticalPSF(lam_over_diam=0.12, astig1=0.15, astig2=-0.1, coma1=0.1,
+                               obscuration=0.3)
+    return {
+        "iso": gf.kolmogorov(),
+        "aniso": gf.kolmogorov(g1=0.06, g2=-0.03),
+        "optics": galsim.Convolve(gf.kolmogorov(), optics),
+        "varying": varying_psf(n),
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=2048, help="image side (pixels)")
+    ap.add_argument("--npairs", type=int, default=2000, help="ring pairs per field")
+    ap.add_argument("--nstars", type=int, default=250)
+    ap.add_argument("--psf", nargs="*", default=None, help="subset of: iso aniso optics varying")
+    ap.add_argument("--workdir", default="work/bench_shear")
+    ap.add_argument("--findpeaks", action="store_true",
+                    help="positions from ksb-findpeaks instead of adaptive moments at the truth")
+    ap.add_argument("--shear-args", default="", help="extra ksb-shear options")
+    ap.add_argument("--psffit-args", default="", help="extra ksb-psffit options")
+    ap.add_argument("--json", default=None, help="write the results here")
+    args = ap.parse_args(argv)
+    peaks = chain.findpeaks_peaks if args.findpeaks else chain.truth_peaks
+    allpsf = psfs(args.n)
+    names = args.psf or list(allpsf)
+    results = {}
+    t0 = time.time()
+    for name in names:
+        runs = []
+        for k, (g1, g2) in enumerate(SHEARS):
+            spec = gf.FieldSpec(n=args.n, npairs=args.npairs, nstars=args.nstars, g1=g1,
+                                g2=g2, psf=allpsf[name], gal_mag=(20.5, 24.0),
+                                nsat_stars=10, saturate=60000.0, seed=1000 + k)
+            s = chain.run_chain(os.path.join(args.workdir, f"{name}_{k}"), spec, peaks=peaks,
+                                shear_args=args.shear_args.split(),
+                                psffit_args=args.psffit_args.split())
+            runs.append({k2: v for k2, v in s.items() if k2 not in ("paths", "truth")})
+            print(f"# {name} g = ({g1:+.3f}, {g2:+.3f}): tensor ({s['g1']:+.4f} +- "
+                  f"{s['g1err']:.4f}, {s['g2']:+.4f} +- {s['g2err']:.4f})  scalar "
+                  f"({s['g1s']:+.4f}, {s['g2s']:+.4f})  ngal {s['ngal']}  "
+                  f"[{time.time() - t0:.0f} s]", file=sys.stderr, flush=True)
+        fit = {}
+        for est, suffix in (("tensor", ""), ("scalar", "s")):
+            for comp in (1, 2):
+                gt = [g[comp - 1] for g in SHEARS]
+                gm = [r[f"g{comp}{suffix}"] for r in runs]
+                ge = [r[f"g{comp}{suffix}err"] for r in runs]
+                m, c, sm, sc = chain.fit_m_c(gt, gm, ge)
+                fit[f"{est}_{comp}"] = {"m": m, "c": c, "m_err": sm, "c_err": sc}
+        results[name] = {"fit": fit, "runs": runs}
+    print(f"{'PSF':8s} {'estimator':9s} {'m1':>8s} {'c1':>8s} {'m2':>8s} {'c2':>8s}"
+          "   (errors from the bootstrap errors of the field means)")
+    for name, res in results.items():
+        for est in ("tensor", "scalar"):
+            f1, f2 = res["fit"][f"{est}_1"], res["fit"][f"{est}_2"]
+            print(f"{name:8s} {est:9s} {f1['m']:+8.4f} {f1['c']:+8.4f} {f2['m']:+8.4f} "
+                  f"{f2['c']:+8.4f}   +- {f1['m_err']:.3f} {f1['c_err']:.4f} "
+                  f"{f2['m_err']:.3f} {f2['c_err']:.4f}")
+    print(f"total {time.time() - t0:.0f} s (2 cores shared: timings are noisy)")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(results, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
