@@ -7,7 +7,9 @@ anisotropy) and each shear of the paper's table summary2table, render a
 2048 x 2048 field (0.2"/px, FWHM 0.7", sky not subtracted, Gaussian noise,
 stars on a locus, galaxies in 90-degree ring pairs), run the chain, and fit
 g_meas = (1 + m) g_true + c per component for the tensor and the scalar
-estimator.  Prints one table; --json FILE also writes the numbers.
+estimator, with q* at the stars' scale (the paper) and at the galaxies'
+scale (ksb-shear --q-scale rg).  Prints one table; --json FILE also writes
+the numbers.
 
 Not part of CI (minutes of CPU).  Run with ``make bench-shear``.
 """
@@ -24,6 +26,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import chain  # noqa: E402
 import galsim_fields as gf  # noqa: E402
+from ksb.cli import shear as shear_cli  # noqa: E402
 
 #: the paper's shears (table summary2table)
 SHEARS = [(0.01, 0.007), (0.03, 0.05), (0.25, 0.2), (0.08, 0.14), (0.2, 0.27), (0.2, 0.14),
@@ -79,28 +82,40 @@ def main(argv=None):
             s = chain.run_chain(os.path.join(args.workdir, f"{name}_{k}"), spec, peaks=peaks,
                                 shear_args=args.shear_args.split(),
                                 psffit_args=args.psffit_args.split())
-            runs.append({k2: v for k2, v in s.items() if k2 not in ("paths", "truth")})
+            run = {k2: v for k2, v in s.items() if k2 not in ("paths", "truth")}
+            # the same catalogue corrected with q* at the galaxies' scale (Hoekstra et al.)
+            p = s["paths"]
+            st, out = chain.run_tool(shear_cli.main, [p["shapes"], p["psf"], "-o",
+                                                      p["shear"][:-5] + "_qrg.fits", "-q",
+                                                      "--q-scale", "rg",
+                                                      *args.shear_args.split()])
+            assert st == 0
+            run["q_rg"] = json.loads(out)
+            runs.append(run)
             print(f"# {name} g = ({g1:+.3f}, {g2:+.3f}): tensor ({s['g1']:+.4f} +- "
                   f"{s['g1err']:.4f}, {s['g2']:+.4f} +- {s['g2err']:.4f})  scalar "
                   f"({s['g1s']:+.4f}, {s['g2s']:+.4f})  ngal {s['ngal']}  "
                   f"[{time.time() - t0:.0f} s]", file=sys.stderr, flush=True)
         fit = {}
-        for est, suffix in (("tensor", ""), ("scalar", "s")):
-            for comp in (1, 2):
-                gt = [g[comp - 1] for g in SHEARS]
-                gm = [r[f"g{comp}{suffix}"] for r in runs]
-                ge = [r[f"g{comp}{suffix}err"] for r in runs]
-                m, c, sm, sc = chain.fit_m_c(gt, gm, ge)
-                fit[f"{est}_{comp}"] = {"m": m, "c": c, "m_err": sm, "c_err": sc}
+        for qmode in ("star", "rg"):
+            for est, suffix in (("tensor", ""), ("scalar", "s")):
+                for comp in (1, 2):
+                    rr = [r if qmode == "star" else r["q_rg"] for r in runs]
+                    gt = [g[comp - 1] for g in SHEARS]
+                    gm = [r[f"g{comp}{suffix}"] for r in rr]
+                    ge = [r[f"g{comp}{suffix}err"] for r in rr]
+                    m, c, sm, sc = chain.fit_m_c(gt, gm, ge)
+                    fit[f"{qmode}_{est}_{comp}"] = {"m": m, "c": c, "m_err": sm, "c_err": sc}
         results[name] = {"fit": fit, "runs": runs}
-    print(f"{'PSF':8s} {'estimator':9s} {'m1':>8s} {'c1':>8s} {'m2':>8s} {'c2':>8s}"
-          "   (errors from the bootstrap errors of the field means)")
+    print(f"{'PSF':8s} {'q*':5s} {'estimator':9s} {'m1':>8s} {'c1':>8s} {'m2':>8s} {'c2':>8s}"
+          "   (+- from the bootstrap errors of the field means)")
     for name, res in results.items():
-        for est in ("tensor", "scalar"):
-            f1, f2 = res["fit"][f"{est}_1"], res["fit"][f"{est}_2"]
-            print(f"{name:8s} {est:9s} {f1['m']:+8.4f} {f1['c']:+8.4f} {f2['m']:+8.4f} "
-                  f"{f2['c']:+8.4f}   +- {f1['m_err']:.3f} {f1['c_err']:.4f} "
-                  f"{f2['m_err']:.3f} {f2['c_err']:.4f}")
+        for qmode in ("star", "rg"):
+            for est in ("tensor", "scalar"):
+                f1, f2 = res["fit"][f"{qmode}_{est}_1"], res["fit"][f"{qmode}_{est}_2"]
+                print(f"{name:8s} {qmode:5s} {est:9s} {f1['m']:+8.4f} {f1['c']:+8.4f} "
+                      f"{f2['m']:+8.4f} {f2['c']:+8.4f}   +- {f1['m_err']:.3f} "
+                      f"{f1['c_err']:.4f} {f2['m_err']:.3f} {f2['c_err']:.4f}")
     print(f"total {time.time() - t0:.0f} s (2 cores shared: timings are noisy)")
     if args.json:
         with open(args.json, "w") as fh:

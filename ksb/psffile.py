@@ -13,6 +13,9 @@ Layout (one FITS file, tables from :mod:`ksb.schema`)::
                    v = (y - YOFF) / YSCALE.
     HDU 3 PSHPSM   one row per filter scale: rg, pshpsm (mean of
                    tr[P*sh] / tr[P*sm]), pshpsm_sig, pshpsm_err, nstar.
+    HDU 4 QPOLYRG  the q* polynomials of the same stars measured at each
+                   filter scale: rg, xpow, ypow, q1, q2 (for ksb-shear
+                   --q-scale rg; NaN where a scale had too few stars).
 
 Keywords of the STARS header that ksb-shear uses: RHMAX (upper edge of
 the locus: galaxies lie above it), MAGSAT (saturation magnitude, when the
@@ -102,6 +105,18 @@ def pshpsm_table(model):
     return t
 
 
+def qpolyrg_table(model):
+    """The QPOLYRG table of ``model`` (one row per scale and term)."""
+    s, nterm = len(model.q_scales), len(model.terms)
+    t = schema.empty("qpolyrg", s * nterm)
+    t["rg"] = np.repeat(model.q_scales, nterm)
+    t["xpow"] = np.tile([i for i, _ in model.terms], s)
+    t["ypow"] = np.tile([j for _, j in model.terms], s)
+    t["q1"] = model.q_coef[:, :, 0].ravel()
+    t["q2"] = model.q_coef[:, :, 1].ravel()
+    return t
+
+
 def write(path, model, stars, cards=(), locus=None, info=None):
     """Write the PSF model file (atomically).
 
@@ -125,9 +140,14 @@ def write(path, model, stars, cards=(), locus=None, info=None):
               ("COMMENT", "q*_a(x, y) = sum over rows of q_a u^xpow v^ypow [pix2]", "")]
     pcards = [("NSCALE", len(model.pshpsm.rg), "filter scales"),
               ("COMMENT", "mean over stars of tr[P*sh]/tr[P*sm] at each filter scale rg", "")]
+    extra = [(qpoly_table(model), "QPOLY", qcards, "qpoly"),
+             (pshpsm_table(model), "PSHPSM", pcards, "pshpsm")]
+    if model.q_scales is not None:
+        extra.append((qpolyrg_table(model), "QPOLYRG",
+                      [("COMMENT", "q* polynomials of the stars measured at each filter "
+                        "scale rg (same u, v as QPOLY)", "")], "qpolyrg"))
     write_table(path, stars, header=head, table_name="stars", extname="STARS",
-                extra_hdus=[(qpoly_table(model), "QPOLY", qcards, "qpoly"),
-                            (pshpsm_table(model), "PSHPSM", pcards, "pshpsm")])
+                extra_hdus=extra)
 
 
 def _key(header, key, path, cast=float):
@@ -180,7 +200,21 @@ def read(path):
         except (TypeError, ValueError):
             meta[name] = float("nan")
     sigma_q = np.array([float(head.get("SIGQ1", "nan")), float(head.get("SIGQ2", "nan"))])
+    q_scales = q_coef = None
+    try:
+        qrg, _ = read_table(path, ext="QPOLYRG", required=("rg", "xpow", "ypow", "q1", "q2"))
+    except InputError:
+        qrg = None   # an older model without per-scale fits
+    if qrg is not None and len(qrg):
+        q_scales = np.unique(qrg["rg"].astype(float))
+        index = {t: k for k, t in enumerate(terms)}
+        q_coef = np.full((len(q_scales), len(terms), 2), np.nan)
+        for row in qrg:
+            k = index.get((int(row["xpow"]), int(row["ypow"])))
+            if k is not None:
+                si = int(np.searchsorted(q_scales, float(row["rg"])))
+                q_coef[si, k] = row["q1"], row["q2"]
     model = PSFModel(order=int(qhead.get("ORDER", max(i + j for i, j in terms))), terms=terms,
                      coef=coef, norm=norm, pshpsm=table, image_shape=shape, sigma_q=sigma_q,
-                     meta=meta)
+                     meta=meta, q_scales=q_scales, q_coef=q_coef)
     return model, stars, head

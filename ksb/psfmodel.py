@@ -305,11 +305,40 @@ class PSFModel:
     image_shape: tuple
     sigma_q: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     meta: dict = field(default_factory=dict)
+    q_scales: np.ndarray = None   # (S,) scales of the per-scale q* fits, or None
+    q_coef: np.ndarray = None     # (S, nterm, 2); NaN rows where a scale had too few stars
 
     def q(self, x, y):
         """q*(x, y) at 1-based FITS positions, shape (N, 2), pix^2."""
         u, v = self.norm(np.atleast_1d(x), np.atleast_1d(y))
         return design_matrix(u, v, self.terms) @ self.coef
+
+    def q_at_scale(self, x, y, rg):
+        """q*(x, y) of the stars measured with the weight scale ``rg`` (N, 2).
+
+        Each filter scale has its own polynomial (fitted to the stars
+        remeasured at that scale); between scales the polynomials' values
+        are linearly interpolated in rg, outside them the end scales are
+        used.  This is Hoekstra et al.'s (1998) choice of measuring the
+        stellar quantities with the galaxy's weight, an alternative to the
+        paper's q* at the stars' own scale (:meth:`q`).
+        """
+        if self.q_scales is None:
+            raise ValueError("this PSF model has no per-scale q* fits")
+        ok = np.isfinite(self.q_coef).all(axis=(1, 2))
+        if not ok.any():
+            raise ValueError("no filter scale had enough stars for a q* fit")
+        scales = self.q_scales[ok]
+        u, v = self.norm(np.atleast_1d(x), np.atleast_1d(y))
+        a = design_matrix(u, v, self.terms)                     # (N, nterm)
+        vals = np.einsum("nt,stc->nsc", a, self.q_coef[ok])     # (N, S, 2)
+        rg = np.clip(np.asarray(rg, dtype=float), scales[0], scales[-1])
+        k = np.clip(np.searchsorted(scales, rg, side="right") - 1, 0, max(len(scales) - 2, 0))
+        if len(scales) == 1:
+            return vals[:, 0, :]
+        t = ((rg - scales[k]) / (scales[k + 1] - scales[k]))[:, None]
+        rows = np.arange(len(rg))
+        return (1 - t) * vals[rows, k] + t * vals[rows, k + 1]
 
     def pshpsm_at(self, rg):
         """<tr P*sh / tr P*sm> linearly interpolated to ``rg`` (pix^2).
@@ -463,9 +492,10 @@ def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=Non
     stars["flags"][fit.clipped] |= F.PSF_CLIPPED
     used = fit.used
 
-    ratio, good, _ = remeasure(image, rows["x"][used], rows["y"][used], fit_cfg.scales,
-                               measure_cfg, selection_cfg, mask=mask)
+    ratio, good, rshapes = remeasure(image, rows["x"][used], rows["y"][used], fit_cfg.scales,
+                                     measure_cfg, selection_cfg, mask=mask)
     table = pshpsm_table(fit_cfg.scales, ratio, good)
+    q_coef = scale_fits(rshapes, good, norm, fit.terms)
     if not (table.nstar > 0).any():
         raise InputError("no star survived the remeasurement at any filter scale "
                          f"({', '.join(f'{s:g}' for s in fit_cfg.scales)} px)", source)
@@ -492,5 +522,34 @@ def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=Non
             "mag_sat": locus.mag_sat, "sat_level": locus.sat_level, "nstars": nu}
     model = PSFModel(order=fit_cfg.order, terms=fit.terms, coef=fit.coef, norm=norm,
                      pshpsm=table, image_shape=tuple(image.shape), sigma_q=fit.sigma,
-                     meta=meta)
+                     meta=meta, q_scales=np.asarray(fit_cfg.scales, dtype=float),
+                     q_coef=q_coef)
     return model, stars, locus, info
+
+
+def scale_fits(shapes, good, norm, terms):
+    """q* polynomial at every filter scale from the remeasured stars.
+
+    Parameters
+    ----------
+    shapes : structured ndarray (S * N,)
+        :func:`remeasure`'s measurements, scale-major.
+    good : ndarray of bool (S, N)
+    norm : Normalisation
+    terms : list of (i, j)
+
+    Returns
+    -------
+    ndarray (S, nterm, 2): NaN where a scale has fewer than nterm + 1 stars.
+    """
+    s, n = good.shape
+    e = np.column_stack([shapes["e1"], shapes["e2"]]).astype(float).reshape(s, n, 2)
+    q = q_star(e.reshape(-1, 2), psm_matrix(shapes)).reshape(s, n, 2)
+    u, v = norm(shapes["x"][:n], shapes["y"][:n])
+    a = design_matrix(u, v, terms)
+    out = np.full((s, len(terms), 2), np.nan)
+    for k in range(s):   # a handful of scales, each one small least-squares fit
+        sel = good[k] & np.isfinite(q[k]).all(axis=1)
+        if sel.sum() >= len(terms) + 1:
+            out[k] = _lstsq(a[sel], q[k][sel])
+    return out

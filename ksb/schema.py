@@ -101,6 +101,16 @@ QPOLY = _cols(
     ("q2", F8, "pix2", "coefficient of u^i v^j in q*_2(x, y)"),
 )
 
+#: ksb-psffit, HDU QPOLYRG: q* polynomials of the stars remeasured at each filter scale
+#: (for ksb-shear --q-scale rg, after Hoekstra et al. 1998)
+QPOLYRG = _cols(
+    ("rg", F8, "pix", "filter scale the stars were measured with"),
+    ("xpow", I4, "", "power i of u = (x - XOFF) / XSCALE"),
+    ("ypow", I4, "", "power j of v = (y - YOFF) / YSCALE"),
+    ("q1", F8, "pix2", "coefficient of u^i v^j in q*_1(x, y; rg)"),
+    ("q2", F8, "pix2", "coefficient of u^i v^j in q*_2(x, y; rg)"),
+)
+
 #: ksb-psffit, HDU PSHPSM: the stars remeasured at each filter scale
 PSHPSM = _cols(
     ("rg", F8, "pix", "filter scale: sigma of the Gaussian weight"),
@@ -150,6 +160,7 @@ TABLES = {
         "dq1", "dq2", "e1cor", "e2cor", "nscale", "used", "flags",
     ],
     "qpoly": ["xpow", "ypow", "q1", "q2"],
+    "qpolyrg": ["rg", "xpow", "ypow", "q1", "q2"],
     "pshpsm": ["rg", "pshpsm", "pshpsm_sig", "pshpsm_err", "nstar"],
     "shear": [
         "id", "x", "y", "rg", "snr", "mag", "rh", "e1", "e2", "q1", "q2",
@@ -160,7 +171,7 @@ TABLES = {
 
 #: table name -> {column: Column} with the table's own definitions first
 _DEFS = {"peaks": {**COMMON, **PEAKS}, "shapes": {**COMMON, **SHAPES},
-         "stars": {**COMMON, **STARS}, "qpoly": QPOLY, "pshpsm": PSHPSM,
+         "stars": {**COMMON, **STARS}, "qpoly": QPOLY, "qpolyrg": QPOLYRG, "pshpsm": PSHPSM,
          "shear": {**COMMON, **SHEAR}}
 
 

@@ -179,6 +179,8 @@ class ShearConfig:
     pg_min : float or None
         Galaxies with P^g_s <= pg_min are cut (the paper: P^g < 0 objects
         carry no shear signal).
+    q_scale : str
+        "star" (the paper) or "rg" (see :func:`galaxy_shears`).
     knn : int
         Neighbours for the weights (the paper: N = 20).
     snr_axis : str
@@ -189,6 +191,7 @@ class ShearConfig:
     """
 
     pg_min: float = 0.0
+    q_scale: str = "star"
     knn: int = 20
     snr_axis: str = "log"
     nboot: int = 200
@@ -208,7 +211,7 @@ class Galaxies:
     g_s: np.ndarray        # (N, 2) scalar
 
 
-def galaxy_shears(table, model):
+def galaxy_shears(table, model, q_scale="star"):
     """Anisotropy correction, P^g and both estimates for the rows of ``table``.
 
     Parameters
@@ -216,11 +219,20 @@ def galaxy_shears(table, model):
     table : structured ndarray
         SHAPES rows (x, y, rg, e1, e2, psm.., psh..).
     model : ksb.psfmodel.PSFModel
+    q_scale : str
+        "star": q* measured at the stars' own scale (Erben et al.); "rg":
+        q* of the stars measured with the galaxy's weight scale (Hoekstra
+        et al. 1998), interpolated between the filter scales.
     """
     e = np.column_stack([table["e1"], table["e2"]]).astype(float)
     psm = psm_matrix(table)
     psh = psh_matrix(table)
-    q = model.q(table["x"], table["y"]) if len(table) else np.zeros((0, 2))
+    if not len(table):
+        q = np.zeros((0, 2))
+    elif q_scale == "rg":
+        q = model.q_at_scale(table["x"], table["y"], table["rg"])
+    else:
+        q = model.q(table["x"], table["y"])
     e_aniso = anisotropy_correction(e, psm, q)
     ratio = model.pshpsm_at(table["rg"])
     pg = pre_seeing_polarisability(psh, psm, ratio)
@@ -313,7 +325,7 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
             counts["saturated"] = int((keep & cut).sum())
             keep &= ~cut
     rows = shapes[keep]
-    gal = galaxy_shears(rows, model)
+    gal = galaxy_shears(rows, model, cfg.q_scale)
     with np.errstate(invalid="ignore"):
         bad = ~(np.isfinite(gal.g).all(axis=1) & np.isfinite(gal.g_s).all(axis=1))
         if cfg.pg_min is not None:

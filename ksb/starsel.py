@@ -10,12 +10,12 @@ without user bounds:
 1. **r_h of the locus.**  Among the brightest ``bright_fraction`` of the
    clean objects, the density in log r_h (Gaussian kernel of ``window``
    dex) has a sharp peak at the stars' r_h: stars scatter by ~0.01 dex,
-   galaxies by ~0.3 dex, so the stars' peak is high even where galaxies
-   outnumber them several times.  Of the peaks at least ``peak_fraction``
-   as high as the highest, the one at the smallest r_h is the locus (stars
-   are the smallest real objects).  Its centre and width are refined by
-   iterated median / MAD clipping; the band is centre +- ``nsigma`` sigma
-   in log r_h, within [``min_halfwidth``, ``max_halfwidth``].
+   galaxies by ~0.1-0.3 dex.  Of the peaks at least ``peak_fraction`` as
+   high as the highest, the first from the smallest r_h up that is as
+   narrow as a locus is taken (stars are the smallest real objects and
+   share one r_h).  Its centre and width are refined by iterated median /
+   MAD clipping; the band is centre +- ``nsigma`` sigma in log r_h, within
+   [``min_halfwidth``, ``max_halfwidth``].
 2. **Faint end.**  Walking the band's objects from bright to faint in
    windows of ``window_stars`` objects, the contamination is estimated
    from the density in the two side bands of the same width (above: small
@@ -62,7 +62,7 @@ class StarSelectConfig:
         Kernel width (dex in r_h) of the density that finds the locus.
     peak_fraction : float
         Density peaks at least this fraction of the highest one are locus
-        candidates; the one at the smallest r_h wins.
+        candidates; the first narrow one from the smallest r_h up wins.
     nsigma : float
         Band half-width in units of the locus's robust scatter.
     min_halfwidth, max_halfwidth : float
@@ -93,7 +93,7 @@ class StarSelectConfig:
     mag_faint: float = None
     bright_fraction: float = 0.5
     window: float = 0.02
-    peak_fraction: float = 0.5
+    peak_fraction: float = 0.2
     nsigma: float = 3.0
     min_halfwidth: float = 0.015
     max_halfwidth: float = 0.1
@@ -148,11 +148,13 @@ def locus_rh(rh, mag, cfg):
     """Centre and half-width (dex) of the locus in log10 r_h (step 1).
 
     The density of the brightest objects in log r_h is a sum of Gaussians
-    of width ``window``; of its peaks at least ``peak_fraction`` as high
-    as the highest, the one at the *smallest* r_h is the locus (stars are
-    the smallest real objects; a compact population of bright galaxies can
-    make a peak as high as the stars' one, but never below it).  The peak
-    is refined by iterated median / MAD clipping.
+    of width ``window``.  Its peaks at least ``peak_fraction`` as high as
+    the highest are refined by iterated median / MAD clipping, and from
+    the smallest r_h up the first one that is narrow (``nsigma`` sigma
+    within ``max_halfwidth``) is the locus: stars are the smallest real
+    objects and share one r_h, while a compact population of bright
+    galaxies can make a peak as high as the stars', but broader and at
+    larger r_h.  If no peak is narrow enough, the narrowest is taken.
 
     Parameters
     ----------
@@ -177,8 +179,18 @@ def locus_rh(rh, mag, cfg):
     right = np.r_[dens[1:], -np.inf]
     peaks = np.flatnonzero((dens > left) & (dens >= right)
                            & (dens >= cfg.peak_fraction * dens.max()))
-    c0 = float(grid[peaks[0]]) if len(peaks) else float(grid[np.argmax(dens)])
-    c, sig = _robust_centre(b, c0, w, cfg.max_halfwidth / cfg.nsigma * 2.5)
+    if not len(peaks):
+        peaks = np.array([int(np.argmax(dens))])
+    # from the smallest r_h up, the first peak as narrow as a stellar locus
+    best = None
+    for k in peaks:
+        c, sig = _robust_centre(b, float(grid[k]), w, cfg.max_halfwidth / cfg.nsigma * 2.5)
+        if cfg.nsigma * sig <= cfg.max_halfwidth:
+            best = (c, sig)
+            break
+        if best is None or sig < best[1]:
+            best = (c, sig)
+    c, sig = best
     half = min(max(cfg.nsigma * sig, cfg.min_halfwidth), cfg.max_halfwidth)
     return c, half
 

@@ -48,7 +48,7 @@ def test_psffit_writes_the_model(field, tmp_path):
     assert status == 0 and stdout == ""
     with fitsio.FITS(out) as f:
         names = [h.get_extname() for h in f]
-    assert names[1:] == ["STARS", "QPOLY", "PSHPSM"]
+    assert names[1:] == ["STARS", "QPOLY", "PSHPSM", "QPOLYRG"]
     model, stars, head = psffile.read(out)
     assert head["ORDER"] == 2 and head["NSTARS"] == (stars["used"] == 1).sum() >= 7
     assert head["RHSRC"] == "auto" and head["IMNAXIS1"] == 512
@@ -221,3 +221,20 @@ def test_help_documents_conventions(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "robust" in text and "log10(S/N)" in text and "--seed" in text
     assert "chi^aniso = chi - P^sm q*" in text
+
+
+def test_readme_flag_table_is_current():
+    from ksb import flags
+    readme = os.path.join(os.path.dirname(__file__), "..", "README.md")
+    with open(readme) as fh:
+        assert flags.markdown_table() in fh.read()
+
+
+def test_shear_q_scale_rg(field, psf, tmp_path):
+    out = str(tmp_path / "s.fits")
+    status, stdout = _shear(field, psf, out, "--q-scale", "rg")
+    assert status == 0
+    table, _ = read_table(out)
+    model, _, _ = psffile.read(psf)
+    np.testing.assert_allclose(np.column_stack([table["q1"], table["q2"]]),
+                               model.q_at_scale(table["x"], table["y"], table["rg"]))

@@ -188,8 +188,22 @@ def test_model_evaluation_and_interpolation():
                                   [True, False, False, True])
 
 
+def test_q_at_scale_interpolates_the_per_scale_polynomials():
+    m = _model()
+    m.q_scales = np.array([2.0, 4.0, 6.0])
+    m.q_coef = np.stack([m.coef * f for f in (1.0, 2.0, np.nan)])  # scale 6 unusable
+    x, y = np.array([50.0, 50.0, 50.0, 50.0]), np.array([20.0, 20.0, 20.0, 20.0])
+    q1 = m.q(x[:1], y[:1])[0]
+    got = m.q_at_scale(x, y, np.array([2.0, 3.0, 1.0, 7.0]))
+    np.testing.assert_allclose(got, [q1, 1.5 * q1, q1, 2 * q1])
+    with pytest.raises(ValueError):
+        _model().q_at_scale(x, y, np.ones(4))
+
+
 def test_psf_model_file_round_trip(tmp_path):
     m = _model()
+    m.q_scales = np.array([2.0, 4.0])
+    m.q_coef = np.stack([m.coef, -m.coef])
     stars = np.zeros(3, dtype=[("id", "i8"), ("x", "f8"), ("used", "i2")])
     path = str(tmp_path / "psf.fits")
     psffile.write(path, m, stars, cards=[("KSBTOOL", "test", "")])
@@ -202,6 +216,8 @@ def test_psf_model_file_round_trip(tmp_path):
     assert back.meta["rh_max"] == 2.2 and np.isnan(back.meta["mag_sat"])
     np.testing.assert_allclose(back.sigma_q, [0.1, 0.2])
     assert len(st) == 3
+    np.testing.assert_array_equal(back.q_scales, [2.0, 4.0])
+    np.testing.assert_allclose(back.q_at_scale(*xy, np.full(10, 3.0)), 0.0, atol=1e-12)
 
 
 def test_reading_something_else_is_an_input_error(tmp_path):

@@ -33,6 +33,13 @@ def _run(tmp_path, name, **kw):
     return chain.run_chain(str(tmp_path / name), spec)
 
 
+def _full_pairs(table):
+    """Rows whose ring-pair partner is also in the table (galaxy ids 2p+1, 2p+2)."""
+    pair = (table["id"] - 1) // 2
+    _, inv, cnt = np.unique(pair, return_inverse=True, return_counts=True)
+    return cnt[inv] == 2
+
+
 @pytest.mark.parametrize("psf_g", [(0.08, -0.03), (-0.02, 0.07)])
 def test_anisotropy_correction_end_to_end(tmp_path, psf_g):
     """g = 0 and a strongly anisotropic PSF: the stars' corrected ellipticity
@@ -47,6 +54,7 @@ def test_anisotropy_correction_end_to_end(tmp_path, psf_g):
         assert abs(head[f"E{k}STAR"]) > 0.02
         assert np.mean(stars[f"e{k}cor"][used]) == pytest.approx(head[f"E{k}COR"])
     table, _ = read_table(s["paths"]["shear"])
+    table = table[_full_pairs(table)]
     raw = np.array([table["e1"].mean(), table["e2"].mean()])
     aniso = np.array([table["e1_aniso"].mean(), table["e2_aniso"].mean()])
     print(f"\nPSF g {psf_g}: raw <chi> {raw.round(4)}, <chi^aniso> {aniso.round(4)}, "
@@ -57,6 +65,28 @@ def test_anisotropy_correction_end_to_end(tmp_path, psf_g):
     assert abs(aniso[big]) < 0.3 * abs(raw[big])
     assert np.abs(aniso).max() < 0.012
     assert max(abs(s["g1"]), abs(s["g2"]), abs(s["g1s"]), abs(s["g2s"])) < 0.025
+
+
+def test_q_at_the_galaxy_scale_reduces_the_residual_anisotropy(tmp_path):
+    """ksb-shear --q-scale rg (q* of the stars measured with the galaxy's
+    weight, Hoekstra et al. 1998) removes most of the ~15 % residual that
+    q* at the stars' own scale leaves."""
+    s = _run(tmp_path, "qrg", n=640, npairs=110, nstars=45, noise=1.0, seed=44,
+             psf=gf.kolmogorov(g1=0.08, g2=-0.03))
+    p = s["paths"]
+    out = str(tmp_path / "qrg" / "shear_rg.fits")
+    st, stdout = chain.run_tool(chain.shear_cli.main, [p["shapes"], p["psf"], "-o", out,
+                                                       "-q", "--q-scale", "rg"])
+    assert st == 0
+    star_t, _ = read_table(p["shear"])
+    rg_t, _ = read_table(out)
+    full = _full_pairs(star_t)   # both members kept: intrinsic shapes cancel
+    raw = star_t["e1"][full].mean()
+    res_star = star_t["e1_aniso"][full].mean()
+    res_rg = rg_t["e1_aniso"][full].mean()
+    print(f"\n<chi_1> raw {raw:+.4f}, aniso with q*(star) {res_star:+.4f}, q*(rg) {res_rg:+.4f}")
+    assert abs(res_rg) < 0.5 * abs(res_star)
+    assert abs(res_rg) < 0.05 * abs(raw)
 
 
 def _fit(results):

@@ -23,6 +23,10 @@ OPTIONS = SELECTION_OPTIONS + (
            "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one"),
     Option("pg_min", float, 0.0, "", "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
            "(P^g <= 0 objects carry no shear signal)"),
+    Option("q_scale", str, "star", "", "q* for the anisotropy correction: 'star' = "
+           "measured at the stars' own scale (Erben et al.), 'rg' = the stars remeasured "
+           "with the galaxy's weight scale (Hoekstra et al. 1998; PSFMODEL's QPOLYRG, "
+           "interpolated in rg)", choices=("star", "rg")),
     Option("knn", int, 20, "", "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
            "the galaxy itself included (Erben et al.: 20)", vmin=1),
     Option("snr_axis", str, "log", "", "S/N axis of the weight space: log10(S/N) or S/N, "
@@ -72,8 +76,11 @@ def run(r):
     selcfg = SelectionConfig(border=c["border"] or None, max_dpos=c["max_dpos"] or None,
                              neighbour=c["neighbour"] or None, reject_flags=c["reject_flags"],
                              snr_min=c["snr_min"])
-    cfg = ShearConfig(pg_min=c["pg_min"], knn=c["knn"], snr_axis=c["snr_axis"],
-                      nboot=c["nboot"], seed=c["seed"])
+    if c["q_scale"] == "rg" and (model.q_scales is None
+                                 or not np.isfinite(model.q_coef).all(axis=(1, 2)).any()):
+        raise InputError("has no per-scale q* fits (HDU QPOLYRG) for --q-scale rg", model_path)
+    cfg = ShearConfig(pg_min=c["pg_min"], q_scale=c["q_scale"], knn=c["knn"],
+                      snr_axis=c["snr_axis"], nboot=c["nboot"], seed=c["seed"])
     table, fs, counts = estimate(shapes, model, selcfg, cfg, rh_min=c["rh_min"],
                                  mag_min=c["mag_min"])
     nrgext = int(model.rg_outside(table["rg"]).sum()) if len(table) else 0
