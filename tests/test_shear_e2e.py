@@ -121,3 +121,28 @@ def test_isotropic_psf_has_no_additive_bias(tmp_path):
     s = _run(tmp_path, "iso", n=640, npairs=110, nstars=40, noise=1.0, seed=43,
              psf=gf.kolmogorov())
     assert max(abs(s["g1"]), abs(s["g2"]), abs(s["g1s"]), abs(s["g2s"])) < 0.01
+
+
+def test_real_data_like_field(tmp_path):
+    """Sky not subtracted, no SATURATE in the header but saturated stars, a
+    NaN stripe and a masked corner: the chain runs, no star with a bad
+    pixel or saturation is used, and the shear comes out finite and close."""
+    spec = gf.FieldSpec(n=640, npairs=110, nstars=45, nsat_stars=6, saturate=30000.0,
+                        header_saturate=False, sky=1500.0, noise=2.0, g1=0.04, g2=-0.02,
+                        psf=gf.kolmogorov(g1=0.03, g2=0.03), seed=45)
+
+    def render(spec):
+        image, header, truth = gf.render(spec)
+        image[:, 300:303] = np.nan          # a bad column triplet
+        image[600:, :40] = np.nan           # a masked corner
+        return image, header, truth
+
+    s = chain.run_chain(str(tmp_path / "real"), spec, render=render)
+    _, stars, head = psffile.read(s["paths"]["psf"])
+    used = stars[stars["used"] == 1]
+    assert len(used) >= 10
+    assert not ((used["x"] > 290) & (used["x"] < 313)).any()
+    assert head["SATSRC"] in ("plateau", "locus") and np.isfinite(head["MAGSAT"])
+    assert (used["mag"] > head["MAGSAT"]).all()
+    assert s["ngal"] > 100 and s["cuts"]["flags"] > 0
+    assert abs(s["g1"] - 0.04) < 0.03 and abs(s["g2"] + 0.02) < 0.03
