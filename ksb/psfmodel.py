@@ -186,8 +186,10 @@ def fit_q(u, v, q, order=2, clip_nsigma=1.0, clip_iter=1, source="stars"):
     if clip_nsigma:
         for _ in range(int(clip_iter)):
             res = np.abs(q - a @ coef)
+            # rounding-level slack, so that an exact fit (sigma = 0) rejects nobody
+            slack = 1e-12 * np.nanmax(np.abs(q[used]), axis=0)
             with np.errstate(invalid="ignore"):
-                good = used & (res <= clip_nsigma * sigma[None, :]).all(axis=1)
+                good = used & (res <= clip_nsigma * sigma[None, :] + slack).all(axis=1)
             if good.sum() == used.sum():
                 break
             if good.sum() < nterm:

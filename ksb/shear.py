@@ -330,8 +330,12 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
         bad = ~(np.isfinite(gal.g).all(axis=1) & np.isfinite(gal.g_s).all(axis=1))
         if cfg.pg_min is not None:
             bad |= ~(gal.pg_s > cfg.pg_min)
+        snr = np.asarray(rows["snr"], dtype=float)
+        # the weights need a place in (rg, S/N)
+        nosnr = ~bad & ~((snr > 0) if cfg.snr_axis == "log" else np.isfinite(snr))
     counts["pg"] = int(bad.sum())
-    good = ~bad
+    counts["nosnr"] = int(nosnr.sum())
+    good = ~(bad | nosnr)
     rows = rows[good]
     for name in ("q", "e_aniso", "ratio", "pg", "pg_s", "g", "g_s"):
         setattr(gal, name, getattr(gal, name)[good])

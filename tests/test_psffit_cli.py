@@ -238,3 +238,13 @@ def test_shear_q_scale_rg(field, psf, tmp_path):
     model, _, _ = psffile.read(psf)
     np.testing.assert_allclose(np.column_stack([table["q1"], table["q2"]]),
                                model.q_at_scale(table["x"], table["y"], table["rg"]))
+
+
+def test_galaxies_without_snr_are_cut_not_fatal(field, psf):
+    shapes, _ = read_table(field["shapes"])
+    model, _, _ = psffile.read(psf)
+    full, _, counts0 = estimate(shapes, model, SelectionConfig())
+    shapes["snr"][np.isin(shapes["id"], full["id"][:5])] = np.nan
+    table, fs, counts = estimate(shapes, model, SelectionConfig())
+    assert counts["nosnr"] == 5 and counts0["nosnr"] == 0
+    assert len(table) == len(full) - 5 and np.isfinite(fs.g).all()

@@ -37,6 +37,12 @@ def test_fit_recovers_known_field_exactly():
     assert fit.used.all() and not fit.clipped.any()
 
 
+def test_exact_fit_with_clipping_rejects_nobody():
+    terms, coef, u, v, q = _field(seed=11)
+    fit = fit_q(u, v, q, order=2, clip_nsigma=1.0)
+    assert fit.used.all()
+
+
 def test_fit_with_noise_recovers_field_within_errors():
     terms, coef, u, v, q = _field(seed=1)
     rng = np.random.default_rng(2)
