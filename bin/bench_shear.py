@@ -20,13 +20,12 @@ import os
 import sys
 import time
 
-import numpy as np
-
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 
-import chain  # noqa: E402
-import galsim_fields as gf  # noqa: E402
-from ksb.cli import shear as shear_cli  # noqa: E402
+import chain
+import galsim_fields as gf
+
+from ksb.cli import shear as shear_cli
 
 #: the paper's shears (table summary2table)
 SHEARS = [(0.01, 0.007), (0.03, 0.05), (0.25, 0.2), (0.08, 0.14), (0.2, 0.27), (0.2, 0.14),

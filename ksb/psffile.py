@@ -28,7 +28,7 @@ import numpy as np
 from . import schema
 from .errors import InputError
 from .fits import read_table, write_table
-from .psfmodel import Normalisation, PshPsmTable, PSFModel
+from .psfmodel import Normalisation, PSFModel, PshPsmTable
 
 
 def _f(v):
@@ -144,8 +144,8 @@ def write(path, model, stars, cards=(), locus=None, info=None):
              (pshpsm_table(model), "PSHPSM", pcards, "pshpsm")]
     if model.q_scales is not None:
         extra.append((qpolyrg_table(model), "QPOLYRG",
-                      [("COMMENT", "q* polynomials of the stars measured at each filter "
-                        "scale rg (same u, v as QPOLY)", "")], "qpolyrg"))
+                      [("COMMENT", ("q* polynomials of the stars measured at each "
+                                    "filter scale rg (same u, v as QPOLY)"), "")], "qpolyrg"))
     write_table(path, stars, header=head, table_name="stars", extname="STARS",
                 extra_hdus=extra)
 

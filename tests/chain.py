@@ -13,13 +13,12 @@ import json
 import os
 
 import fitsio
+import galsim_fields as gf
 import numpy as np
 
 from ksb.cli import measure as measure_cli
 from ksb.cli import psffit as psffit_cli
 from ksb.cli import shear as shear_cli
-
-import galsim_fields as gf
 
 
 def truth_peaks(image_path, image, header, truth, spec):
@@ -29,12 +28,25 @@ def truth_peaks(image_path, image, header, truth, spec):
 
 def findpeaks_peaks(image_path, image, header, truth, spec):
     """Position/scale source: ksb-findpeaks on the image (when it exists)."""
+    out = os.path.splitext(image_path)[0] + "_peaks_fp.fits"
     try:
         from ksb.cli import findpeaks as findpeaks_cli
     except ImportError:
-        raise RuntimeError("ksb-findpeaks is not installed on this branch") from None
-    out = os.path.splitext(image_path)[0] + "_peaks_fp.fits"
-    status, _ = run_tool(findpeaks_cli.main, [image_path, "-o", out, "-q"])
+        findpeaks_cli = None
+    if findpeaks_cli is not None:
+        status, _ = run_tool(findpeaks_cli.main, [image_path, "-o", out, "-q"])
+    elif os.environ.get("KSB_FINDPEAKS_SRC"):
+        # until the branches are merged: another checkout's ksb-findpeaks in a subprocess
+        import subprocess
+        import sys
+        code = ("import sys; sys.meta_path = [f for f in sys.meta_path if 'editable' not in "
+                "repr(f).lower()]; sys.path.insert(0, sys.argv.pop(1)); "
+                "import ksb.cli.findpeaks as f; sys.exit(f.main(sys.argv[1:]))")
+        status = subprocess.run([sys.executable, "-c", code, os.environ["KSB_FINDPEAKS_SRC"],
+                                 image_path, "-o", out, "-q"], check=False).returncode
+    else:
+        raise RuntimeError("ksb-findpeaks is not available (set KSB_FINDPEAKS_SRC to a "
+                           "checkout that has it)")
     assert status == 0, "ksb-findpeaks failed"
     return fitsio.read(out)
 

@@ -173,7 +173,7 @@ def peaks_from_truth(image, truth, sky, half=16):
     ny, nx = img.shape
     out = []
     for t in truth:
-        ix, iy = int(round(t["x"])) - 1, int(round(t["y"])) - 1
+        ix, iy = round(t["x"]) - 1, round(t["y"]) - 1
         x0, x1 = max(ix - half, 0), min(ix + half + 1, nx)
         y0, y1 = max(iy - half, 0), min(iy + half + 1, ny)
         stamp = galsim.Image(np.ascontiguousarray(img[y0:y1, x0:x1]), xmin=x0 + 1, ymin=y0 + 1)

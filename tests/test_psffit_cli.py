@@ -3,12 +3,12 @@
 import json
 import os
 
+import chain
 import fitsio
+import galsim_fields as gf
 import numpy as np
 import pytest
 
-import chain
-import galsim_fields as gf
 from ksb import provenance, psffile
 from ksb.cli import measure as measure_cli
 from ksb.cli import psffit as psffit_cli
@@ -49,7 +49,7 @@ def test_psffit_writes_the_model(field, tmp_path):
     with fitsio.FITS(out) as f:
         names = [h.get_extname() for h in f]
     assert names[1:] == ["STARS", "QPOLY", "PSHPSM", "QPOLYRG"]
-    model, stars, head = psffile.read(out)
+    _model, stars, head = psffile.read(out)
     assert head["ORDER"] == 2 and head["NSTARS"] == (stars["used"] == 1).sum() >= 7
     assert head["RHSRC"] == "auto" and head["IMNAXIS1"] == 512
     for key in ("RHMIN", "RHMAX", "MAGBRI", "MAGFNT", "NCUTBORD", "NCUTDPOS", "E1COR"):
@@ -70,10 +70,10 @@ def test_psffit_cli_equals_api(field, tmp_path):
     assert _psffit(field, out, "--order", "1", "--clip-nsigma", "1.5")[0] == 0
     shapes, _ = read_table(field["shapes"])
     image, _ = read_image(field["image"])
-    model, stars, locus, info = build(shapes, image, SelectionConfig(), StarSelectConfig(),
+    model, stars, _locus, _info = build(shapes, image, SelectionConfig(), StarSelectConfig(),
                                       FitConfig(order=1, clip_nsigma=1.5),
                                       MeasureConfig(box_factor=2.9))
-    back, stars_file, head = psffile.read(out)
+    back, stars_file, _head = psffile.read(out)
     for name in stars.dtype.names:
         np.testing.assert_array_equal(stars_file[name], stars[name], err_msg=name)
     np.testing.assert_array_equal(back.coef, model.coef)
@@ -232,7 +232,7 @@ def test_readme_flag_table_is_current():
 
 def test_shear_q_scale_rg(field, psf, tmp_path):
     out = str(tmp_path / "s.fits")
-    status, stdout = _shear(field, psf, out, "--q-scale", "rg")
+    status, _stdout = _shear(field, psf, out, "--q-scale", "rg")
     assert status == 0
     table, _ = read_table(out)
     model, _, _ = psffile.read(psf)

@@ -8,9 +8,19 @@ from ksb import fits as kfits
 from ksb import provenance, psffile
 from ksb.errors import InputError
 from ksb.measure import MeasureConfig, measure
-from ksb.psfmodel import (Normalisation, PshPsmTable, PSFModel, anisotropy_correction,
-                          design_matrix, fit_q, poly_terms, pshpsm_table, q_star,
-                          remeasure, solve2)
+from ksb.psfmodel import (
+    Normalisation,
+    PSFModel,
+    PshPsmTable,
+    anisotropy_correction,
+    design_matrix,
+    fit_q,
+    poly_terms,
+    pshpsm_table,
+    q_star,
+    remeasure,
+    solve2,
+)
 from ksb.selection import SelectionConfig
 
 
@@ -31,14 +41,14 @@ def test_poly_terms_and_design():
 
 
 def test_fit_recovers_known_field_exactly():
-    terms, coef, u, v, q = _field()
+    _terms, coef, u, v, q = _field()
     fit = fit_q(u, v, q, order=2, clip_nsigma=0)
     np.testing.assert_allclose(fit.coef, coef, atol=1e-12)
     assert fit.used.all() and not fit.clipped.any()
 
 
 def test_exact_fit_with_clipping_rejects_nobody():
-    terms, coef, u, v, q = _field(seed=11)
+    _terms, _coef, u, v, q = _field(seed=11)
     fit = fit_q(u, v, q, order=2, clip_nsigma=1.0)
     assert fit.used.all()
 
@@ -57,7 +67,7 @@ def test_fit_with_noise_recovers_field_within_errors():
 
 
 def test_sigma_q_is_the_papers_formula():
-    terms, coef, u, v, q = _field(seed=3)
+    terms, _coef, u, v, q = _field(seed=3)
     rng = np.random.default_rng(4)
     qn = q + rng.normal(0, 0.02, q.shape)
     fit = fit_q(u, v, qn, order=2, clip_nsigma=0)
@@ -66,7 +76,7 @@ def test_sigma_q_is_the_papers_formula():
 
 
 def test_clipping_removes_planted_outliers():
-    terms, coef, u, v, q = _field(seed=5)
+    _terms, coef, u, v, q = _field(seed=5)
     rng = np.random.default_rng(6)
     qn = q + rng.normal(0, 0.01, q.shape)
     bad = np.array([3, 17, 40, 41, 66])
@@ -85,7 +95,7 @@ def test_clipping_removes_planted_outliers():
 
 
 def test_clipping_rejects_on_either_component():
-    terms, coef, u, v, q = _field(seed=7)
+    _terms, _coef, u, v, q = _field(seed=7)
     qn = q.copy()
     qn[10, 1] += 1.0  # only q2 is off
     fit = fit_q(u, v, qn, order=2, clip_nsigma=3.0)
@@ -94,7 +104,7 @@ def test_clipping_rejects_on_either_component():
 
 
 def test_too_few_stars_is_an_input_error():
-    terms, coef, u, v, q = _field()
+    _terms, _coef, u, v, q = _field()
     with pytest.raises(InputError, match="order 2 needs at least 7"):
         fit_q(u[:6], v[:6], q[:6], order=2, source="s.fits")
     fit_q(u[:4], v[:4], q[:4], order=1, clip_nsigma=0)  # 3 terms + 1

@@ -1,9 +1,9 @@
 """ksb.starsel and ksb.psfmodel.build on GalSim-rendered fields: the stellar locus."""
 
+import galsim_fields as gf
 import numpy as np
 import pytest
 
-import galsim_fields as gf
 from ksb import flags as F
 from ksb.errors import InputError
 from ksb.measure import MeasureConfig, measure
@@ -44,8 +44,8 @@ def plain():
 
 
 def test_locus_found_without_bounds(plain):
-    image, header, truth, shapes, is_star, mcfg = plain
-    model, stars, locus, info = _build(image, shapes, mcfg)
+    image, _header, _truth, shapes, is_star, mcfg = plain
+    _model, stars, locus, info = _build(image, shapes, mcfg)
     rh_star = np.median(shapes["rh"][is_star])
     assert locus.rh_min < rh_star < locus.rh_max
     assert locus.how["rh"] == "auto" and locus.how["mag_faint"] == "auto"
@@ -64,9 +64,9 @@ def test_locus_found_without_bounds(plain):
 
 
 def test_bounds_given_are_used(plain):
-    image, header, truth, shapes, is_star, mcfg = plain
+    image, _header, _truth, shapes, is_star, mcfg = plain
     rh_star = np.median(shapes["rh"][is_star])
-    model, stars, locus, info = _build(image, shapes, mcfg, rh_min=0.9 * rh_star,
+    _model, stars, locus, _info = _build(image, shapes, mcfg, rh_min=0.9 * rh_star,
                                        rh_max=1.1 * rh_star, mag_bright=18.0, mag_faint=20.5)
     assert locus.how == {"rh": "option", "mag_faint": "option", "mag_bright": "option",
                          "saturation": "none"}
@@ -75,8 +75,8 @@ def test_bounds_given_are_used(plain):
 
 
 def test_polynomial_of_the_field_corrects_the_stars(plain):
-    image, header, truth, shapes, is_star, mcfg = plain
-    model, stars, locus, info = _build(image, shapes, mcfg)
+    image, _header, _truth, shapes, _is_star, mcfg = plain
+    model, stars, _locus, _info = _build(image, shapes, mcfg)
     used = stars["used"] == 1
     e = np.column_stack([stars["e1"], stars["e2"]])[used]
     ecor = np.column_stack([stars["e1cor"], stars["e2cor"]])[used]
@@ -90,10 +90,10 @@ def test_polynomial_of_the_field_corrects_the_stars(plain):
 def test_saturated_stars_are_rejected(header_saturate):
     spec = gf.FieldSpec(n=640, npairs=80, nstars=40, nsat_stars=8, saturate=SAT,
                         header_saturate=header_saturate, psf=gf.kolmogorov(g1=0.03), seed=22)
-    image, header, truth, shapes, is_star, mcfg = _measured(spec)
+    image, header, _truth, shapes, is_star, mcfg = _measured(spec)
     sat_true = _truly_saturated(image, shapes) & is_star
     assert sat_true.sum() >= 4
-    model, stars, locus, info = _build(image, shapes, mcfg, saturate=header.get("SATURATE"))
+    _model, stars, locus, _info = _build(image, shapes, mcfg, saturate=header.get("SATURATE"))
     used_ids = stars["id"][stars["used"] == 1]
     assert not np.isin(shapes["id"][sat_true], used_ids).any()
     assert np.isfinite(locus.mag_sat)
@@ -122,9 +122,9 @@ def _synthetic_stars(seed=0):
 
 
 def test_saturation_plateau_without_a_level():
-    rng, mag, flux, peak_true, sat_level = _synthetic_stars()
+    _rng, mag, flux, peak_true, sat_level = _synthetic_stars()
     peak_raw = np.minimum(peak_true + 100, sat_level)   # clipped at one level
-    sat, mag_sat, level, how = saturated(peak_raw, peak_raw - 100, flux, mag,
+    sat, _mag_sat, level, how = saturated(peak_raw, peak_raw - 100, flux, mag,
                                          StarSelectConfig())
     assert sat[peak_raw >= sat_level].all()
     assert how == "plateau" and level == pytest.approx(sat_level)
@@ -136,14 +136,14 @@ def test_flattening_detects_saturation_from_peak_over_flux():
     # saturated pixels scatter by 2 % (flat field): no plateau, but the peak stops growing
     clip = sat_level * (1 + rng.normal(0, 0.02, 60))
     peak_raw = np.minimum(peak_true + 100, clip)
-    sat, mag_sat, level, how = saturated(peak_raw, peak_raw - 100, flux, mag,
+    sat, _mag_sat, level, how = saturated(peak_raw, peak_raw - 100, flux, mag,
                                          StarSelectConfig())
     assert how == "locus"
     assert sat[peak_true > 1.2 * sat_level].all()    # clearly flattened stars
     assert not sat[mag > 16.3].any()                 # unsaturated ones stay
     assert 0.9 * sat_level < level < 1.1 * sat_level
     # with the level given, every star reaching it goes
-    sat_h, _, level_h, how_h = saturated(peak_raw, peak_raw - 100, flux, mag,
+    sat_h, _, _level_h, how_h = saturated(peak_raw, peak_raw - 100, flux, mag,
                                          StarSelectConfig(saturate=0.97 * sat_level))
     assert how_h == "header" and sat_h[peak_raw >= 0.97 * sat_level].all()
 

@@ -17,11 +17,11 @@ chi* = (0.063, -0.031): q* measured at the stars' own scale (the paper's
 procedure) under-corrects galaxies measured with larger weights by ~15 %.
 """
 
+import chain
+import galsim_fields as gf
 import numpy as np
 import pytest
 
-import chain
-import galsim_fields as gf
 from ksb import psffile
 from ksb.fits import read_table
 
@@ -75,7 +75,7 @@ def test_q_at_the_galaxy_scale_reduces_the_residual_anisotropy(tmp_path):
              psf=gf.kolmogorov(g1=0.08, g2=-0.03))
     p = s["paths"]
     out = str(tmp_path / "qrg" / "shear_rg.fits")
-    st, stdout = chain.run_tool(chain.shear_cli.main, [p["shapes"], p["psf"], "-o", out,
+    st, _stdout = chain.run_tool(chain.shear_cli.main, [p["shapes"], p["psf"], "-o", out,
                                                        "-q", "--q-scale", "rg"])
     assert st == 0
     star_t, _ = read_table(p["shear"])

@@ -5,9 +5,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ksb.shear import (bootstrap_error, bootstrap_means, field_shear, knn_weights,
-                       pre_seeing_polarisability, scalar_estimate, scalar_pg,
-                       tensor_estimate, weight_space, weighted_mean)
+from ksb.shear import (
+    bootstrap_error,
+    bootstrap_means,
+    field_shear,
+    knn_weights,
+    pre_seeing_polarisability,
+    scalar_estimate,
+    scalar_pg,
+    tensor_estimate,
+    weight_space,
+    weighted_mean,
+)
 
 
 def _random_tensors(n, seed):
@@ -19,7 +28,7 @@ def _random_tensors(n, seed):
 
 
 def test_pre_seeing_polarisability():
-    rng, psh, psm, ratio = _random_tensors(30, 0)
+    _rng, psh, psm, ratio = _random_tensors(30, 0)
     pg = pre_seeing_polarisability(psh, psm, ratio)
     for k in range(30):
         np.testing.assert_allclose(pg[k], psh[k] - psm[k] * ratio[k])

@@ -4,8 +4,7 @@ import numpy as np
 
 from ksb import flags as F
 from ksb import schema
-from ksb.selection import (SelectionConfig, border_distance, nearest_neighbour, positions,
-                           select)
+from ksb.selection import SelectionConfig, border_distance, nearest_neighbour, positions, select
 
 SHAPE = (200, 300)  # (ny, nx)
 

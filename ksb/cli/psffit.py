@@ -187,8 +187,8 @@ TOOL = Tool(
     "tabulate <tr P*sh / tr P*sm> at filter scales rg = 1..9 px (Erben et al. 2001, "
     "IMCAT efit).",
     [("SHAPES", "FITS table from ksb-measure for the whole image."),
-     ("IMAGE", "The FITS image SHAPES was measured on (the stars are remeasured at "
-               "every filter scale).")],
+     ("IMAGE", ("The FITS image SHAPES was measured on (the stars are remeasured at "
+                "every filter scale)."))],
     OPTIONS, run, DESCRIPTION)
 
 

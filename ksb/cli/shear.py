@@ -86,7 +86,7 @@ def run(r):
     nrgext = int(model.rg_outside(table["rg"]).sum()) if len(table) else 0
     summary = {key.lower(): _num(getattr(fs, attr)[k]) for key, attr, k in SUMMARY}
     summary["ngal"] = int(fs.ngal)
-    summary["nobj"] = int(len(shapes))
+    summary["nobj"] = len(shapes)
     summary["nboot"] = int(cfg.nboot)
     summary["cuts"] = counts
     if fs.ngal == 0:
@@ -99,7 +99,7 @@ def run(r):
     cards += [(key, float(getattr(fs, attr)[k]), text)
               for (key, attr, k), text in zip(SUMMARY, texts)]
     cards += [("NGAL", int(fs.ngal), "galaxies used"),
-              ("NOBJ", int(len(shapes)), "objects in SHAPES"),
+              ("NOBJ", len(shapes), "objects in SHAPES"),
               ("NBOOT", int(cfg.nboot), "bootstrap resamplings"),
               ("NRGEXT", nrgext, "galaxies with rg outside the PSHPSM scales")]
     for name, count in counts.items():
