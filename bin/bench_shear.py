@@ -32,6 +32,11 @@ SHEARS = [(0.01, 0.007), (0.03, 0.05), (0.25, 0.2), (0.08, 0.14), (0.2, 0.27), (
           (0.14, 0.2)]
 
 
+#: small shears, both signs: the linear regime of KSB's first-order estimators
+SMALL = [(0.01, 0.007), (0.03, -0.05), (-0.04, 0.02), (0.05, 0.04), (-0.02, -0.03), (0.0, 0.0),
+         (0.06, -0.01)]
+
+
 def varying_psf(n):
     """Anisotropy varying across the field: PSF shear = polynomial in u, v."""
     def psf(x, y):
@@ -65,8 +70,11 @@ def main(argv=None):
                     help="positions from ksb-findpeaks instead of adaptive moments at the truth")
     ap.add_argument("--shear-args", default="", help="extra ksb-shear options")
     ap.add_argument("--psffit-args", default="", help="extra ksb-psffit options")
+    ap.add_argument("--shears", choices=("paper", "small"), default="paper",
+                    help="the paper's shears (up to |g| = 0.34) or small ones (|g| <= 0.064)")
     ap.add_argument("--json", default=None, help="write the results here")
     args = ap.parse_args(argv)
+    shears = SHEARS if args.shears == "paper" else SMALL
     peaks = chain.findpeaks_peaks if args.findpeaks else chain.truth_peaks
     allpsf = psfs(args.n)
     names = args.psf or list(allpsf)
@@ -74,10 +82,11 @@ def main(argv=None):
     t0 = time.time()
     for name in names:
         runs = []
-        for k, (g1, g2) in enumerate(SHEARS):
+        for k, (g1, g2) in enumerate(shears):
             spec = gf.FieldSpec(n=args.n, npairs=args.npairs, nstars=args.nstars, g1=g1,
                                 g2=g2, psf=allpsf[name], gal_mag=(20.5, 24.0),
-                                nsat_stars=10, saturate=60000.0, seed=1000 + k)
+                                nsat_stars=10, saturate=60000.0,
+                                seed=1000 + k + (0 if args.shears == "paper" else 100))
             s = chain.run_chain(os.path.join(args.workdir, f"{name}_{k}"), spec, peaks=peaks,
                                 shear_args=args.shear_args.split(),
                                 psffit_args=args.psffit_args.split())
@@ -100,7 +109,7 @@ def main(argv=None):
             for est, suffix in (("tensor", ""), ("scalar", "s")):
                 for comp in (1, 2):
                     rr = [r if qmode == "star" else r["q_rg"] for r in runs]
-                    gt = [g[comp - 1] for g in SHEARS]
+                    gt = [g[comp - 1] for g in shears]
                     gm = [r[f"g{comp}{suffix}"] for r in rr]
                     ge = [r[f"g{comp}{suffix}err"] for r in rr]
                     m, c, sm, sc = chain.fit_m_c(gt, gm, ge)
