@@ -17,6 +17,7 @@ help:
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
 	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
+	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,7 +36,7 @@ demo: $(STAMP)
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure bench-stuff bench-findpeaks
+bench: bench-measure bench-stuff bench-findpeaks bench-shear
 
 bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
@@ -48,7 +49,14 @@ bench-findpeaks: $(STAMP)
 	@mkdir -p $(WORK)/bench_findpeaks
 	$(PY) bin/bench_findpeaks.py --cache $(WORK)/bench_findpeaks
 
+# shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
+bench-shear: $(STAMP)
+	@mkdir -p $(WORK)/bench_shear
+	$(PY) bin/bench_shear.py --workdir $(WORK)/bench_shear --json $(WORK)/bench_shear/paper.json
+	$(PY) bin/bench_shear.py --shears small --workdir $(WORK)/bench_shear \
+	    --json $(WORK)/bench_shear/small.json
+
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks clean
+.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-shear clean

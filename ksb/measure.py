@@ -181,41 +181,51 @@ def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
     return xc, yc, niter, flag
 
 
-def _photometry(stamps, ox, oy, xc, yc, r_ap, nbins=256):
+def _photometry(stamps, ox, oy, xc, yc, r_ap, step=0.05):
     """Aperture flux within r_ap and the radius holding half of it.
 
-    Each pixel counts as a point at its centre.  The cumulative flux is
-    built, with one bincount for the whole batch, in ``nbins`` bins uniform
-    in r^2 / r_ap^2 (equal-area annuli: fine where the light is, no
-    square roots per pixel), and r_h is where it crosses half the aperture
-    flux, interpolated linearly in r^2 within the bin.
+    ``flux`` sums the pixels whose centres lie within r_ap.  For r_h each
+    pixel enters the growth curve gradually, over one pixel of radius
+    around its centre's radius (roughly the fraction of its area inside a
+    circle of radius R, as SExtractor's sub-pixel apertures give): the
+    growth curve F(R) is the running mean over +-0.5 px of the point-pixel
+    cumulative flux, which is built for the whole batch with one bincount in
+    ``step``-wide radial bins.  Counting pixels as points instead makes r_h
+    of identical stars scatter by ~5 % with their sub-pixel position.
     """
     n, ny, nx = stamps.shape
     dx = ox[:, None] + np.arange(nx)[None, :] - xc[:, None]
     dy = oy[:, None] + np.arange(ny)[None, :] - yc[:, None]
-    u = (dy**2 / (r_ap**2)[:, None])[:, :, None] + (dx**2 / (r_ap**2)[:, None])[:, None, :]
-    inside = u <= 1.0
-    light = np.where(inside, stamps, 0.0)
+    r = np.sqrt((dy**2)[:, :, None] + (dx**2)[:, None, :])
+    light = np.where(r <= r_ap[:, None, None], stamps, 0.0)
     flux = light.sum(axis=(1, 2))
-    # bin index of every pixel, object k's bins at k * nbins (pixels outside
-    # the aperture land in the last bin with zero weight); in place, to avoid
-    # allocating three more arrays of the stamps' size
-    u *= nbins
-    np.minimum(u, nbins - 1, out=u)
-    u += (np.arange(n, dtype=float) * nbins)[:, None, None]
-    prof = np.bincount(u.astype(np.intp).ravel(), weights=light.ravel(), minlength=n * nbins)
-    cum = np.cumsum(prof.reshape(n, nbins), axis=1)
+    half_w = int(round(0.5 / step))            # bins in half a pixel
+    nb = int(np.ceil(r_ap.max() / step)) + 1
+    # bin index of every pixel, object k's bins at k * nb (pixels outside
+    # the aperture carry zero weight); in place to avoid more temporaries
+    r *= 1.0 / step
+    np.minimum(r, nb - 1, out=r)
+    r += (np.arange(n, dtype=float) * nb)[:, None, None]
+    prof = np.bincount(r.astype(np.intp).ravel(), weights=light.ravel(), minlength=n * nb)
+    # point-pixel growth curve C at the bin edges 0, step, ..., then padded
+    # on both sides by half a pixel (C = 0 inside r < 0, C = flux outside)
+    cum = np.cumsum(prof.reshape(n, nb), axis=1)
+    c = np.concatenate([np.zeros((n, half_w + 1)), cum,
+                        np.repeat(cum[:, -1:], half_w, axis=1)], axis=1)
+    # running mean over 2 half_w bins: F_j = mean(C over r_j +- 0.5 px)
+    cc = np.concatenate([np.zeros((n, 1)), np.cumsum(c, axis=1)], axis=1)
+    grow = (cc[:, 2 * half_w + 1:] - cc[:, :-2 * half_w - 1]) / (2 * half_w + 1)
     half = 0.5 * flux
     with np.errstate(invalid="ignore"):
-        above = cum >= half[:, None]
-    k = np.argmax(above, axis=1)  # first bin whose cumulative flux reaches half
+        above = grow >= half[:, None]
+    k = np.argmax(above, axis=1)  # first radius whose smoothed flux reaches half
     rows = np.arange(n)
-    prev = np.where(k > 0, cum[rows, np.maximum(k - 1, 0)], 0.0)
-    cur = cum[rows, k]
+    prev = np.where(k > 0, grow[rows, np.maximum(k - 1, 0)], 0.0)
+    cur = grow[rows, k]
     with np.errstate(invalid="ignore", divide="ignore"):
         frac = np.clip((half - prev) / (cur - prev), 0.0, 1.0)
-        rh = r_ap * np.sqrt((k + frac) / nbins)
-    rh = np.where((flux > 0) & above.any(axis=1), rh, np.nan)
+    rh = (k - 1 + frac) * step
+    rh = np.where((flux > 0) & above.any(axis=1), np.maximum(rh, 0.0), np.nan)
     return flux, rh
 
 
