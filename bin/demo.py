@@ -1,15 +1,14 @@
 #!/usr/bin/env python
-"""make demo: a small field with a known shear, measured with ksb-measure.
+"""make demo: a small field with a known shear through the KSB chain.
 
-Until the simulator and the PSF/shear tools land, the demo renders its own
-field (Gaussian galaxies in 90-degree ring pairs, sheared, convolved with a
-Gaussian PSF, plus stars, sky and noise), runs the ksb-measure command on it
-with the true positions, and prints the scalar KSB estimate
-<chi / P^g_s> with P^g = P^sh - P^sm tr(P*sh)/tr(P*sm) from the stars at each
-galaxy's rg, next to the input shear.
+Until the simulator lands, the demo renders its own field (Gaussian
+galaxies in 90-degree ring pairs, sheared, convolved with a Gaussian PSF,
+plus stars, sky and noise) and runs ksb-findpeaks -> ksb-measure ->
+ksb-psffit -> ksb-shear on it, then prints input vs recovered shear.
 """
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -57,6 +56,13 @@ def render(path, g, seed, n=512, psf_sigma=1.44, sky=500.0, noise=8.0):
     return peaks
 
 
+def run(tool, *args):
+    exe = os.path.join(os.path.dirname(sys.executable), tool)
+    cmd = [exe, *args]
+    print("$ " + " ".join(cmd), file=sys.stderr)
+    return subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True).stdout
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workdir", default="work/demo")
@@ -65,43 +71,20 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args(argv)
     os.makedirs(a.workdir, exist_ok=True)
-    image = os.path.join(a.workdir, "field.fits")
-    peaks_path = os.path.join(a.workdir, "peaks.fits")
-    shapes = os.path.join(a.workdir, "shapes.fits")
-    peaks = render(image, (a.g1, a.g2), a.seed)
-    fitsio.write(peaks_path, peaks, clobber=True)
-    exe = os.path.join(os.path.dirname(sys.executable), "ksb-measure")
-    cmd = [exe, image, peaks_path, "-o", shapes]
-    print("$ " + " ".join(cmd), file=sys.stderr)
-    subprocess.run(cmd, check=True)
-
-    from ksb.measure import MeasureConfig, measure
-
-    t = fitsio.read(shapes)
-    ok = t["flags"] == 0
-    gal = ok & (t["star"] == 0)
-    star = ok & (t["star"] == 1)
-    # stars remeasured at every galaxy's rg (Hoekstra et al. 1998)
-    img = fitsio.read(image)
-    sx, sy = t["x"][star], t["y"][star]
-    rgs = t["rg"][gal]
-    big = measure(img, np.tile(sx, rgs.size), np.tile(sy, rgs.size), np.repeat(rgs, sx.size),
-                  MeasureConfig())
-    ratio = ((big["psh11"] + big["psh22"]) / (big["psm11"] + big["psm22"])).reshape(
-        rgs.size, sx.size)
-    ratio = np.nanmean(ratio, axis=1)
-    pg = 0.5 * ((t["psh11"] + t["psh22"])[gal] - ratio * (t["psm11"] + t["psm22"])[gal])
-    g1 = np.mean(t["e1"][gal] / pg)
-    g2 = np.mean(t["e2"][gal] / pg)
-    n = gal.sum()
-    e1 = np.std(t["e1"][gal] / pg) / np.sqrt(n)
-    e2 = np.std(t["e2"][gal] / pg) / np.sqrt(n)
-    print(f"objects {len(t)}, unflagged galaxies {n}, stars {star.sum()}")
-    print(f"stars: mean chi = ({np.mean(t['e1'][star]):+.4f}, {np.mean(t['e2'][star]):+.4f})"
-          " (round PSF: ~0)")
-    print(f"input shear     g = ({a.g1:+.4f}, {a.g2:+.4f})")
-    print(f"recovered (scalar KSB, ring pairs) g = ({g1:+.4f} +- {e1:.4f}, {g2:+.4f} +- "
-          f"{e2:.4f})")
+    f = {k: os.path.join(a.workdir, f"{k}.fits") for k in ("field", "peaks", "shapes", "psf",
+                                                           "shear")}
+    render(f["field"], (a.g1, a.g2), a.seed)
+    run("ksb-findpeaks", f["field"], "-o", f["peaks"])
+    run("ksb-measure", f["field"], f["peaks"], "-o", f["shapes"])
+    run("ksb-psffit", f["shapes"], f["field"], "-o", f["psf"])
+    s = json.loads(run("ksb-shear", f["shapes"], f["psf"], "-o", f["shear"],
+                       "--seed", str(a.seed)))
+    print(f"galaxies used {s['ngal']} of {s['nobj']} objects")
+    print(f"input shear          g = ({a.g1:+.4f}, {a.g2:+.4f})")
+    print(f"tensor estimate      g = ({s['g1']:+.4f} +- {s['g1err']:.4f}, "
+          f"{s['g2']:+.4f} +- {s['g2err']:.4f})")
+    print(f"scalar estimate      g = ({s['g1s']:+.4f} +- {s['g1serr']:.4f}, "
+          f"{s['g2s']:+.4f} +- {s['g2serr']:.4f})")
     return 0
 
 
