@@ -56,6 +56,91 @@ bench-shear: $(STAMP)
 	$(PY) bin/bench_shear.py --shears small --workdir $(WORK)/bench_shear \
 	    --json $(WORK)/bench_shear/small.json
 
+# ---------------------------------------------------------------------------
+# The paper's SkyMaker experiment (sect. 6): make grid, make table.
+#
+# A field is a directory $(GRID)/psf<P>/s<K>/<I>/ holding image.fits,
+# peaks.fits, shapes.fits, psf.fits, shear.fits and shear.json, made from the
+# catalogue $(GRID)/cat/s<K>/<I>/cat.fits, which all PSFs share (the same
+# galaxies under every PSF).  P = 1..8 (configs/psf/psfP.yaml), K = 1..7 (the
+# shears of table summary2table), I = 1..N; with RING=1 also <I>r, the same
+# catalogue with every galaxy turned by 90 degrees (a ring pair: shape noise
+# cancels).  Every file depends on its inputs and its config, so `make -j2
+# grid` runs fields in parallel, and an interrupted run resumes where it
+# stopped with identical results (every step is seeded).
+N ?= 10
+PSFS ?= 1 2 3 4 5 6 7 8
+SHEARS ?= 1 2 3 4 5 6 7
+RING ?= 0
+NPIX ?= 2048
+GRID ?= $(WORK)/grid$(if $(filter-out 2048,$(NPIX)),$(NPIX))
+# table summary2table: g1 g2 of shear K
+G_1 := 0.01 0.007
+G_2 := 0.03 0.05
+G_3 := 0.25 0.2
+G_4 := 0.08 0.14
+G_5 := 0.2 0.27
+G_6 := 0.2 0.14
+G_7 := 0.14 0.2
+CHAIN := configs/chain.yaml
+KSB = $(VENV)/bin/ksb
+_first = $(word 1,$(subst /, ,$(1)))
+_empty :=
+_space := $(_empty) $(_empty)
+_rest = $(subst $(_space),/,$(wordlist 2,9,$(subst /, ,$(1))))
+_reals := $(shell seq 1 $(N)) $(if $(filter 1,$(RING)),$(addsuffix r,$(shell seq 1 $(N))))
+FIELDS := $(foreach p,$(PSFS),$(foreach k,$(SHEARS),$(foreach i,$(_reals),$(GRID)/psf$(p)/s$(k)/$(i))))
+GRID_JSON := $(addsuffix /shear.json,$(FIELDS))
+
+grid: $(GRID_JSON)
+
+table: $(GRID)/table.md
+
+$(GRID)/table.md: $(GRID_JSON) bin/skytable.py
+	$(PY) bin/skytable.py $(GRID) --psfs "$(PSFS)" --shears "$(SHEARS)" --reals "$(_reals)" \
+	    $(foreach k,$(SHEARS),--g$(k) "$(G_$(k))")
+
+$(GRID)/.started:
+	@mkdir -p $(@D) && date +%s > $@
+
+# catalogue K/I: seed I (the ring twin Ir has the same seed, turned by 90 deg)
+$(GRID)/cat/s%/cat.fits: configs/stuff.yaml | $(STAMP) $(GRID)/.started
+	@mkdir -p $(@D)
+	@k=$(call _first,$*); i=$(word 2,$(subst /, ,$*)); set -- $(G_$(call _first,$*)); \
+	rot=0; case $$i in *r) rot=90; i=$${i%r};; esac; \
+	$(KSB)-stuff -c $< -o $@ -q --seed $$i --g1 $$1 --g2 $$2 --rotate $$rot --nx $(NPIX) --ny $(NPIX)
+
+.SECONDEXPANSION:
+# image P/K/I: seed 100000 P + 1000 K + I (+ 500 for the ring twin)
+$(GRID)/psf%/image.fits: $$(GRID)/cat/$$(call _rest,$$*)/cat.fits \
+		configs/psf/psf$$(call _first,$$*).yaml configs/skymaker.yaml | $(STAMP)
+	@mkdir -p $(@D)
+	@set -- $(subst /, ,$*); p=$$1; k=$${2#s}; i=$$3; off=0; \
+	case $$i in *r) off=500; i=$${i%r};; esac; \
+	$(KSB)-skymaker $< -c configs/skymaker.yaml -c configs/psf/psf$$p.yaml -o $@ -q \
+	    --nx $(NPIX) --ny $(NPIX) \
+	    --seed $$((100000 * p + 1000 * k + i + off))
+
+$(GRID)/psf%/peaks.fits: $(GRID)/psf%/image.fits $(CHAIN)
+	$(KSB)-findpeaks $< -o $@ -c $(CHAIN) -q
+
+$(GRID)/psf%/shapes.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits $(CHAIN)
+	$(KSB)-measure $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) -q
+
+$(GRID)/psf%/psf.fits: $(GRID)/psf%/shapes.fits $(GRID)/psf%/image.fits $(CHAIN)
+	$(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) -q
+
+# the JSON summary is written to a temporary file and renamed, like the FITS
+$(GRID)/psf%/shear.json: $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(CHAIN)
+	$(KSB)-shear $(word 1,$^) $(word 2,$^) -o $(@D)/shear.fits -c $(CHAIN) -q \
+	    --seed 1 > $@.tmp && mv $@.tmp $@
+	@$(PY) bin/gridprogress.py $(GRID) $(words $(GRID_JSON))
+
+.PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
+	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits
+
+.PHONY: grid table
+
 clean:
 	rm -rf $(WORK)
 

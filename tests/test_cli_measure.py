@@ -170,3 +170,16 @@ def test_help_documents_units_and_the_console_script_works():
     for needle in ["--box-factor", "[rg; default: 3.0]", "1-based FITS", "psm11", "--sky",
                    "exit status 2", "NOCONVERGE"]:
         assert needle in text, needle
+
+
+def test_layered_config_files(field):
+    base = field["dir"] / "base.yaml"
+    base.write_text("measure:\n  box_factor: 2.0\n  rg: 2.5\n")
+    over = field["dir"] / "over.yaml"
+    over.write_text("rg: 2.75\n")
+    out = str(field["dir"] / "l.fits")
+    assert main([field["image"], field["peaks"], "-o", out, "-q", "-c", str(base),
+                 "-c", str(over)]) == 0
+    t, hdr = read_table(out)
+    assert np.all(t["rg"] == 2.75)
+    assert "config: box_factor = 2.0" in "\n".join(unwrap(hdr["HISTORY"]))

@@ -128,8 +128,9 @@ class Tool:
         params.append(click.option("-o", "--output", "output", required=True, type=str,
                                    metavar="FILE", help="output file (written atomically)"))
         params.append(click.option("-c", "--config", "config", type=str, metavar="FILE.yaml",
-                                   default=None, help=f"YAML config: keys are the options "
-                                   f"below (or a '{self.section}:' section holding them)"))
+                                   multiple=True, help=f"YAML config: keys are the options "
+                                   f"below (or a '{self.section}:' section holding them); "
+                                   "repeat -c to layer files, later ones winning"))
         for o in self.options:
             params.append(_click_option(o))
         params.append(click.option("-q", "--quiet", is_flag=True, default=False,
@@ -181,7 +182,7 @@ class Tool:
                 raise InputError("no such file", path)
             inputs[role] = path
         output = kw.pop("output")
-        config_path = kw.pop("config")
+        config_path = kw.pop("config") or ()
         quiet = kw.pop("quiet")
         for path in inputs.values():
             if os.path.abspath(path) == os.path.abspath(output):
@@ -190,7 +191,9 @@ class Tool:
         for o in self.options:
             raw = kw.pop(o.name.replace(".", "__"), None)
             from_cli[o.name] = o.convert(raw, "command line")
-        from_file = cfg.load(config_path, self.options, self.section) if config_path else {}
+        from_file = {}
+        for path in config_path:  # layered: later files win
+            from_file.update(cfg.load(path, self.options, self.section))
         config = cfg.resolve(self.options, from_file, from_cli)
         run = Run(self, inputs, output, config, quiet, [self.name, *argv])
         with np.errstate(all="ignore"):
