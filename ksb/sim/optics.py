@@ -1,0 +1,260 @@
+"""Telescope optics: the pupil, its aberrations, and its transfer function.
+
+Erben et al. (2001), appendix "The optical Point Spread Function": the
+system is lit by incoherent quasi-monochromatic plane waves, so the
+instrumental optical transfer function (OTF) is the autocorrelation of the
+complex pupil function ``E(u) = P(u) exp(i phi(u))``.  ``P`` is the
+transmission of a primary mirror of diameter ``m1`` with a central
+obstruction of diameter ``m2`` and ``arms`` spider arms (half-lines from the
+centre, width ``arm_width``, the first at ``arm_angle`` from +x); ``phi`` is
+a sum of low-order Seidel-like terms, each scaled by its ``d80`` diameter.
+
+Pupil coordinates
+-----------------
+``u, v`` (metres) are parallel to the image axes x, y; ``x = u / (m1/2)``,
+``y = v / (m1/2)`` are the normalised pupil coordinates, ``rho = 1`` at the
+rim.  The image-plane amplitude is ``a(theta) = int E(u) exp(+2 pi i
+u.theta / lambda) du`` (GalSim's ``fft_sign='+'``), so the OTF at angular
+frequency ``f`` (cycles per radian) is ``C(lambda f) / C(0)`` with
+``C(b) = int E(u + b) E*(u) du``.
+
+Aberration terms and the d80 normalisation
+------------------------------------------
+Each term is a polynomial in ``x, y`` (SkyMaker's set; the names give the
+angle of the pattern):
+
+=========  ==========================  ====================
+term       polynomial                  d80 constant ``c``
+=========  ==========================  ====================
+defocus    rho^2                       0.279
+spherical  rho^4                       0.179
+coma_x     rho^3 cos(t)                0.534
+coma_y     rho^3 sin(t)                0.534
+ast_0      rho^2 cos(2t)               0.279
+ast_45     rho^2 sin(2t)               0.279
+tri_0      rho^3 cos(3t)               0.208
+tri_30     rho^3 sin(3t)               0.208
+quad_0     rho^4 cos(4t)               0.172
+quad_22    rho^4 sin(4t)               0.172
+=========  ==========================  ====================
+
+and the phase is ``phi = (pi m1 / lambda) * sum_t c_t d80_t poly_t`` with
+``d80_t`` in radians.  The constants are SkyMaker's: with them the
+geometric-optics spot of one term alone on a clear pupil has an 80 %
+encircled-energy diameter (about the spot centroid) equal to ``d80_t``
+within 3 % (``tests/test_skymaker_optics.py`` traces the rays).  The
+polynomials are not orthogonal, so d80 values of several terms do not add
+in quadrature (the caption of the paper's figure psfsfig says so).
+
+The phase is evaluated at the same sample points as the transmission, about
+the pupil centre (SkyMaker evaluates it at integer pupil pixels, offset from
+the transmission samples).  The pupil-averaged wavefront tilt is removed, so
+the PSF's light centroid is the object position whatever the coma.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft as sfft
+from scipy import ndimage
+
+ARCSEC = np.pi / (180.0 * 3600.0)
+
+#: aberration term -> SkyMaker's d80 normalisation constant
+D80_CONSTANT = {
+    "defocus": 0.279, "spherical": 0.179, "coma_x": 0.534, "coma_y": 0.534,
+    "ast_0": 0.279, "ast_45": 0.279, "tri_0": 0.208, "tri_30": 0.208,
+    "quad_0": 0.172, "quad_22": 0.172,
+}
+TERMS = tuple(D80_CONSTANT)
+
+
+def term_polynomials(x, y, terms=TERMS):
+    """Aberration polynomials and their x, y derivatives at (x, y).
+
+    Parameters
+    ----------
+    x, y : ndarray
+        Normalised pupil coordinates (rho = 1 at the rim).
+    terms : sequence of str
+        The terms wanted.
+
+    Returns
+    -------
+    dict
+        term -> (p, dp/dx, dp/dy).
+    """
+    x2, y2 = x * x, y * y
+    r2 = x2 + y2
+    table = {
+        "defocus": lambda: (r2, 2 * x, 2 * y),
+        "spherical": lambda: (r2 * r2, 4 * x * r2, 4 * y * r2),
+        "coma_x": lambda: (x * r2, 3 * x2 + y2, 2 * x * y),
+        "coma_y": lambda: (y * r2, 2 * x * y, x2 + 3 * y2),
+        "ast_0": lambda: (x2 - y2, 2 * x, -2 * y),
+        "ast_45": lambda: (2 * x * y, 2 * y, 2 * x),
+        "tri_0": lambda: (x * (x2 - 3 * y2), 3 * x2 - 3 * y2, -6 * x * y),
+        "tri_30": lambda: (y * (3 * x2 - y2), 6 * x * y, 3 * x2 - 3 * y2),
+        "quad_0": lambda: (x2 * x2 + y2 * y2 - 6 * x2 * y2, 4 * x * x2 - 12 * x * y2,
+                           4 * y * y2 - 12 * x2 * y),
+        "quad_22": lambda: (4 * x * y * (x2 - y2), 12 * x2 * y - 4 * y * y2,
+                            4 * x * x2 - 12 * x * y2),
+    }
+    return {t: table[t]() for t in terms}
+
+
+def phase_scale(d80, m1, wavelength):
+    """Phase amplitude (radians) of each term: ``pi m1 / lambda * c_t * d80_t``.
+
+    Parameters
+    ----------
+    d80 : dict
+        term -> d80 diameter in arcsec (missing terms are 0).
+    m1 : float
+        Primary diameter (m).
+    wavelength : float
+        Wavelength (m).
+    """
+    return {t: np.pi * m1 / wavelength * D80_CONSTANT[t] * d80.get(t, 0.0) * ARCSEC
+            for t in TERMS}
+
+
+def _overlap(lo, hi, centre, width):
+    """Length of [centre - width/2, centre + width/2] inside [lo, hi], / width."""
+    a = np.maximum(centre - 0.5 * width, lo)
+    b = np.minimum(centre + 0.5 * width, hi)
+    return np.clip((b - a) / width, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Pupil:
+    """The entrance pupil (the paper's 3.5 m telescope by default).
+
+    Attributes
+    ----------
+    m1 : float
+        Primary mirror diameter (m).
+    m2 : float
+        Diameter of the central obstruction (m).
+    arms : int
+        Number of spider arms (0 = none).
+    arm_width : float
+        Spider arm thickness (m).
+    arm_angle : float
+        Position angle of the first arm (deg, counter-clockwise from +x); the
+        others follow every 360/arms degrees.
+    """
+
+    m1: float = 3.5
+    m2: float = 1.0
+    arms: int = 4
+    arm_width: float = 0.02
+    arm_angle: float = 30.0
+
+    def transmission(self, u, v, du):
+        """Grey-level transmission of pupil cells of side ``du`` centred at (u, v).
+
+        Each edge (rim, obstruction, arm) is treated as straight across a
+        cell: the transmitted fraction is the overlap of the cell with the
+        clear interval perpendicular to the edge, so thin arms keep their
+        true area on coarse grids.
+        """
+        r = np.hypot(u, v)
+        inner = 0.5 * self.m2 if self.m2 > 0 else -np.inf
+        t = _overlap(inner, 0.5 * self.m1, r, du)
+        for i in range(self.arms):
+            ang = np.radians(self.arm_angle + i * 360.0 / self.arms)
+            c, s = np.cos(ang), np.sin(ang)
+            along = u * c + v * s
+            perp = -u * s + v * c
+            blocked = _overlap(-0.5 * self.arm_width, 0.5 * self.arm_width, perp, du)
+            t = t * (1.0 - blocked * (along > 0))
+        return t
+
+
+class OpticalOTF:
+    """The optical transfer function of a pupil, tabulated on a baseline grid.
+
+    Parameters
+    ----------
+    pupil : Pupil
+    d80 : dict
+        Aberration term -> d80 (arcsec).
+    wavelength : float
+        Wavelength (m).
+    du : float
+        Pupil sampling (m); the OTF is tabulated at baselines ``n * du``, so
+        the optical PSF is effectively computed on a field of
+        ``lambda / du`` radians.
+    baseline_max : float
+        Largest baseline (m) that will be asked for; the table covers it.
+
+    Notes
+    -----
+    ``C(b)`` is computed with one FFT pair on a pupil grid of at least
+    ``(m1 + baseline_max) / du`` cells, enough that the circular
+    correlation does not wrap for ``|b| <= baseline_max``.
+    """
+
+    def __init__(self, pupil, d80, wavelength, du, baseline_max):
+        self.pupil = pupil
+        self.d80 = dict(d80)
+        self.wavelength = wavelength
+        self.du = du
+        nb = int(np.ceil(baseline_max / du)) + 4  # + margin for the cubic spline
+        m = sfft.next_fast_len(int(np.ceil((pupil.m1 + (nb + 2) * du) / du)) + 2)
+        u1 = (np.arange(m) - m // 2) * du
+        # only cells near the clear annulus can transmit light
+        r1 = np.hypot(u1[:, None], u1[None, :])
+        iy, ix = np.nonzero((r1 < 0.5 * pupil.m1 + du) & (r1 > 0.5 * pupil.m2 - du))
+        u, v = u1[ix], u1[iy]
+        trans = pupil.transmission(u, v, du)
+        lit = trans > 0
+        iy, ix, u, v, trans = iy[lit], ix[lit], u[lit], v[lit], trans[lit]
+        field = np.zeros((m, m), complex)
+        if any(self.d80.get(t, 0.0) for t in TERMS):
+            field[iy, ix] = trans * np.exp(1j * self.pupil_phase(u, v, trans))
+        else:
+            field[iy, ix] = trans
+        spec = sfft.fft2(field, workers=-1)
+        corr = sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=-1)
+        idx = np.arange(-nb, nb + 1) % m
+        table = corr[np.ix_(idx, idx)] / corr[0, 0].real
+        self.nb = nb
+        self.table = table  # table[j, i] = OTF at baseline ((i - nb) du, (j - nb) du)
+        self._re = ndimage.spline_filter(table.real, order=3, mode="mirror")
+        self._im = ndimage.spline_filter(table.imag, order=3, mode="mirror")
+
+    def pupil_phase(self, u, v, trans):
+        """Wavefront phase (radians) at pupil points (u, v), tilt removed.
+
+        The tilt removed is the transmission-weighted mean phase gradient,
+        which is (2 pi / lambda) times the PSF's centroid shift.
+        """
+        half = 0.5 * self.pupil.m1
+        x, y = u / half, v / half
+        amp = phase_scale(self.d80, self.pupil.m1, self.wavelength)
+        used = [t for t in TERMS if amp[t]]
+        phi = np.zeros_like(x)
+        gx = np.zeros_like(x)
+        gy = np.zeros_like(x)
+        for t, (p, px, py) in term_polynomials(x, y, used).items():
+            phi += amp[t] * p
+            gx += amp[t] * px
+            gy += amp[t] * py
+        w = trans * trans
+        tx = (w * gx).sum() / w.sum()
+        ty = (w * gy).sum() / w.sum()
+        return phi - tx * x - ty * y
+
+    def __call__(self, bu, bv):
+        """OTF at baselines (bu, bv) in metres (cubic spline of the table)."""
+        coords = np.array([np.asarray(bv) / self.du + self.nb,
+                           np.asarray(bu) / self.du + self.nb])
+        shape = np.shape(bu)
+        flat = coords.reshape(2, -1)
+        re = ndimage.map_coordinates(self._re, flat, order=3, prefilter=False,
+                                     mode="constant", cval=0.0)
+        im = ndimage.map_coordinates(self._im, flat, order=3, prefilter=False,
+                                     mode="constant", cval=0.0)
+        return (re + 1j * im).reshape(shape)
