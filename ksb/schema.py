@@ -68,6 +68,15 @@ SHAPES = _cols(
     ("niter", I4, "", "centroid iterations"),
 )
 
+TRUTH = _cols(
+    ("id", I8, "", "catalogue id (internal stars: numbered after the catalogue)"),
+    ("x", F8, "pix", "true position x (light centroid), 1-based FITS pixel coordinates"),
+    ("y", F8, "pix", "true position y (light centroid), 1-based FITS pixel coordinates"),
+    ("mag", F8, "mag", "true magnitude, MAGZP - 2.5 log10(flux)"),
+    ("flux", F8, "ADU", "true total flux, before noise and saturation"),
+    ("is_star", "?", "", "true for stars (point sources)"),
+)
+
 #: table name -> ordered column list (the minimum a tool writes)
 TABLES = {
     "peaks": ["id", "x", "y", "xpeak", "ypeak", "rg", "nu", "flags"],
@@ -77,10 +86,13 @@ TABLES = {
         "psh11", "psh12", "psh21", "psh22", "a2", "b2", "dpos", "sky", "sigsky",
         "niter", "flags",
     ],
+    # ksb-skymaker --truth: every object whose stamp touches the image
+    "truth": ["id", "x", "y", "mag", "flux", "is_star"],
 }
 
 #: table name -> {column: Column} with the table's own definitions first
-_DEFS = {"peaks": {**COMMON, **PEAKS}, "shapes": {**COMMON, **SHAPES}}
+_DEFS = {"peaks": {**COMMON, **PEAKS}, "shapes": {**COMMON, **SHAPES},
+         "truth": {**COMMON, **TRUTH}}
 
 
 def column(table, name):

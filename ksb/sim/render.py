@@ -1,0 +1,339 @@
+"""Render stars and galaxies into an image: analytic Fourier stamps, batched by size.
+
+Every object is drawn on an odd N x N stamp by filling its discrete Fourier
+transform directly,
+
+    S(f) = F * T(f) * OTF(f) * exp(-2 pi i f . dx),
+
+(``T`` the normalised transform of the profile, :mod:`ksb.sim.profiles`;
+``OTF`` the PSF's including the pixel footprint, :mod:`ksb.sim.psf`;
+``dx`` the sub-pixel position), and one inverse real FFT per batch.  The
+stamp is then the PSF-convolved, pixel-integrated profile sampled at the
+pixel centres (the periodic sum over the stamp, which is why it holds the
+exact flux ``F``), with no rasterisation of the cusp and no boxy edge: the
+profile is truncated at an isophote (below) and the stamp is chosen to hold
+that isophote plus the PSF wings down to the same level.
+
+Wings: a component is truncated where its surface brightness falls below
+``threshold`` (ADU per pixel; ksb-skymaker uses a fraction of the sky noise
+sigma), but never inside the radius holding 95 % of its light nor outside
+the one holding 99.9 % (``LOST_MIN``, ``LOST_MAX``); its flux is then
+renormalised to the catalogue value (:mod:`ksb.sim.profiles`).  The stamp
+radius is the largest truncation radius (semi-major axis) plus the radius
+beyond which ``F`` times the PSF's azimuthal maximum stays below the
+threshold.
+
+Objects are grouped by stamp size, sorted by row, and processed in chunks of
+stacked stamps; the chunks are added into the image with one ``bincount``
+over the rows they cover.  There is no Python loop over objects or pixels.
+"""
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import scipy.fft as sfft
+
+from .profiles import (TruncatedProfileFT, ellipse_kappa, gaussian_ft, radial_integral,
+                       radius_enclosing, sersic_b)
+
+#: odd, 7-smooth stamp sizes (fast FFTs, no Nyquist sample)
+SIZES = (15, 21, 27, 35, 45, 63, 81, 105, 135, 175, 225, 315, 405, 525, 675, 945, 1215)
+#: object kinds
+POINT, BULGE_DISK, GAUSSIAN = 0, 1, 2
+#: truncation limits, as the fraction of a component's light left outside
+LOST_MIN, LOST_MAX = 0.05, 1e-3
+#: Gaussian components: truncation limits in units of a (exp(-9) .. exp(-36))
+GAUSS_C = (3.0, 6.0)
+#: complex elements per batch (memory: ~16 bytes each, a few arrays alive)
+CHUNK = 2_000_000
+
+
+@dataclass
+class Sources:
+    """The objects of a scene, as arrays (one entry per object).
+
+    Positions are 0-based coordinates of the array being drawn (pixel
+    (0, 0) has its centre at (0, 0)); sizes in pixels; angles in radians
+    counter-clockwise from +x.  Galaxies (``BULGE_DISK``) have a Sersic
+    bulge (``bulge_*``, ``a`` = effective radius along the major axis) and
+    an exponential disk (``disk_*``, ``a`` = scale length along the major
+    axis) with bulge-to-total flux ratio ``bt``.  ``GAUSSIAN`` objects are
+    ``exp(-x'^2/a^2 - y'^2/b^2)`` with the ``disk_*`` parameters.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    flux: np.ndarray
+    kind: np.ndarray
+    bt: np.ndarray = None
+    bulge_n: np.ndarray = None
+    bulge_a: np.ndarray = None
+    bulge_q: np.ndarray = None
+    bulge_pa: np.ndarray = None
+    disk_a: np.ndarray = None
+    disk_q: np.ndarray = None
+    disk_pa: np.ndarray = None
+
+    def __post_init__(self):
+        n = len(np.atleast_1d(self.x))
+        defaults = {"bt": 0.0, "bulge_n": 4.0, "bulge_a": 1.0, "bulge_q": 1.0,
+                    "bulge_pa": 0.0, "disk_a": 1.0, "disk_q": 1.0, "disk_pa": 0.0}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                v = defaults[f.name]
+            dtype = np.int8 if f.name == "kind" else float
+            setattr(self, f.name, np.broadcast_to(np.asarray(v, dtype), (n,)).copy())
+
+    def __len__(self):
+        return len(self.x)
+
+    def take(self, idx):
+        return Sources(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+
+    @staticmethod
+    def concat(parts):
+        return Sources(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                          for f in fields(Sources)})
+
+
+class Renderer:
+    """Draws :class:`Sources` through one :class:`~ksb.sim.psf.PSFModel`.
+
+    Parameters
+    ----------
+    psf : ksb.sim.psf.PSFModel
+    threshold : float
+        Surface brightness (ADU per pixel) below which wings are cut; 0 cuts
+        every component at its ``LOST_MAX`` radius and uses the largest
+        stamps the PSF wings need.
+    max_size : int
+        Largest stamp.
+    """
+
+    def __init__(self, psf, threshold, max_size=SIZES[-1]):
+        self.psf = psf
+        self.threshold = float(threshold)
+        self.sizes = np.array([s for s in SIZES if s <= max_size] or [SIZES[0]])
+        self._env = None
+        self._tables = {}
+
+    # -- sizes -----------------------------------------------------------------
+    def _envelope(self):
+        """(radius, max PSF value at that radius or beyond), radius ascending."""
+        if self._env is None:
+            n = 255
+            img = np.abs(self.psf.image(n))
+            c = n // 2
+            yy, xx = np.mgrid[:n, :n] - c
+            r = np.hypot(xx, yy).ravel()
+            order = np.argsort(r)[::-1]
+            env = np.maximum.accumulate(img.ravel()[order])[::-1]
+            self._env = (r[order][::-1], env, float(c))
+        return self._env
+
+    def psf_radius(self, flux):
+        """Radius (pixels) beyond which ``flux`` x PSF envelope < threshold."""
+        r, env, rmax = self._envelope()
+        flux = np.asarray(flux, float)
+        if self.threshold <= 0:
+            return np.full(flux.shape, float(self.sizes[-1]))
+        level = self.threshold / np.maximum(flux, 1e-300)
+        # first radius (ascending) whose envelope is below the level
+        k = np.searchsorted(-env, -level, side="right")
+        out = np.where(k < len(r), r[np.minimum(k, len(r) - 1)], rmax)
+        # beyond the tabulated field: extrapolate the envelope as r^-3
+        beyond = k >= len(r)
+        if beyond.any():
+            out[beyond] = rmax * (flux[beyond] * env[-1] / self.threshold) ** (1 / 3)
+        return out
+
+    def _table(self, n, beta, kappa_max):
+        key = round(float(n), 3)
+        t = self._tables.get(key)
+        if t is None or t.kappa_max < kappa_max:
+            c0 = radius_enclosing(n, beta, 1 - LOST_MIN)
+            c1 = radius_enclosing(n, beta, 1 - LOST_MAX)
+            t = TruncatedProfileFT(n, beta, c0, c1, kappa_max * 1.02)
+            self._tables[key] = t
+        return t
+
+    def _truncation(self, flux, a, q, n, beta, lo, hi):
+        """Isophotal truncation radius (units of a) of components."""
+        if self.threshold <= 0:
+            return np.full(flux.shape, hi)
+        peak_norm = 2 * np.pi * radial_integral(n, beta) * a * a * q
+        with np.errstate(divide="ignore", invalid="ignore"):
+            arg = np.log(flux / (self.threshold * peak_norm)) / beta
+        c = np.where(arg > 0, np.maximum(arg, 0) ** n, lo)
+        return np.clip(np.nan_to_num(c, nan=lo), lo, hi)
+
+    def plan(self, src):
+        """Stamp size and truncation rung of every object.
+
+        Returns
+        -------
+        dict with ``size`` (n,), ``bulge_rung``, ``disk_rung`` (n,) and the
+        radius ``radius`` (n,) the stamp must hold.
+        """
+        n = len(src)
+        kmax = 2 * np.pi * self.psf._frequency_max()
+        radius = np.zeros(n)
+        bulge_rung = np.zeros(n, np.intp)
+        disk_rung = np.zeros(n, np.intp)
+        gal = src.kind == BULGE_DISK
+        has_b = gal & (src.bt > 0)
+        has_d = gal & (src.bt < 1)
+        for nn in np.unique(src.bulge_n[has_b]):
+            sel = has_b & (src.bulge_n == nn)
+            beta = sersic_b(nn)
+            t = self._table(nn, beta, kmax * src.bulge_a[sel].max())
+            c = self._truncation(src.flux[sel] * src.bt[sel], src.bulge_a[sel],
+                                 src.bulge_q[sel], nn, beta, t.c[0], t.c[-1])
+            bulge_rung[sel] = t.index(c)
+            radius[sel] = np.maximum(radius[sel], t.c[bulge_rung[sel]] * src.bulge_a[sel])
+        if has_d.any():
+            t = self._table(1.0, 1.0, kmax * src.disk_a[has_d].max())
+            c = self._truncation(src.flux[has_d] * (1 - src.bt[has_d]), src.disk_a[has_d],
+                                 src.disk_q[has_d], 1.0, 1.0, t.c[0], t.c[-1])
+            disk_rung[has_d] = t.index(c)
+            radius[has_d] = np.maximum(radius[has_d], t.c[disk_rung[has_d]] * src.disk_a[has_d])
+        gau = src.kind == GAUSSIAN
+        if gau.any():
+            f = src.flux[gau]
+            a, q = src.disk_a[gau], src.disk_q[gau]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                arg = np.log(f / (max(self.threshold, 1e-300) * np.pi * a * a * q))
+            c = np.clip(np.sqrt(np.maximum(np.nan_to_num(arg), 0)), *GAUSS_C)
+            if self.threshold <= 0:
+                c = np.full(len(f), GAUSS_C[1])
+            radius[gau] = c * a
+        radius += self.psf_radius(src.flux) + 1.0
+        k = np.searchsorted(self.sizes, 2 * radius + 1)
+        size = self.sizes[np.minimum(k, len(self.sizes) - 1)]
+        return {"size": size, "radius": radius, "bulge_rung": bulge_rung,
+                "disk_rung": disk_rung}
+
+    # -- drawing -----------------------------------------------------------------
+    def _profile_ft(self, src, plan, idx, kx, ky):
+        """T(k) of objects ``idx`` on the grid (kx, ky) in radians/pixel."""
+        shape = (len(idx), ky.shape[1], kx.shape[2])
+        out = np.zeros(shape)
+        kind = src.kind[idx]
+        out[kind == POINT] = 1.0
+        bt = src.bt[idx]
+        gal = kind == BULGE_DISK
+        sel = np.flatnonzero(gal & (bt > 0))
+        for nn in np.unique(src.bulge_n[idx[sel]]):
+            s = sel[src.bulge_n[idx[sel]] == nn]
+            j = idx[s]
+            kap = ellipse_kappa(kx, ky, src.bulge_a[j, None, None], src.bulge_q[j, None, None],
+                                src.bulge_pa[j, None, None])
+            t = self._tables[round(float(nn), 3)]
+            out[s] += bt[s, None, None] * t(kap, plan["bulge_rung"][j, None, None])
+        s = np.flatnonzero(gal & (bt < 1))
+        if len(s):
+            j = idx[s]
+            kap = ellipse_kappa(kx, ky, src.disk_a[j, None, None], src.disk_q[j, None, None],
+                                src.disk_pa[j, None, None])
+            t = self._tables[1.0]
+            out[s] += (1 - bt[s, None, None]) * t(kap, plan["disk_rung"][j, None, None])
+        s = np.flatnonzero(kind == GAUSSIAN)
+        if len(s):
+            j = idx[s]
+            kap = ellipse_kappa(kx, ky, src.disk_a[j, None, None], src.disk_q[j, None, None],
+                                src.disk_pa[j, None, None])
+            out[s] = gaussian_ft(kap)
+        return out
+
+    def stamps(self, src, plan, idx, n, origin=(0.0, 0.0)):
+        """Draw objects ``idx`` (all of stamp size n) on n x n stamps.
+
+        Returns
+        -------
+        stamps : ndarray (len(idx), n, n)
+        ix0, iy0 : int arrays
+            Array coordinates of each stamp's pixel (0, 0).
+        """
+        x, y = src.x[idx], src.y[idx]
+        ix0 = np.rint(x).astype(np.intp) - n // 2
+        iy0 = np.rint(y).astype(np.intp) - n // 2
+        dx, dy = x - ix0, y - iy0
+        fy = sfft.fftfreq(n)
+        fx = sfft.rfftfreq(n)
+        otf = self.psf.stamp_otf(n)  # (shifts, nodes, n, n//2+1)
+        if self.psf.nnodes > 1:
+            w = self.psf.weights(x + origin[0], y + origin[1])
+        spec = np.zeros((len(idx), n, len(fx)), complex)
+        for s, (sx, sy) in enumerate(self.psf.shifts):
+            gx, gy = fx + sx, fy + sy
+            prof = self._profile_ft(src, plan, idx, 2 * np.pi * gx[None, None, :],
+                                    2 * np.pi * gy[None, :, None])
+            phase = (np.exp(-2j * np.pi * dy[:, None] * gy[None, :])[:, :, None]
+                     * np.exp(-2j * np.pi * dx[:, None] * gx[None, :])[:, None, :])
+            if self.psf.nnodes > 1:
+                o = np.tensordot(w, otf[s], axes=(1, 0))
+            else:
+                o = otf[s, 0][None]
+            spec += (src.flux[idx, None, None] * prof) * phase * o
+        return sfft.irfft2(spec, s=(n, n), workers=-1), ix0, iy0
+
+    def render(self, src, out, origin=(0.0, 0.0), plan=None, progress=None):
+        """Add the objects into the 2-D array ``out`` (in place).
+
+        Parameters
+        ----------
+        src : Sources
+            Positions in ``out``'s 0-based coordinates.
+        out : ndarray (H, W)
+        origin : (float, float)
+            Image coordinates (0-based) of ``out[0, 0]``, for the PSF's field
+            position.
+        plan : dict, optional
+            From :meth:`plan` (computed if not given).
+        progress : callable(int), optional
+            Called with the number of objects done after each batch.
+
+        Returns
+        -------
+        dict
+            The plan used.
+        """
+        if plan is None:
+            plan = self.plan(src)
+        H, W = out.shape
+        size = plan["size"]
+        for n in np.unique(size):
+            group = np.flatnonzero(size == n)
+            # skip objects whose stamp misses the array
+            ix = np.rint(src.x[group]).astype(np.intp)
+            iy = np.rint(src.y[group]).astype(np.intp)
+            h = n // 2
+            keep = (ix + h >= 0) & (ix - h < W) & (iy + h >= 0) & (iy - h < H)
+            group = group[keep]
+            group = group[np.argsort(src.y[group], kind="stable")]
+            per = max(1, CHUNK // (n * (n // 2 + 1)))
+            for start in range(0, len(group), per):
+                idx = group[start:start + per]
+                st, ix0, iy0 = self.stamps(src, plan, idx, int(n), origin)
+                _paste(out, st, ix0, iy0)
+                if progress is not None:
+                    progress(len(idx))
+        return plan
+
+
+def _paste(out, stamps, ix0, iy0):
+    """Add stamps (m, n, n) with pixel (0, 0) at out[iy0, ix0]; clip at the edges."""
+    H, W = out.shape
+    n = stamps.shape[1]
+    y0 = max(int(iy0.min()), 0)
+    y1 = min(int(iy0.max()) + n, H)
+    if y1 <= y0:
+        return
+    off = np.arange(n)
+    jj = iy0[:, None] + off            # (m, n) rows
+    ii = ix0[:, None] + off            # (m, n) columns
+    ok = (((jj >= 0) & (jj < H))[:, :, None] & ((ii >= 0) & (ii < W))[:, None, :])
+    flat = (jj - y0)[:, :, None] * W + ii[:, None, :]
+    band = np.bincount(flat[ok], weights=stamps[ok], minlength=(y1 - y0) * W)
+    out[y0:y1] += band.reshape(y1 - y0, W)

@@ -1,0 +1,400 @@
+"""ksb-skymaker's kernel: a catalogue in, a simulated image out (SkyMaker, Bertin).
+
+Erben et al. (2001), sect. 6 and appendix.  :func:`simulate` takes the
+objects of a catalogue (a ksb-stuff ``catalogue`` table or a SkyMaker list
+table) and a :class:`SkyConfig`, and returns the image, the truth table of
+every rendered object and the PSF image:
+
+1. the PSF model (:mod:`ksb.sim.psf`): optics, seeing, tracking, pixel, or
+   the Gaussian PSF of the semi-analytic experiments (sect. 4);
+2. the internal star field (:mod:`ksb.sim.stars`), spread over the image
+   and a margin of ``aureole_radius`` pixels;
+3. galaxies and stars drawn in Fourier space (:mod:`ksb.sim.render`) onto a
+   noise-free image with that margin;
+4. the aureole (:mod:`ksb.sim.aureole`), convolving the whole margined
+   image, then the margin is cut;
+5. sky, Poisson photon and Gaussian read-out noise (:mod:`ksb.sim.noise`),
+   and the saturation clip.
+
+Random numbers come from ``numpy.random.SeedSequence(seed)``, one child
+stream for the stars and one for the noise: the same seed gives the same
+image, and changing the noise does not move the stars.
+"""
+
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from .. import schema
+from ..errors import ConfigError, InputError
+from .aureole import apply_aureole, aureole_kernel
+from .noise import add_noise, noise_sigma, sky_level
+from .optics import TERMS, Pupil
+from .psf import PSFConfig, PSFModel
+from .render import BULGE_DISK, GAUSSIAN, POINT, Renderer, Sources
+from .stars import star_field
+
+#: SkyMaker list code of a star
+STAR_CODE = 100
+#: aberration term -> header keyword stem (D80<stem>, DX<stem>, DY<stem>)
+HEADER_CODE = {"defocus": "DEF", "spherical": "SPH", "coma_x": "COMX", "coma_y": "COMY",
+               "ast_0": "AST0", "ast_45": "AST45", "tri_0": "TRI0", "tri_30": "TRI30",
+               "quad_0": "QUA0", "quad_22": "QUA22"}
+
+
+@dataclass(frozen=True)
+class SkyConfig:
+    """Everything :func:`simulate` needs (the ksb-skymaker options).
+
+    Defaults are the paper's image (sect. 6.1 and appendix): 2048^2 pixels
+    of 0.206", zero-point 32.6, 36 e-/ADU, sky 19.9 mag/arcsec^2, 0.7"
+    seeing on a 3.5 m telescope with a 1 m obstruction and four spider arms
+    at 30 degrees.
+    """
+
+    nx: int = 2048
+    ny: int = 2048
+    pixscale: float = 0.206
+    magzp: float = 32.6
+    gain: float = 36.0
+    ron: float = 17.3
+    saturate: float = 65535.0
+    exptime: float = 7200.0
+    sky_mag: float = 19.9
+    add_sky: bool = True
+    noise: str = "poisson"
+    noise_sigma: float = None
+    galaxy_model: str = "bulge_disk"
+    trunc: float = 0.05
+    star_density: float = 42000.0
+    star_slope: float = 0.3
+    star_bright: float = 15.0
+    star_faint: float = 25.0
+    aureole_sb: float = 16.0
+    aureole_radius: int = 200
+    psf: PSFConfig = field(default_factory=PSFConfig)
+
+    @property
+    def sky(self):
+        """Sky level (ADU per pixel)."""
+        return sky_level(self.sky_mag, self.magzp, self.pixscale)
+
+    @property
+    def sigma(self):
+        """Noise sigma per pixel (ADU) of the sky-limited image."""
+        if self.noise == "gaussian" and self.noise_sigma is not None:
+            return float(self.noise_sigma)
+        return noise_sigma(self.sky, self.gain, self.ron)
+
+    @property
+    def margin(self):
+        return max(int(self.aureole_radius), 0)
+
+
+def config_from_options(opts):
+    """A :class:`SkyConfig` from the flat option dict of ksb-skymaker.
+
+    Keys are the option names (``pixscale``, ``psf.seeing``, ``psf.coma_x``,
+    ``stars.density``, ...); missing keys keep the defaults.
+    """
+    psf_kw, pupil_kw, ab = {}, {}, {}
+    top = {}
+    pupil_names = {"psf.m1": "m1", "psf.m2": "m2", "psf.arms": "arms",
+                   "psf.arm_angle": "arm_angle"}
+    star_names = {"stars.density": "star_density", "stars.slope": "star_slope",
+                  "stars.bright": "star_bright", "stars.faint": "star_faint"}
+    psf_fields = {f.name for f in fields(PSFConfig)}
+    top_fields = {f.name for f in fields(SkyConfig)}
+    for key, value in opts.items():
+        if value is None:
+            continue
+        if key in pupil_names:
+            pupil_kw[pupil_names[key]] = value
+        elif key == "psf.arm_width":
+            pupil_kw["arm_width"] = value / 1000.0  # mm -> m
+        elif key.startswith("psf.") and key[4:] in TERMS:
+            if len(value) not in (1, 3):
+                raise ConfigError("give a d80 as [c0] or [c0, cx, cy] (arcsec)", key)
+            if any(v != 0 for v in value):
+                ab[key[4:]] = tuple(value)
+        elif key.startswith("psf.") and key[4:] in psf_fields:
+            psf_kw[key[4:]] = value
+        elif key in star_names:
+            top[star_names[key]] = value
+        elif key.startswith("aureole."):
+            top["aureole_" + key[8:]] = value
+        elif key in top_fields:
+            top[key] = value
+    base = SkyConfig()
+    psf = replace(base.psf, pupil=replace(base.psf.pupil, **pupil_kw), aberrations=ab, **psf_kw)
+    return replace(base, psf=psf, **top)
+
+
+# -- the catalogue -----------------------------------------------------------------
+
+GALAXY_COLUMNS = ("bt", "bulge_re", "bulge_q", "bulge_pa", "disk_h", "disk_q", "disk_pa")
+
+
+def sources_from_table(table, cfg, source="catalogue"):
+    """Convert a catalogue table to :class:`~ksb.sim.render.Sources`.
+
+    Parameters
+    ----------
+    table : structured ndarray
+        Columns ``x``, ``y`` (1-based FITS pixels), ``mag``; for galaxies
+        ``bt``, ``bulge_re`` (arcsec, semi-major), ``bulge_q``, ``bulge_pa``
+        (deg), ``disk_h`` (arcsec, semi-major), ``disk_q``, ``disk_pa``;
+        optional ``id``, ``bulge_n`` (default 4) and ``code`` (100 = star,
+        as in SkyMaker lists).
+    cfg : SkyConfig
+    source : str
+        File name for error messages.
+
+    Returns
+    -------
+    sources : Sources
+        Positions in the coordinates of the margined drawing array.
+    ids : ndarray (int64)
+    is_star : ndarray (bool)
+    mag : ndarray
+
+    Raises
+    ------
+    InputError
+        Missing columns, non-finite positions or magnitudes, a present
+        component with a non-positive size or an axis ratio outside (0, 1].
+    """
+    names = table.dtype.names
+    missing = [c for c in ("x", "y", "mag") if c not in names]
+    if missing:
+        raise InputError(f"table has no column {', '.join(repr(m) for m in missing)}", source)
+    n = len(table)
+    x = np.asarray(table["x"], float)
+    y = np.asarray(table["y"], float)
+    mag = np.asarray(table["mag"], float)
+    if not (np.isfinite(x).all() and np.isfinite(y).all() and np.isfinite(mag).all()):
+        raise InputError("x, y and mag must be finite in every row", source)
+    ids = np.asarray(table["id"], np.int64) if "id" in names else np.arange(1, n + 1)
+    is_star = np.zeros(n, bool)
+    if "code" in names:
+        is_star = np.asarray(table["code"]) == STAR_CODE
+    gal = ~is_star
+    if gal.any():
+        missing = [c for c in GALAXY_COLUMNS if c not in names]
+        if missing:
+            raise InputError("galaxies need column(s) " + ", ".join(repr(m) for m in missing),
+                             source)
+
+    def col(name, default):
+        v = np.asarray(table[name], float) if name in names else np.full(n, default)
+        return np.where(np.isfinite(v), v, default)
+
+    bt = np.where(gal, col("bt", 0.0), 0.0)
+    if ((bt < 0) | (bt > 1)).any():
+        raise InputError("bt (bulge-to-total) must lie in [0, 1]", source)
+    has_b, has_d = gal & (bt > 0), gal & (bt < 1)
+    p = cfg.pixscale
+    comp = {}
+    for part, size, present in (("bulge", "bulge_re", has_b), ("disk", "disk_h", has_d)):
+        a = col(size, 1.0) / p
+        q = col(f"{part}_q", 1.0)
+        pa = np.radians(col(f"{part}_pa", 0.0))
+        if (present & ~(a > 0)).any():
+            raise InputError(f"{size} must be > 0 where the {part} is present", source)
+        if (present & ~((q > 0) & (q <= 1))).any():
+            raise InputError(f"{part}_q must lie in (0, 1]", source)
+        comp[part] = (np.where(present, a, 1.0), np.where(present, q, 1.0), pa)
+    bulge_n = col("bulge_n", 4.0)
+    if (has_b & ~(bulge_n > 0)).any():
+        raise InputError("bulge_n must be > 0", source)
+    kind = np.where(is_star, POINT, BULGE_DISK).astype(np.int8)
+    (ba, bq, bpa), (da, dq, dpa) = comp["bulge"], comp["disk"]
+    if cfg.galaxy_model == "gaussian":
+        # one Gaussian per galaxy, exp(-x'^2/a^2 - y'^2/b^2), with the scale,
+        # axis ratio and angle of the dominant component
+        kind = np.where(is_star, POINT, GAUSSIAN).astype(np.int8)
+        use_b = bt >= 0.5
+        da, dq, dpa = (np.where(use_b, ba, da), np.where(use_b, bq, dq),
+                       np.where(use_b, bpa, dpa))
+    flux = 10.0 ** (0.4 * (cfg.magzp - mag))
+    m = cfg.margin
+    src = Sources(x=x - 1 + m, y=y - 1 + m, flux=flux, kind=kind, bt=bt, bulge_n=bulge_n,
+                  bulge_a=ba, bulge_q=bq, bulge_pa=bpa, disk_a=da, disk_q=dq, disk_pa=dpa)
+    return src, ids, is_star, mag
+
+
+# -- the simulation ------------------------------------------------------------------
+
+@dataclass
+class Simulation:
+    """What :func:`simulate` returns.
+
+    Attributes
+    ----------
+    image : ndarray float32 (ny, nx)
+        The image (ADU).
+    truth : structured ndarray
+        ``truth`` table of :mod:`ksb.schema`: every rendered object.
+    psf_image : ndarray (49, 49)
+        PSF at the field centre, unit sum, pixel (and aureole) included,
+        centred on pixel (25, 25) (1-based).
+    psf : PSFModel
+    sky : float
+        Sky level (ADU per pixel).
+    sigma : float
+        Sky noise sigma (ADU per pixel).
+    nstars, ngals : int
+    """
+
+    image: np.ndarray
+    truth: np.ndarray
+    psf_image: np.ndarray
+    psf: PSFModel
+    sky: float
+    sigma: float
+    nstars: int
+    ngals: int
+
+
+def simulate(table, cfg, seed=0, source="catalogue", progress=None):
+    """Simulate one image (see the module docstring).
+
+    Parameters
+    ----------
+    table : structured ndarray or None
+        The catalogue (see :func:`sources_from_table`); None = stars only.
+    cfg : SkyConfig
+    seed : int
+    source : str
+        Catalogue name for error messages.
+    progress : callable(int, int), optional
+        Called with (objects drawn in the batch, objects to draw).
+
+    Returns
+    -------
+    Simulation
+    """
+    seq = np.random.SeedSequence(int(seed))
+    rng_stars, rng_noise = (np.random.default_rng(s) for s in seq.spawn(2))
+    m = cfg.margin
+    H, W = cfg.ny + 2 * m, cfg.nx + 2 * m
+    psf = PSFModel(cfg.psf, cfg.pixscale, (cfg.ny, cfg.nx))
+
+    if table is not None and len(table):
+        cat, ids, is_star, mags = sources_from_table(table, cfg, source)
+    else:
+        cat = Sources(x=np.zeros(0), y=np.zeros(0), flux=np.zeros(0), kind=np.zeros(0))
+        ids, is_star, mags = np.zeros(0, np.int64), np.zeros(0, bool), np.zeros(0)
+    # internal stars over the image and its margin
+    sx, sy, smag = star_field(rng_stars, (-0.5, W - 0.5, -0.5, H - 0.5), cfg.pixscale,
+                              cfg.star_density, cfg.star_slope, cfg.star_bright,
+                              cfg.star_faint)
+    stars = Sources(x=sx, y=sy, flux=10.0 ** (0.4 * (cfg.magzp - smag)),
+                    kind=np.full(len(sx), POINT))
+    first = int(ids.max()) + 1 if len(ids) else 1
+    src = Sources.concat([cat, stars])
+    ids = np.concatenate([ids, first + np.arange(len(sx))])
+    is_star = np.concatenate([is_star, np.ones(len(sx), bool)])
+    mags = np.concatenate([mags, smag])
+
+    sigma = cfg.sigma
+    renderer = Renderer(psf, cfg.trunc * sigma)
+    buf = np.zeros((H, W))
+    plan = renderer.plan(src)
+    tick = None if progress is None else (lambda k: progress(k, len(src)))
+    renderer.render(src, buf, origin=(-m, -m), plan=plan, progress=tick)
+    kernel = aureole_kernel(m, cfg.aureole_sb) if m > 0 else None
+    if kernel is not None:
+        buf = apply_aureole(buf, kernel)
+    img = buf[m:m + cfg.ny, m:m + cfg.nx].copy()
+
+    # rendered = its stamp touches the image
+    h = plan["size"] // 2
+    ix, iy = np.rint(src.x).astype(int), np.rint(src.y).astype(int)
+    drawn = ((ix + h >= m) & (ix - h < m + cfg.nx) & (iy + h >= m) & (iy - h < m + cfg.ny))
+    truth = schema.empty("truth", int(drawn.sum()))
+    truth["id"] = ids[drawn]
+    truth["x"] = src.x[drawn] - m + 1
+    truth["y"] = src.y[drawn] - m + 1
+    truth["mag"] = mags[drawn]
+    truth["flux"] = src.flux[drawn]
+    truth["is_star"] = is_star[drawn]
+
+    add_noise(img, cfg.sky, cfg.gain, cfg.ron, rng_noise, cfg.noise,
+              sigma=cfg.noise_sigma)
+    if not cfg.add_sky:
+        img -= cfg.sky
+    if cfg.saturate is not None and cfg.saturate > 0:
+        np.minimum(img, cfg.saturate, out=img)
+    return Simulation(image=img.astype(np.float32), truth=truth,
+                      psf_image=psf_image(psf, kernel), psf=psf, sky=cfg.sky, sigma=sigma,
+                      nstars=int((is_star & drawn).sum()),
+                      ngals=int((~is_star & drawn).sum()))
+
+
+def psf_image(psf, kernel=None, n=49):
+    """The PSF at the field centre on n x n pixels, unit sum, pixel included.
+
+    Drawn on a larger stamp (so that no wing wraps around), convolved with
+    the aureole kernel when there is one, cut and normalised.
+    """
+    r = 0 if kernel is None else kernel.shape[0] // 2
+    big = max(255, n + 2 * r) | 1
+    img = psf.image(big)
+    if kernel is not None:
+        img = apply_aureole(img, kernel)
+        # apply_aureole centres the kernel on (0, 0): the PSF stays at big // 2
+    c = big // 2
+    cut = img[c - n // 2:c + n // 2 + 1, c - n // 2:c + n // 2 + 1]
+    return cut / cut.sum()
+
+
+def header_cards(cfg, sim):
+    """FITS header cards of the image: detector, sky and PSF parameters."""
+    p = cfg.psf
+    cards = [
+        ("GAIN", cfg.gain, "equivalent conversion factor [e-/ADU]"),
+        ("SATURATE", cfg.saturate, "saturation level [ADU]"),
+        ("MAGZP", cfg.magzp, "magnitude zero-point (mag of 1 ADU)"),
+        ("PIXSCALE", cfg.pixscale, "pixel scale [arcsec/pixel]"),
+        ("SEEING", p.seeing if p.model == "optical" else
+         2 * np.sqrt(np.log(2)) * np.sqrt(p.gauss_a * p.gauss_b) * cfg.pixscale,
+         "atmospheric FWHM [arcsec]"),
+        ("EXPTIME", cfg.exptime, "exposure time [s]"),
+        ("RDNOISE", cfg.ron, "read-out noise [e-]"),
+        ("SKYMAG", cfg.sky_mag, "sky surface brightness [mag/arcsec2]"),
+        ("SKYLEVEL", sim.sky, "sky level [ADU/pixel]"),
+        ("SKYSUB", not cfg.add_sky, "sky subtracted from the image"),
+        ("SIGSKY", sim.sigma, "sky noise sigma [ADU/pixel]"),
+        ("NOISE", cfg.noise, "noise model"),
+        ("NSTARS", sim.nstars, "stars rendered (touching the image)"),
+        ("NGALS", sim.ngals, "galaxies rendered (touching the image)"),
+        ("GALMODEL", cfg.galaxy_model, "galaxy profiles"),
+        ("PSFMODEL", p.model, "PSF model"),
+        ("AURSB", cfg.aureole_sb if cfg.margin else 0.0,
+         "aureole SB at 1' from a 0-mag star [mag/arcsec2]"),
+        ("AURRAD", cfg.margin, "aureole radius [pixel] (0 = none)"),
+    ]
+    if p.model == "gaussian":
+        cards += [("PSFGAUSA", p.gauss_a, "Gaussian PSF a* [pixel]"),
+                  ("PSFGAUSB", p.gauss_b, "Gaussian PSF b* [pixel]"),
+                  ("PSFGAUST", p.gauss_angle, "Gaussian PSF angle [deg]")]
+    else:
+        cards += [("LAMBDA", p.wavelength, "wavelength [micron]"),
+                  ("M1DIAM", p.pupil.m1, "primary mirror diameter [m]"),
+                  ("M2DIAM", p.pupil.m2, "central obstruction diameter [m]"),
+                  ("NARMS", p.pupil.arms, "spider arms"),
+                  ("ARMWIDTH", p.pupil.arm_width * 1000, "spider arm width [mm]"),
+                  ("ARMANGLE", p.pupil.arm_angle, "first arm angle [deg, CCW from +x]"),
+                  ("DRIFT", p.drift, "tracking drift, full length [arcsec]"),
+                  ("DRIFTANG", p.drift_angle, "drift direction [deg, CCW from +x]"),
+                  ("JITTER", p.jitter, "tracking jitter rms [arcsec]"),
+                  ("JITTAXIS", p.jitter_axis, "jitter axis")]
+        for t in TERMS:
+            c = tuple(p.aberrations.get(t, (0.0,))) + (0.0, 0.0)
+            code = HEADER_CODE[t]
+            cards.append((f"D80{code}", c[0], f"{t} d80 at the field centre [arcsec]"))
+            if c[1] or c[2]:
+                cards.append((f"DX{code}", c[1], f"{t} d80 change across x [arcsec]"))
+                cards.append((f"DY{code}", c[2], f"{t} d80 change across y [arcsec]"))
+    return cards
