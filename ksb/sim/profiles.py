@@ -41,8 +41,9 @@ from scipy.special import gamma, gammaincinv, j0
 
 #: geometric step of the truncation-radius ladder
 C_STEP = 1.05
-#: kappa grid: uniform steps dk up to dk / KAPPA_LOG, then geometric steps
-#: of 1 + KAPPA_LOG (the step grows continuously)
+#: kappa grid: kappa_j = (dk / KAPPA_LOG) sinh(KAPPA_LOG j), steps of dk near
+#: 0 growing smoothly to 1 + KAPPA_LOG ratios (smooth, so the cubic
+#: interpolation in j sees no kink)
 KAPPA_LOG = 0.01
 
 
@@ -71,8 +72,8 @@ class TruncatedProfileFT:
     Notes
     -----
     Accuracy: the kappa step is ``dk = min(0.02, 0.5 / c_max)`` (about 1/12
-    of the ringing period of the sharpest truncation) up to ``100 dk``,
-    then grows by 1 % per step, where T decays smoothly; each
+    of the ringing period of the sharpest truncation) below ``100 dk``,
+    then grows smoothly to 1 % per step, where T decays smoothly; each
     Gauss-Legendre panel has 3 nodes per half-period of
     ``J0(kappa_max r)``.  ``tests/test_skymaker_profiles.py`` checks the
     tables against closed forms (exponential, Gaussian) and quadrature.
@@ -86,14 +87,10 @@ class TruncatedProfileFT:
         self.c_min = float(self.c[0])
         self.kappa_max = float(kappa_max)
         self.dk = min(0.02, 0.5 / self.c[-1])
-        self.n_lin = int(round(1 / KAPPA_LOG))
-        self.k_split = self.n_lin * self.dk
-        kap = np.arange(self.n_lin + 1) * self.dk
-        if kappa_max > self.k_split:
-            n_log = int(np.ceil(np.log(kappa_max / self.k_split) / np.log1p(KAPPA_LOG)))
-            kap = np.concatenate([kap, self.k_split * (1 + KAPPA_LOG) ** np.arange(1, n_log + 1)])
+        self.k_scale = self.dk / KAPPA_LOG
+        nk = int(np.ceil(np.arcsinh(kappa_max / self.k_scale) / KAPPA_LOG)) + 1
         # two guard nodes above, and T(-dk) = T(dk) below, for the cubic stencil
-        kap = np.concatenate([kap, kap[-1] * (1 + KAPPA_LOG) ** np.arange(1, 3)])
+        kap = self.k_scale * np.sinh(KAPPA_LOG * np.arange(nk + 2))
         self.kappa = kap
         table = self._build(kap)
         self.table = np.concatenate([table[:, 1:2], table], axis=1)
@@ -145,10 +142,7 @@ class TruncatedProfileFT:
         moment) is not biased, as linear interpolation would bias it.
         """
         kappa = np.asarray(kappa, float)
-        with np.errstate(divide="ignore"):
-            pos = np.where(kappa < self.k_split, kappa / self.dk,
-                           self.n_lin + np.log(np.maximum(kappa, self.k_split) / self.k_split)
-                           / np.log1p(KAPPA_LOG))
+        pos = np.arcsinh(kappa / self.k_scale) / KAPPA_LOG
         nk = len(self.kappa)
         pos = np.minimum(pos, nk - 3)
         i0 = pos.astype(np.intp)

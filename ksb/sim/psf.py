@@ -70,7 +70,9 @@ class PSFConfig:
     jitter : float
         Rms (arcsec) of a Gaussian jitter.
     jitter_axis : str
-        ``"orthogonal"`` (across the drift direction) or ``"isotropic"``.
+        ``"isotropic"`` (both directions, as SkyMaker's DRIFT mode; this
+        reproduces the paper's table psfanisotab) or ``"orthogonal"`` (across
+        the drift only, as the caption of figure psfsfig words it).
     grid : int
         Field positions per axis where the PSF is computed when aberrations
         vary across the field.
@@ -93,7 +95,7 @@ class PSFConfig:
     drift: float = 0.0
     drift_angle: float = 0.0
     jitter: float = 0.0
-    jitter_axis: str = "orthogonal"
+    jitter_axis: str = "isotropic"
     grid: int = 5
     optics_size: int = 256
     gauss_a: float = 2.012
