@@ -60,7 +60,8 @@ def noll_waves(d80, m1=3.5, lam=LAM):
     return a
 
 
-def galsim_psf(d80, seeing=0.7, drift=0.0, drift_angle=0.0, jitter=0.0):
+def galsim_psf(d80, seeing=0.7, drift=0.0, drift_angle=0.0, jitter=0.0,
+               jitter_axis="isotropic"):
     a = noll_waves(d80)
     opt = galsim.OpticalPSF(lam=LAM * 1e9, diam=3.5, obscuration=1 / 3.5, nstruts=4,
                             strut_thick=0.02 / 3.5, strut_angle=30 * galsim.degrees,
@@ -71,7 +72,9 @@ def galsim_psf(d80, seeing=0.7, drift=0.0, drift_angle=0.0, jitter=0.0):
     rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
     if drift:
         parts.append(galsim.Box(drift, 1e-4).transform(*rot.ravel()))
-    if jitter:
+    if jitter and jitter_axis == "isotropic":
+        parts.append(galsim.Gaussian(sigma=jitter))
+    elif jitter:
         thin = galsim.Gaussian(sigma=jitter).transform(*(rot @ np.diag([1e-3, 1.0])).ravel())
         parts.append(thin.withFlux(1.0))
     return galsim.Convolve(parts)
@@ -157,6 +160,8 @@ CASES = [
     ({}, {}),
     ({"defocus": 0.05, "coma_x": 0.26}, dict(jitter=0.05, drift_angle=97.0)),
     ({"defocus": 0.3, "ast_0": 0.4, "ast_45": 0.5}, dict(drift=0.3, drift_angle=31, jitter=0.2)),
+    ({"defocus": 0.07, "tri_0": 0.122}, dict(drift=0.5, drift_angle=-20, jitter=0.11,
+                                             jitter_axis="orthogonal")),
     ({"defocus": 0.3, "coma_y": 0.31, "tri_0": 0.5, "tri_30": -0.5}, {}),
     ({"defocus": 0.05, "spherical": 0.3, "quad_0": 0.4, "quad_22": 0.4}, {}),
 ]

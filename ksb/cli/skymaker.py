@@ -168,8 +168,8 @@ def _read_skymaker_list(path, rng):
         except ValueError:
             raise InputError(f"line {lineno}: not a list of numbers", path) from None
         if code not in (100, 200, 210) or len(vals) < 3:
-            raise InputError(f"line {lineno}: expected 'code x y mag ...' with code 100, "
-                             "200 or 210", path)
+            raise InputError(f"line {lineno}: code {code}: expected 'code x y mag ...' with "
+                             "code 100, 200 or 210", path)
         order = _LIST_FIELDS[210 if code == 210 else 200]
         given = dict(zip(order, vals[3:]))
         gal = [given.get(f, _LIST_DEFAULTS[f]) for f in _LIST_FIELDS[210]]
