@@ -41,10 +41,6 @@ from scipy.special import gamma, gammaincinv, j0
 
 #: geometric step of the truncation-radius ladder
 C_STEP = 1.05
-#: kappa grid: kappa_j = (dk / KAPPA_LOG) sinh(KAPPA_LOG j), steps of dk near
-#: 0 growing smoothly to 1 + KAPPA_LOG ratios (smooth, so the cubic
-#: interpolation in j sees no kink)
-KAPPA_LOG = 0.01
 
 
 def sersic_b(n):
@@ -71,12 +67,18 @@ class TruncatedProfileFT:
 
     Notes
     -----
-    Accuracy: the kappa step is ``dk = min(0.02, 0.5 / c_max)`` (about 1/12
-    of the ringing period of the sharpest truncation) below ``100 dk``,
-    then grows smoothly to 1 % per step, where T decays smoothly; each
-    Gauss-Legendre panel has 3 nodes per half-period of
-    ``J0(kappa_max r)``.  ``tests/test_skymaker_profiles.py`` checks the
-    tables against closed forms (exponential, Gaussian) and quadrature.
+    The table is uniform in ``s = sqrt(kappa)`` with step ``ds = dk / 2``,
+    ``dk = min(0.02, 0.5 / c_max)``: the kappa step is ``dk`` at kappa = 1
+    (about 1/12 of the ringing period of the sharpest truncation), finer
+    below, and grows as ``sqrt(kappa)`` above, where T decays.  T is a
+    smooth even function of s, interpolated by a cubic through four nodes
+    (exact for cubics, so the curvature of T at small kappa -- the second
+    moment -- is not biased, as linear interpolation would bias it),
+    evaluated by Horner's rule from per-interval coefficients; the index
+    needs only ``kappa^2`` and two square roots.  Each Gauss-Legendre panel
+    has 3 nodes per half-period of ``J0(kappa_max r)``.
+    ``tests/test_skymaker_profiles.py`` checks the tables against closed
+    forms (exponential, Gaussian) and quadrature.
     """
 
     def __init__(self, n, beta, c_min, c_max, kappa_max):
@@ -87,13 +89,18 @@ class TruncatedProfileFT:
         self.c_min = float(self.c[0])
         self.kappa_max = float(kappa_max)
         self.dk = min(0.02, 0.5 / self.c[-1])
-        self.k_scale = self.dk / KAPPA_LOG
-        nk = int(np.ceil(np.arcsinh(kappa_max / self.k_scale) / KAPPA_LOG)) + 1
-        # two guard nodes above, and T(-dk) = T(dk) below, for the cubic stencil
-        kap = self.k_scale * np.sinh(KAPPA_LOG * np.arange(nk + 2))
-        self.kappa = kap
-        table = self._build(kap)
-        self.table = np.concatenate([table[:, 1:2], table], axis=1)
+        self.ds = 0.5 * self.dk
+        ns = int(np.ceil(np.sqrt(kappa_max) / self.ds)) + 1
+        self.kappa = (self.ds * np.arange(ns + 2)) ** 2  # two guard nodes above
+        y = self._build(self.kappa)
+        y = np.concatenate([y[:, 1:2], y], axis=1)        # T(-s) = T(s)
+        # cubic through nodes j-1 .. j+2 on [s_j, s_j+1], in t = s / ds - j
+        ym, y0, y1, y2 = y[:, :-3], y[:, 1:-2], y[:, 2:-1], y[:, 3:]
+        self._coef = [np.ascontiguousarray(c).ravel() for c in (
+            y0, -ym / 3 - y0 / 2 + y1 - y2 / 6, ym / 2 - y0 + y1 / 2,
+            (y2 - ym) / 6 + (y0 - y1) / 2)]
+        self.nint = ns
+        self.table = y[:, 1:]                              # T at self.kappa
 
     def _nodes(self):
         """Gauss-Legendre nodes (in r) and weights of f(r) r dr, and panel ends."""
@@ -134,29 +141,27 @@ class TruncatedProfileFT:
         m = np.rint(np.log(np.maximum(c, self.c_min) / self.c_min) / np.log(C_STEP))
         return np.clip(m, 0, len(self.c) - 1).astype(np.intp)
 
-    def __call__(self, kappa, ic):
-        """``T_c(kappa)`` for rungs ``ic`` (broadcast against ``kappa``).
-
-        Four-point (cubic) Lagrange interpolation in the grid index: exact
-        for cubics, so the curvature of T at small kappa (the second
-        moment) is not biased, as linear interpolation would bias it.
-        """
-        kappa = np.asarray(kappa, float)
-        pos = np.arcsinh(kappa / self.k_scale) / KAPPA_LOG
-        nk = len(self.kappa)
-        pos = np.minimum(pos, nk - 3)
+    def __call__(self, kappa2, ic):
+        """``T_c`` at squared ``kappa2 = kappa^2`` for rungs ``ic`` (broadcast)."""
+        kappa2 = np.asarray(kappa2, float)
+        shape = np.broadcast_shapes(kappa2.shape, np.shape(ic))
+        kappa2 = np.atleast_1d(kappa2)
+        pos = np.sqrt(np.sqrt(kappa2))
+        pos *= 1.0 / self.ds
+        np.minimum(pos, self.nint - 1e-9, out=pos)
         i0 = pos.astype(np.intp)
         t = pos - i0
-        flat = self.table.ravel()
-        base = np.asarray(ic, np.intp) * (nk + 1) + i0  # + 1: the mirrored node in front
-        tm1, tp1, tp2 = t + 1, t - 1, t - 2
-        val = (flat[base] * (-t * tp1 * tp2 / 6) + flat[base + 1] * (tm1 * tp1 * tp2 / 2)
-               + flat[base + 2] * (-tm1 * t * tp2 / 2) + flat[base + 3] * (tm1 * t * tp1 / 6))
-        return np.where(kappa <= self.kappa_max, val, 0.0)
-
-    @property
-    def k_max_table(self):
-        return float(self.kappa[-3])
+        base = np.asarray(ic, np.intp) * self.nint + i0
+        c0, c1, c2, c3 = self._coef
+        val = np.take(c3, base)
+        val *= t
+        val += np.take(c2, base)
+        val *= t
+        val += np.take(c1, base)
+        val *= t
+        val += np.take(c0, base)
+        val[np.broadcast_to(kappa2 > self.kappa_max ** 2, val.shape)] = 0.0
+        return val.reshape(shape)
 
 
 def radial_integral(n, beta):
@@ -169,18 +174,21 @@ def radius_enclosing(n, beta, fraction):
     return (gammaincinv(2.0 * n, fraction) / beta) ** n
 
 
-def gaussian_ft(kappa):
-    """``T(kappa)`` of the Gaussian ``exp(-r^2)`` (paper sect. 4), normalised."""
-    return np.exp(-0.25 * kappa * kappa)
+def gaussian_ft(kappa2):
+    """``T`` of the Gaussian ``exp(-r^2)`` (paper sect. 4) at ``kappa2 = kappa^2``."""
+    return np.exp(-0.25 * kappa2)
 
 
-def ellipse_kappa(kx, ky, a, q, pa):
-    """``|A^T k|`` for ellipses of semi-major scale ``a``, axis ratio ``q``,
+def ellipse_kappa2(kx, ky, a, q, pa):
+    """``|A^T k|^2`` for ellipses of semi-major scale ``a``, axis ratio ``q``,
     position angle ``pa`` (radians, counter-clockwise from +x).
 
     ``kx``, ``ky`` broadcast against the per-object arrays (shape (n, 1, 1)).
     """
     c, s = np.cos(pa), np.sin(pa)
-    ka = kx * c + ky * s
-    kb = -kx * s + ky * c
-    return np.sqrt((a * ka) ** 2 + (q * a * kb) ** 2)
+    ka = kx * (a * c) + ky * (a * s)
+    kb = ky * (q * a * c) - kx * (q * a * s)
+    ka *= ka
+    kb *= kb
+    ka += kb
+    return ka

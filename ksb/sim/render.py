@@ -33,7 +33,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import scipy.fft as sfft
 
-from .profiles import (TruncatedProfileFT, ellipse_kappa, gaussian_ft, radial_integral,
+from .profiles import (TruncatedProfileFT, ellipse_kappa2, gaussian_ft, radial_integral,
                        radius_enclosing, sersic_b)
 
 #: odd, 7-smooth stamp sizes (fast FFTs, no Nyquist sample)
@@ -227,21 +227,21 @@ class Renderer:
         for nn in np.unique(src.bulge_n[idx[sel]]):
             s = sel[src.bulge_n[idx[sel]] == nn]
             j = idx[s]
-            kap = ellipse_kappa(kx, ky, src.bulge_a[j, None, None], src.bulge_q[j, None, None],
+            kap = ellipse_kappa2(kx, ky, src.bulge_a[j, None, None], src.bulge_q[j, None, None],
                                 src.bulge_pa[j, None, None])
             t = self._tables[round(float(nn), 3)]
             out[s] += bt[s, None, None] * t(kap, plan["bulge_rung"][j, None, None])
         s = np.flatnonzero(gal & (bt < 1))
         if len(s):
             j = idx[s]
-            kap = ellipse_kappa(kx, ky, src.disk_a[j, None, None], src.disk_q[j, None, None],
+            kap = ellipse_kappa2(kx, ky, src.disk_a[j, None, None], src.disk_q[j, None, None],
                                 src.disk_pa[j, None, None])
             t = self._tables[1.0]
             out[s] += (1 - bt[s, None, None]) * t(kap, plan["disk_rung"][j, None, None])
         s = np.flatnonzero(kind == GAUSSIAN)
         if len(s):
             j = idx[s]
-            kap = ellipse_kappa(kx, ky, src.disk_a[j, None, None], src.disk_q[j, None, None],
+            kap = ellipse_kappa2(kx, ky, src.disk_a[j, None, None], src.disk_q[j, None, None],
                                 src.disk_pa[j, None, None])
             out[s] = gaussian_ft(kap)
         return out
@@ -331,9 +331,18 @@ def _paste(out, stamps, ix0, iy0):
     if y1 <= y0:
         return
     off = np.arange(n)
-    jj = iy0[:, None] + off            # (m, n) rows
-    ii = ix0[:, None] + off            # (m, n) columns
-    ok = (((jj >= 0) & (jj < H))[:, :, None] & ((ii >= 0) & (ii < W))[:, None, :])
-    flat = (jj - y0)[:, :, None] * W + ii[:, None, :]
-    band = np.bincount(flat[ok], weights=stamps[ok], minlength=(y1 - y0) * W)
+    inside = (ix0 >= 0) & (ix0 + n <= W) & (iy0 >= 0) & (iy0 + n <= H)
+    # stamps wholly inside: one index per pixel, no mask
+    corner = (iy0[inside] - y0) * W + ix0[inside]
+    flat = (corner[:, None, None] + (off * W)[None, :, None] + off[None, None, :]).ravel()
+    vals = stamps[inside].ravel()
+    if not inside.all():
+        part = ~inside
+        jj = iy0[part, None] + off
+        ii = ix0[part, None] + off
+        ok = ((jj >= 0) & (jj < H))[:, :, None] & ((ii >= 0) & (ii < W))[:, None, :]
+        pf = (jj - y0)[:, :, None] * W + ii[:, None, :]
+        flat = np.concatenate([flat, pf[ok]])
+        vals = np.concatenate([vals, stamps[part][ok]])
+    band = np.bincount(flat, weights=vals, minlength=(y1 - y0) * W)
     out[y0:y1] += band.reshape(y1 - y0, W)
