@@ -17,7 +17,8 @@ skymaker:
   add_sky: true
   noise: poisson
   galaxy_model: bulge_disk
-  trunc: 0.05              # galaxy wings cut at 0.05 sigma_sky (95 % .. 99.9 % of the light kept)
+  trunc: 0.05              # galaxy wings cut at the isophote of 0.05 sigma_sky ...
+  trunc_keep: 0.995        # ... keeping at least 99.5 % of each component's light
   stars:
     density: 42000.0       # per deg^2 to I = 25
     slope: 0.3             # d log N / dm

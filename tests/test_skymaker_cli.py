@@ -81,14 +81,16 @@ def test_the_list_is_read_as_skymaker_reads_it(tmp_path, listfile):
     assert run(args) == 0
     img, _ = read_image(out)
     yy, xx = np.mgrid[:100, :120] + 1.0
-    for line, (x, y, mag) in ((1, (30.25, 40.75, 18.5)), (2, (60.0, 50.0, 20.0))):
+    # (the bulge's de Vaucouleurs wings hold ~1 % beyond 25 px)
+    for line, (x, y, mag, tol) in ((1, (30.25, 40.75, 18.5, 0.01)),
+                                   (2, (60.0, 50.0, 20.0, 0.02))):
         alone = tmp_path / f"alone{line}.list"
         alone.write_text(LIST.splitlines()[line] + "\n")
         assert run([alone, "-o", tmp_path / f"alone{line}.fits", *args[3:]]) == 0
         im, _ = read_image(str(tmp_path / f"alone{line}.fits"))
         near = np.hypot(xx - x, yy - y) < 25
         f = im[near].sum()
-        assert f == pytest.approx(10 ** (0.4 * (32.6 - mag)), rel=0.01)
+        assert f == pytest.approx(10 ** (0.4 * (32.6 - mag)), rel=tol)
         assert (im[near] * xx[near]).sum() / f == pytest.approx(x, abs=0.05)
         assert (im[near] * yy[near]).sum() / f == pytest.approx(y, abs=0.05)
     n4 = str(tmp_path / "n4.fits")
@@ -100,7 +102,7 @@ def test_the_list_is_read_as_skymaker_reads_it(tmp_path, listfile):
     near3 = np.hypot(xx - 90.5, yy - 70.25) < 10
     assert np.abs(img4 - img)[near3].max() > 0.01 * img[near3].max()   # n reached the bulge
     far3 = np.hypot(xx - 90.5, yy - 70.25) > 50
-    np.testing.assert_allclose(img4[far3], img[far3], atol=1e-3)      # the rest is the same
+    np.testing.assert_allclose(img4[far3], img[far3], atol=0.02)      # (sigma_sky is 12)
 
 
 def test_psf_out(tmp_path, listfile):

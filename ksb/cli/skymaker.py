@@ -55,8 +55,10 @@ OPTIONS = (
            "scale, axis ratio and angle of the dominant component; paper sect. 4)",
            choices=("bulge_disk", "gaussian")),
     Option("trunc", float, D.trunc, "sigma", "cut galaxy wings at the isophote of this "
-           "fraction of the sky noise sigma (but keep >= 95 % and <= 99.9 % of each "
+           "fraction of the sky noise sigma (keeping between trunc_keep and 99.9 % of each "
            "component's light); fluxes are renormalised to the catalogue's", vmin=0.0),
+    Option("trunc_keep", float, D.trunc_keep, "", "least fraction of each bulge or disk's "
+           "light kept inside its truncation isophote", vmin=0.5, vmax=0.999),
     Option("stars.density", float, D.star_density, "deg-2", "internal stars per square "
            "degree brighter than stars.faint (the paper: 42000 to I = 25; 0 = none)",
            vmin=0.0),

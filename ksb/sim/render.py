@@ -16,9 +16,14 @@ that isophote plus the PSF wings down to the same level.
 
 Wings: a component is truncated where its surface brightness falls below
 ``threshold`` (ADU per pixel; ksb-skymaker uses a fraction of the sky noise
-sigma), but never inside the radius holding 95 % of its light nor outside
-the one holding 99.9 % (``LOST_MIN``, ``LOST_MAX``); its flux is then
-renormalised to the catalogue value (:mod:`ksb.sim.profiles`).  The stamp
+sigma), but never inside the radius holding the fraction ``keep`` of its
+light (default 99.5 %) nor outside the one holding 99.9 % (``LOST_MAX``);
+its flux is then renormalised to the catalogue value
+(:mod:`ksb.sim.profiles`).  Truncation moves light from the wings to the
+core, so it changes a faint galaxy's size and observed ellipticity: cut at
+95 % of the light, adaptive-moment sizes of I ~ 27 disks after the 0.7"
+seeing shrink by 2 % and their ellipticities by up to 10 %; at 99.5 % by
+0.2 % and 0.5 % (``bin/bench_skymaker.py`` prints the comparison).  The stamp
 radius is the largest truncation radius (semi-major axis) plus the radius
 beyond which ``F`` times the PSF's azimuthal maximum stays below the
 threshold.
@@ -40,8 +45,10 @@ from .profiles import (TruncatedProfileFT, ellipse_kappa2, gaussian_ft, radial_i
 SIZES = (15, 21, 27, 35, 45, 63, 81, 105, 135, 175, 225, 315, 405, 525, 675, 945, 1215)
 #: object kinds
 POINT, BULGE_DISK, GAUSSIAN = 0, 1, 2
-#: truncation limits, as the fraction of a component's light left outside
-LOST_MIN, LOST_MAX = 0.05, 1e-3
+#: default least fraction of a component's light kept inside its truncation
+KEEP = 0.995
+#: truncation limit, as the fraction of a component's light left outside
+LOST_MAX = 1e-3
 #: Gaussian components: truncation limits in units of a (exp(-9) .. exp(-36))
 GAUSS_C = (3.0, 6.0)
 #: complex elements per batch (memory: ~16 bytes each, a few arrays alive)
@@ -107,13 +114,16 @@ class Renderer:
         Surface brightness (ADU per pixel) below which wings are cut; 0 cuts
         every component at its ``LOST_MAX`` radius and uses the largest
         stamps the PSF wings need.
+    keep : float
+        Every component keeps at least this fraction of its light.
     max_size : int
         Largest stamp.
     """
 
-    def __init__(self, psf, threshold, max_size=SIZES[-1]):
+    def __init__(self, psf, threshold, keep=KEEP, max_size=SIZES[-1]):
         self.psf = psf
         self.threshold = float(threshold)
+        self.keep = min(float(keep), 1 - LOST_MAX)
         self.sizes = np.array([s for s in SIZES if s <= max_size] or [SIZES[0]])
         self._env = None
         self._tables = {}
@@ -152,7 +162,7 @@ class Renderer:
         key = round(float(n), 3)
         t = self._tables.get(key)
         if t is None or t.kappa_max < kappa_max:
-            c0 = radius_enclosing(n, beta, 1 - LOST_MIN)
+            c0 = radius_enclosing(n, beta, self.keep)
             c1 = radius_enclosing(n, beta, 1 - LOST_MAX)
             t = TruncatedProfileFT(n, beta, c0, c1, kappa_max * 1.02)
             self._tables[key] = t

@@ -66,6 +66,7 @@ class SkyConfig:
     noise_sigma: float = None
     galaxy_model: str = "bulge_disk"
     trunc: float = 0.05
+    trunc_keep: float = 0.995
     star_density: float = 42000.0
     star_slope: float = 0.3
     star_bright: float = 15.0
@@ -298,7 +299,7 @@ def simulate(table, cfg, seed=0, source="catalogue", progress=None):
     mags = np.concatenate([mags, smag])
 
     sigma = cfg.sigma
-    renderer = Renderer(psf, cfg.trunc * sigma)
+    renderer = Renderer(psf, cfg.trunc * sigma, keep=cfg.trunc_keep)
     buf = np.zeros((H, W))
     plan = renderer.plan(src)
     tick = None if progress is None else (lambda k: progress(k, len(src)))
