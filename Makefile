@@ -15,6 +15,7 @@ help:
 	@echo "make test   - install (if needed) and run the test suite"
 	@echo "make demo   - install (if needed) and run the chain on the default config"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -32,10 +33,18 @@ demo: $(STAMP)
 	@mkdir -p $(WORK)/demo
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
-bench: $(STAMP)
+# each tool adds its bench-<tool> target here
+bench: bench-measure bench-skymaker
+
+bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
+
+# ksb-skymaker: a 2048^2 field end to end (target <= 7 s), GalSim drawing the
+# same galaxies, and the eight paper PSFs against table psfanisotab
+bench-skymaker: $(STAMP)
+	$(PY) bin/bench_skymaker.py
 
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench clean
+.PHONY: help install test demo bench bench-measure bench-skymaker clean

@@ -234,3 +234,27 @@ def test_varying_psf_interpolates_between_nodes():
     assert e[0] < -0.05 and abs(e[1]) < 1e-3 and e[2] > 0.05   # ast_0 changes sign with x
     assert e[0] == pytest.approx(-e[2], abs=1e-3)
     assert TERMS[0] == "defocus"
+
+
+def spin_moments(a):
+    """Gaussian-weighted |z|^2 z, z^3 and z^4 about the adaptive centroid."""
+    mom = galsim.hsm.FindAdaptiveMom(galsim.Image(np.ascontiguousarray(a), scale=PIX))
+    yy, xx = np.mgrid[:a.shape[0], :a.shape[1]]
+    z = (xx - mom.moments_centroid.x + 1) + 1j * (yy - mom.moments_centroid.y + 1)
+    w = a * np.exp(-np.abs(z) ** 2 / (2 * mom.moments_sigma ** 2))
+    return np.array([(w * z * np.abs(z) ** 2).sum(), (w * z ** 3).sum(),
+                     (w * z ** 4).sum()]) / w.sum()
+
+
+@pytest.mark.parametrize("d80", [{"coma_x": 0.3}, {"coma_y": 0.3}, {"tri_0": 0.4},
+                                 {"tri_30": 0.4}, {"quad_0": 0.6}, {"quad_22": 0.6}])
+def test_odd_and_fourfold_terms_point_as_in_galsim(d80):
+    """Directions: coma (spin 1), triangular (spin 3), quadratic (spin 4)
+    patterns agree with GalSim's for the Noll terms they convert to
+    (SkyMaker drops QUA00_D80; here quad_0 and quad_22 both act)."""
+    cfg = PSFConfig(aberrations={t: (v,) for t, v in d80.items()})
+    mine = spin_moments(PSFModel(cfg, PIX, (100, 100)).image(65))
+    ref = spin_moments(galsim_psf(d80).drawImage(nx=65, ny=65, scale=PIX).array)
+    np.testing.assert_allclose(mine, ref, atol=2e-3)
+    base = spin_moments(PSFModel(PSFConfig(), PIX, (100, 100)).image(65))
+    assert np.abs(mine - base).max() > 5e-3     # the term did something

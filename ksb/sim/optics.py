@@ -172,6 +172,60 @@ class Pupil:
         return t
 
 
+class PupilGrid:
+    """The lit cells of a pupil sampled every ``du`` (shared by field nodes).
+
+    Holds the transmission of the cells that pass light, their normalised
+    coordinates and, once asked for, each aberration polynomial there, so
+    that a PSF grid computes them once.  The grid has at least
+    ``(m1 + baseline_max) / du`` cells a side, enough that the circular
+    correlation of :class:`OpticalOTF` does not wrap for
+    ``|b| <= baseline_max``.
+    """
+
+    def __init__(self, pupil, du, baseline_max):
+        self.pupil = pupil
+        self.du = du
+        self.nb = nb = int(np.ceil(baseline_max / du)) + 4  # + margin for the spline
+        self.m = m = sfft.next_fast_len(int(np.ceil((pupil.m1 + (nb + 2) * du) / du)) + 2)
+        u1 = (np.arange(m) - m // 2) * du
+        # only cells near the clear annulus can transmit light
+        r1 = np.hypot(u1[:, None], u1[None, :])
+        iy, ix = np.nonzero((r1 < 0.5 * pupil.m1 + du) & (r1 > 0.5 * pupil.m2 - du))
+        u, v = u1[ix], u1[iy]
+        trans = pupil.transmission(u, v, du)
+        lit = trans > 0
+        self.iy, self.ix, self.trans = iy[lit], ix[lit], trans[lit]
+        half = 0.5 * pupil.m1
+        self.x, self.y = u[lit] / half, v[lit] / half
+        self._w = self.trans ** 2 / (self.trans ** 2).sum()
+        self._polys = {}
+
+    def _poly(self, term):
+        if term not in self._polys:
+            p, px, py = term_polynomials(self.x, self.y, [term])[term]
+            # the polynomial and its transmission-weighted mean gradient
+            self._polys[term] = (p, (self._w * px).sum(), (self._w * py).sum())
+        return self._polys[term]
+
+    def phase(self, d80, wavelength):
+        """Wavefront phase (radians) at the lit cells, tilt removed.
+
+        The tilt removed is the transmission-weighted mean phase gradient,
+        which is (2 pi / lambda) times the PSF's centroid shift.
+        """
+        amp = phase_scale(d80, self.pupil.m1, wavelength)
+        phi = np.zeros_like(self.x)
+        tx = ty = 0.0
+        for t in TERMS:
+            if amp[t]:
+                p, gx, gy = self._poly(t)
+                phi += amp[t] * p
+                tx += amp[t] * gx
+                ty += amp[t] * gy
+        return phi - tx * self.x - ty * self.y
+
+
 class OpticalOTF:
     """The optical transfer function of a pupil, tabulated on a baseline grid.
 
@@ -188,34 +242,26 @@ class OpticalOTF:
         ``lambda / du`` radians.
     baseline_max : float
         Largest baseline (m) that will be asked for; the table covers it.
+    grid : PupilGrid, optional
+        The sampled pupil (made here if not given; share it across nodes).
 
     Notes
     -----
-    ``C(b)`` is computed with one FFT pair on a pupil grid of at least
-    ``(m1 + baseline_max) / du`` cells, enough that the circular
-    correlation does not wrap for ``|b| <= baseline_max``.
+    ``C(b)`` is computed with one FFT pair on the :class:`PupilGrid`.
     """
 
-    def __init__(self, pupil, d80, wavelength, du, baseline_max):
+    def __init__(self, pupil, d80, wavelength, du, baseline_max, grid=None):
         self.pupil = pupil
         self.d80 = dict(d80)
         self.wavelength = wavelength
         self.du = du
-        nb = int(np.ceil(baseline_max / du)) + 4  # + margin for the cubic spline
-        m = sfft.next_fast_len(int(np.ceil((pupil.m1 + (nb + 2) * du) / du)) + 2)
-        u1 = (np.arange(m) - m // 2) * du
-        # only cells near the clear annulus can transmit light
-        r1 = np.hypot(u1[:, None], u1[None, :])
-        iy, ix = np.nonzero((r1 < 0.5 * pupil.m1 + du) & (r1 > 0.5 * pupil.m2 - du))
-        u, v = u1[ix], u1[iy]
-        trans = pupil.transmission(u, v, du)
-        lit = trans > 0
-        iy, ix, u, v, trans = iy[lit], ix[lit], u[lit], v[lit], trans[lit]
+        g = grid if grid is not None else PupilGrid(pupil, du, baseline_max)
+        nb, m = g.nb, g.m
         field = np.zeros((m, m), complex)
         if any(self.d80.get(t, 0.0) for t in TERMS):
-            field[iy, ix] = trans * np.exp(1j * self.pupil_phase(u, v, trans))
+            field[g.iy, g.ix] = g.trans * np.exp(1j * g.phase(self.d80, wavelength))
         else:
-            field[iy, ix] = trans
+            field[g.iy, g.ix] = g.trans
         spec = sfft.fft2(field, workers=-1)
         corr = sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=-1)
         idx = np.arange(-nb, nb + 1) % m
@@ -224,28 +270,6 @@ class OpticalOTF:
         self.table = table  # table[j, i] = OTF at baseline ((i - nb) du, (j - nb) du)
         self._re = ndimage.spline_filter(table.real, order=3, mode="mirror")
         self._im = ndimage.spline_filter(table.imag, order=3, mode="mirror")
-
-    def pupil_phase(self, u, v, trans):
-        """Wavefront phase (radians) at pupil points (u, v), tilt removed.
-
-        The tilt removed is the transmission-weighted mean phase gradient,
-        which is (2 pi / lambda) times the PSF's centroid shift.
-        """
-        half = 0.5 * self.pupil.m1
-        x, y = u / half, v / half
-        amp = phase_scale(self.d80, self.pupil.m1, self.wavelength)
-        used = [t for t in TERMS if amp[t]]
-        phi = np.zeros_like(x)
-        gx = np.zeros_like(x)
-        gy = np.zeros_like(x)
-        for t, (p, px, py) in term_polynomials(x, y, used).items():
-            phi += amp[t] * p
-            gx += amp[t] * px
-            gy += amp[t] * py
-        w = trans * trans
-        tx = (w * gx).sum() / w.sum()
-        ty = (w * gy).sum() / w.sum()
-        return phi - tx * x - ty * y
 
     def __call__(self, bu, bv):
         """OTF at baselines (bu, bv) in metres (cubic spline of the table)."""

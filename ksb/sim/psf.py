@@ -35,7 +35,7 @@ import numpy as np
 import scipy.fft as sfft
 from scipy.special import gamma
 
-from .optics import ARCSEC, TERMS, OpticalOTF, Pupil
+from .optics import ARCSEC, TERMS, OpticalOTF, Pupil, PupilGrid
 
 #: Kolmogorov structure-function constant: T(f) = exp(-KOLMO (lambda f / r0)^(5/3))
 KOLMO = (24.0 * gamma(1.2) / 5.0) ** (5.0 / 6.0)  # 3.44194 (Fried 1966)
@@ -213,10 +213,12 @@ class PSFModel:
             prad = self.pixscale * ARCSEC
             du = lam / (c.optics_size * prad)
             bmax = lam * self._frequency_max() / prad
+            grid = PupilGrid(c.pupil, du, bmax)
             self._optics = []
             for v in self._vy:
                 for u in self._ux:
-                    self._optics.append(OpticalOTF(c.pupil, c.d80_at(u, v), lam, du, bmax))
+                    self._optics.append(OpticalOTF(c.pupil, c.d80_at(u, v), lam, du, bmax,
+                                                   grid=grid))
         return self._optics
 
     def _smooth_part(self, fx, fy):
