@@ -75,7 +75,6 @@ def standin_catalogue(n, nx, ny, rng, mmin=17.0, mmax=28.0, slope=0.33):
 def stuff_catalogue(seed):
     try:
         import yaml
-
         from ksb.sim.stuff import StuffConfig, make_catalogue
     except ImportError:
         return None

@@ -54,7 +54,7 @@ def test_list_and_fits_catalogue_give_the_same_image(tmp_path, listfile):
     ib, _ = read_image(b)
     assert ia.shape == (100, 120)
     np.testing.assert_array_equal(ia, ib)
-    t, th = read_table(truth)
+    t, _ = read_table(truth)
     assert list(t.dtype.names) == ["id", "x", "y", "mag", "flux", "is_star"]
     np.testing.assert_array_equal(t["id"], [1, 2, 3, 4])
     np.testing.assert_array_equal(t["is_star"], [True, False, False, False])

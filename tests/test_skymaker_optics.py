@@ -158,10 +158,11 @@ def test_psf_image_centred_and_normalised():
 
 CASES = [
     ({}, {}),
-    ({"defocus": 0.05, "coma_x": 0.26}, dict(jitter=0.05, drift_angle=97.0)),
-    ({"defocus": 0.3, "ast_0": 0.4, "ast_45": 0.5}, dict(drift=0.3, drift_angle=31, jitter=0.2)),
-    ({"defocus": 0.07, "tri_0": 0.122}, dict(drift=0.5, drift_angle=-20, jitter=0.11,
-                                             jitter_axis="orthogonal")),
+    ({"defocus": 0.05, "coma_x": 0.26}, {"jitter": 0.05, "drift_angle": 97.0}),
+    ({"defocus": 0.3, "ast_0": 0.4, "ast_45": 0.5},
+     {"drift": 0.3, "drift_angle": 31, "jitter": 0.2}),
+    ({"defocus": 0.07, "tri_0": 0.122},
+     {"drift": 0.5, "drift_angle": -20, "jitter": 0.11, "jitter_axis": "orthogonal"}),
     ({"defocus": 0.3, "coma_y": 0.31, "tri_0": 0.5, "tri_30": -0.5}, {}),
     ({"defocus": 0.05, "spherical": 0.3, "quad_0": 0.4, "quad_22": 0.4}, {}),
 ]

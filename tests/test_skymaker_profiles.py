@@ -5,8 +5,14 @@ import pytest
 from scipy.integrate import quad
 from scipy.special import j0
 
-from ksb.sim.profiles import (TruncatedProfileFT, ellipse_kappa2, gaussian_ft, radial_integral,
-                              radius_enclosing, sersic_b)
+from ksb.sim.profiles import (
+    TruncatedProfileFT,
+    ellipse_kappa2,
+    gaussian_ft,
+    radial_integral,
+    radius_enclosing,
+    sersic_b,
+)
 
 
 def test_sersic_b():
@@ -37,7 +43,7 @@ def test_truncated_law_against_quadrature(n, c):
     t = TruncatedProfileFT(n, beta, c, c * 1.5, 40.0)
     ic = t.index(c)
     assert t.c[ic] == pytest.approx(c)
-    f = lambda r, k: np.exp(-beta * r ** (1 / n)) * j0(k * r) * r  # noqa: E731
+    f = lambda r, k: np.exp(-beta * r ** (1 / n)) * j0(k * r) * r
     norm = quad(f, 0, c, args=(0.0,), limit=400, epsabs=0, epsrel=1e-12)[0]
     # beyond kappa ~ 10 the ringing of the truncation edge is sampled coarsely
     # (1 % steps); there the PSF has already cut a galaxy's transform down
@@ -64,8 +70,8 @@ def test_cubic_interpolation_keeps_curvature():
     # under the whole stamp
     n, beta, c = 4.0, sersic_b(4.0), 11.0
     t = TruncatedProfileFT(n, beta, c, c, 5.0)
-    f = lambda r, k: np.exp(-beta * r ** (1 / n)) * j0(k * r) * r  # noqa: E731
-    g = lambda u, k: np.exp(-beta * u) * n * u ** (2 * n - 1) * j0(k * u ** n)  # noqa: E731
+    f = lambda r, k: np.exp(-beta * r ** (1 / n)) * j0(k * r) * r
+    g = lambda u, k: np.exp(-beta * u) * n * u ** (2 * n - 1) * j0(k * u ** n)
     norm = quad(g, 0, c ** 0.25, args=(0.0,), epsabs=0, epsrel=1e-13, limit=200)[0]
     for k in (np.arange(1, 6) + 0.37) * t.dk / 3:              # between the nodes
         ref = 1 - quad(g, 0, c ** 0.25, args=(k,), epsabs=0, epsrel=1e-13, limit=200)[0] / norm

@@ -44,7 +44,7 @@ def moments(img):
 
 def radial_r2(n, beta, c):
     """<r^2> of exp(-beta r^(1/n)) truncated at c (in u = r^(1/n))."""
-    g = lambda u, p: np.exp(-beta * u) * n * u ** (p * n - 1)  # noqa: E731
+    g = lambda u, p: np.exp(-beta * u) * n * u ** (p * n - 1)
     lim = c ** (1 / n)
     return (quad(g, 0, lim, args=(4,), epsabs=0, epsrel=1e-12, limit=200)[0]
             / quad(g, 0, lim, args=(2,), epsabs=0, epsrel=1e-12, limit=200)[0])
@@ -132,7 +132,7 @@ def test_galaxy_through_the_optical_psf_matches_galsim():
     GalSim's OpticalPSF x Kolmogorov x Box: adaptive moments agree."""
     from test_skymaker_optics import galsim_psf
     d80 = {"defocus": 0.3, "coma_x": 0.31, "tri_0": 0.62, "tri_30": 0.36}
-    track = dict(drift=0.3, drift_angle=62.0)
+    track = {"drift": 0.3, "drift_angle": 62.0}
     cfg = PSFConfig(aberrations={t: (v,) for t, v in d80.items()}, **track)
     psf = PSFModel(cfg, PIX, (300, 300))
     gal = GALAXIES[2]

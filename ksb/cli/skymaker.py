@@ -84,8 +84,10 @@ OPTIONS = (
            vmin=0.0),
     Option("psf.arm_angle", float, U.arm_angle, "deg", "position angle of the first arm "
            "(CCW from +x)"),
-    *(Option(f"psf.{t}", list, [0.0], "arcsec", f"d80 of the {_TERM_HELP[t]}: c0 or "
-             "c0,cx,cy with d80 = c0 + cx u + cy v, u = (x-1)/(nx-1) - 1/2 (v likewise)")
+    *(Option(f"psf.{t}", list, [0.0], "arcsec", f"d80 of the {_TERM_HELP[t]}"
+             + (": c0, or c0,cx,cy for d80 = c0 + cx u + cy v with u = (x-1)/(nx-1) - 1/2 "
+                "and v = (y-1)/(ny-1) - 1/2 across the field" if t == TERMS[0] else
+                ", as --psf-defocus"))
       for t in TERMS),
     Option("psf.drift", float, P.drift, "arcsec", "tracking drift: full length of a "
            "uniform drift", vmin=0.0),
@@ -222,11 +224,11 @@ TOOL = Tool(
     "ksb-skymaker", "skymaker",
     "Simulate a sky image from a galaxy catalogue: stars, galaxies, PSF, aureole, sky "
     "and noise (E. Bertin's SkyMaker as Erben et al. 2001 describe it).",
-    [("CATALOG", "FITS table from ksb-stuff (x y mag bt bulge_re bulge_q bulge_pa "
-      "disk_h disk_q disk_pa; sizes in arcsec along the semi-major axis, angles in deg) "
-      "or a SkyMaker ASCII list (100 star: x y mag; 200 galaxy: x y mag bt bulge_re "
-      "bulge_q bulge_pa disk_h disk_q disk_pa [z]; 210: as 200 with the Sersic n after "
-      "bt).")],
+    [("CATALOG", ("FITS table from ksb-stuff (x y mag bt bulge_re bulge_q bulge_pa "
+                  "disk_h disk_q disk_pa; sizes in arcsec along the semi-major axis, angles "
+                  "in deg) or a SkyMaker ASCII list (100 star: x y mag; 200 galaxy: x y mag "
+                  "bt bulge_re bulge_q bulge_pa disk_h disk_q disk_pa [z]; 210: as 200 with "
+                  "the Sersic n after bt)."))],
     OPTIONS, run, DESCRIPTION, seed=True)
 
 

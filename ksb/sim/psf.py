@@ -35,7 +35,7 @@ import numpy as np
 import scipy.fft as sfft
 from scipy.special import gamma
 
-from .optics import ARCSEC, TERMS, OpticalOTF, Pupil, PupilGrid
+from .optics import ARCSEC, OpticalOTF, Pupil, PupilGrid
 
 #: Kolmogorov structure-function constant: T(f) = exp(-KOLMO (lambda f / r0)^(5/3))
 KOLMO = (24.0 * gamma(1.2) / 5.0) ** (5.0 / 6.0)  # 3.44194 (Fried 1966)

@@ -105,7 +105,7 @@ def star_anisotropy(cfg, method="scalespace", nside=3, seed=0):
     rgs = []
     h = step // 2
     for x, y in zip(xs, ys):
-        ix, iy = int(round(x - 1)), int(round(y - 1))
+        ix, iy = round(x - 1), round(y - 1)
         stamp = img[iy - h:iy + h + 1, ix - h:ix + h + 1]
         x0, y0 = x - 1 - (ix - h), y - 1 - (iy - h)
         rgs.append(scale_space_rg(stamp, x0, y0) if method == "scalespace"

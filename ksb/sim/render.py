@@ -38,8 +38,14 @@ from dataclasses import dataclass, fields
 import numpy as np
 import scipy.fft as sfft
 
-from .profiles import (TruncatedProfileFT, ellipse_kappa2, gaussian_ft, radial_integral,
-                       radius_enclosing, sersic_b)
+from .profiles import (
+    TruncatedProfileFT,
+    ellipse_kappa2,
+    gaussian_ft,
+    radial_integral,
+    radius_enclosing,
+    sersic_b,
+)
 
 #: odd, 7-smooth stamp sizes (fast FFTs, no Nyquist sample)
 SIZES = (15, 21, 27, 35, 45, 63, 81, 105, 135, 175, 225, 315, 405, 525, 675, 945, 1215)

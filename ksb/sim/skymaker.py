@@ -29,7 +29,7 @@ from .. import schema
 from ..errors import ConfigError, InputError
 from .aureole import apply_aureole, aureole_kernel
 from .noise import add_noise, noise_sigma, sky_level
-from .optics import TERMS, Pupil
+from .optics import TERMS
 from .psf import PSFConfig, PSFModel
 from .render import BULGE_DISK, GAUSSIAN, POINT, Renderer, Sources
 from .stars import star_field
