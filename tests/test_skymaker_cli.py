@@ -64,9 +64,10 @@ def test_list_and_fits_catalogue_give_the_same_image(tmp_path, listfile):
     with fitsio.FITS(truth) as f:
         assert f[1].read_header()["TUNIT2"].strip() == "pix"
     for key in ("GAIN", "SATURATE", "MAGZP", "PIXSCALE", "SEEING", "D80DEF", "NARMS",
-                "DRIFT", "SKYLEVEL", "SIGSKY"):
+                "DRIFT", "SKYLEVEL", "SIGSKY", "PSFFWHM"):
         assert key in ha, key
     assert ha["GAIN"] == 36.0 and ha["MAGZP"] == 32.6 and ha["PIXSCALE"] == 0.206
+    assert 0.7 < ha["PSFFWHM"] < 0.85      # 0.7" seeing + telescope + pixel
     assert any("ksb-skymaker" in h for h in ha["HISTORY"])
     with fitsio.FITS(a) as f:
         assert f[0].read_header()["BITPIX"] == -32

@@ -118,6 +118,45 @@ def test_noise_free_image_holds_the_flux():
     assert sat.image.max() == pytest.approx(50.0)
 
 
+def test_gaussian_mode_end_to_end():
+    """configs/gaussian.yaml: Gaussian galaxy x Gaussian PSF = analytic
+    Gaussian; Gaussian noise of sigma 13 on a sky-subtracted image."""
+    import os
+
+    from ksb import config
+    from ksb.cli.skymaker import OPTIONS
+    here = os.path.dirname(os.path.abspath(__file__))
+    path = os.path.join(here, "..", "configs", "gaussian.yaml")
+    cfg = config_from_options(config.resolve(OPTIONS, config.load(path, OPTIONS, "skymaker"),
+                                             {}))
+    cfg = replace(cfg, nx=201, ny=201, star_density=0.0)
+    t = np.zeros(1, dtype=[(c, "f8") for c in ("x", "y", "mag", "bt", "bulge_re", "bulge_q",
+                                               "bulge_pa", "disk_h", "disk_q", "disk_pa")])
+    t[0] = (101.3, 100.8, 20.0, 0.2, 0.3, 0.9, 10.0, 0.8, 0.5, 30.0)
+    clean = simulate(t, replace(cfg, noise="none"), seed=1).image.astype(float)
+    a, b = 0.8 / 0.2, 0.4 / 0.2              # the disk dominates: a, b in pixels
+    cov = q_cov(a, b, 30.0) + np.eye(2) * (2.012 ** 2 / 2 + 1 / 12)
+    yy, xx = np.mgrid[:201, :201] + 1.0
+    f = clean.sum()
+    assert f == pytest.approx(10 ** (0.4 * (32.6 - 20.0)), rel=1e-6)
+    cx, cy = (clean * xx).sum() / f, (clean * yy).sum() / f
+    assert cx == pytest.approx(101.3, abs=1e-6) and cy == pytest.approx(100.8, abs=1e-6)
+    qxx = (clean * (xx - cx) ** 2).sum() / f
+    qxy = (clean * (xx - cx) * (yy - cy)).sum() / f
+    assert qxx == pytest.approx(cov[0, 0], rel=1e-5) and qxy == pytest.approx(cov[0, 1],
+                                                                            rel=1e-5)
+    noisy = simulate(t, cfg, seed=1).image.astype(float)
+    resid = (noisy - clean)[:60]
+    assert resid.std() == pytest.approx(13.0, rel=0.02) and abs(resid.mean()) < 0.2
+
+
+def q_cov(a, b, pa_deg):
+    """Covariance of exp(-x'^2/a^2 - y'^2/b^2): diag(a^2, b^2) / 2, rotated."""
+    c, s = np.cos(np.radians(pa_deg)), np.sin(np.radians(pa_deg))
+    rot = np.array([[c, -s], [s, c]])
+    return rot @ np.diag([a * a, b * b]) @ rot.T / 2
+
+
 def test_config_from_options():
     cfg = config_from_options({"psf.coma_x": [0.3], "psf.ast_0": [0.0, 0.5, 0.0],
                                "psf.arm_width": 30.0, "stars.density": 10.0,
@@ -129,3 +168,14 @@ def test_config_from_options():
     from ksb.errors import ConfigError
     with pytest.raises(ConfigError):
         config_from_options({"psf.defocus": [0.1, 0.2]})
+
+
+def test_psf_fwhm_keyword():
+    from ksb.sim.psf import PSFModel
+    from ksb.sim.skymaker import psf_fwhm
+    for a, b in ((3.0, 3.0), (3.0, 1.5)):
+        img = PSFModel(PSFConfig(model="gaussian", gauss_a=a, gauss_b=b, pixel=False), 0.2,
+                       (100, 100)).image(49)
+        # exp(-x^2/a^2 - y^2/b^2): half maximum on the ellipse of semi-axes a, b sqrt(ln 2)
+        assert psf_fwhm(img, 0.2) == pytest.approx(0.2 * 2 * np.sqrt(a * b * np.log(2)),
+                                                   rel=0.01)

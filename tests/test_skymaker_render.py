@@ -100,7 +100,7 @@ def galsim_galaxy(gal, cb, cd, flux=1e4):
     return galsim.Add(parts) if len(parts) > 1 else parts[0]
 
 
-@pytest.mark.parametrize("gal", GALAXIES[1:3])
+@pytest.mark.parametrize("gal", GALAXIES)
 def test_galaxy_matches_galsim(gal):
     """Pixel values, flux, centroid and adaptive moments agree with GalSim.
 

@@ -350,6 +350,21 @@ def psf_image(psf, kernel=None, n=49):
     return cut / cut.sum()
 
 
+def psf_fwhm(img, pixscale, up=8):
+    """FWHM (arcsec) of a pixelised PSF image: the diameter of the circle with
+    the area of its half-maximum isophote, on an ``up``-times Fourier-upsampled
+    copy (so the pixel grid does not quantise it)."""
+    n = img.shape[0]
+    spec = np.fft.fftshift(np.fft.fft2(img))
+    m = n * up
+    pad = np.zeros((m, m), complex)
+    o = m // 2 - n // 2  # zero frequency at m // 2, as fftshift puts it
+    pad[o:o + n, o:o + n] = spec
+    fine = np.fft.ifft2(np.fft.ifftshift(pad)).real
+    area = (fine > 0.5 * fine.max()).sum() / up ** 2
+    return float(2 * np.sqrt(area / np.pi) * pixscale)
+
+
 def header_cards(cfg, sim):
     """FITS header cards of the image: detector, sky and PSF parameters."""
     p = cfg.psf
@@ -372,6 +387,8 @@ def header_cards(cfg, sim):
         ("NGALS", sim.ngals, "galaxies rendered (touching the image)"),
         ("GALMODEL", cfg.galaxy_model, "galaxy profiles"),
         ("PSFMODEL", p.model, "PSF model"),
+        ("PSFFWHM", round(psf_fwhm(sim.psf_image, cfg.pixscale), 4),
+         "FWHM of the pixelised PSF at the centre [arcsec]"),
         ("AURSB", cfg.aureole_sb if cfg.margin else 0.0,
          "aureole SB at 1' from a 0-mag star [mag/arcsec2]"),
         ("AURRAD", cfg.margin, "aureole radius [pixel] (0 = none)"),
