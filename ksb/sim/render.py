@@ -12,7 +12,9 @@ stamp is then the PSF-convolved, pixel-integrated profile sampled at the
 pixel centres (the periodic sum over the stamp, which is why it holds the
 exact flux ``F``), with no rasterisation of the cusp and no boxy edge: the
 profile is truncated at an isophote (below) and the stamp is chosen to hold
-that isophote plus the PSF wings down to the same level.
+that isophote plus the PSF wings down to the same level, and at least
+``PSF_EE`` = 97 % of the PSF's light (the rest of the wings folds back
+into the stamp at a level below the threshold).
 
 Wings: a component is truncated where its surface brightness falls below
 ``threshold`` (ADU per pixel; ksb-skymaker uses a fraction of the sky noise
@@ -57,6 +59,10 @@ KEEP = 0.995
 LOST_MAX = 1e-3
 #: Gaussian components: truncation limits in units of a (exp(-9) .. exp(-36))
 GAUSS_C = (3.0, 6.0)
+#: a stamp holds at least this fraction of the PSF's light about the object
+#: (the PSF wings beyond fold back into the stamp: a smaller stamp of a
+#: faint, compact galaxy moves its adaptive size by 0.5 %, this one by 0.1 %)
+PSF_EE = 0.97
 #: complex elements per batch (memory: ~16 bytes each, a few arrays alive)
 CHUNK = 2_000_000
 
@@ -136,21 +142,27 @@ class Renderer:
 
     # -- sizes -----------------------------------------------------------------
     def _envelope(self):
-        """(radius, max PSF value at that radius or beyond), radius ascending."""
+        """(radius, max PSF value at that radius or beyond), radius ascending,
+        the largest tabulated radius, and the radius holding ``PSF_EE`` of the
+        PSF's light."""
         if self._env is None:
             n = 255
-            img = np.abs(self.psf.image(n))
+            img = self.psf.image(n)
             c = n // 2
             yy, xx = np.mgrid[:n, :n] - c
             r = np.hypot(xx, yy).ravel()
             order = np.argsort(r)[::-1]
-            env = np.maximum.accumulate(img.ravel()[order])[::-1]
-            self._env = (r[order][::-1], env, float(c))
+            env = np.maximum.accumulate(np.abs(img).ravel()[order])[::-1]
+            rs = r[order][::-1]
+            ee = np.cumsum(img.ravel()[order][::-1])
+            r_ee = float(rs[min(np.searchsorted(ee, PSF_EE), len(rs) - 1)])
+            self._env = (rs, env, float(c), r_ee)
         return self._env
 
     def psf_radius(self, flux):
-        """Radius (pixels) beyond which ``flux`` x PSF envelope < threshold."""
-        r, env, rmax = self._envelope()
+        """Radius (pixels) beyond which ``flux`` x PSF envelope < threshold,
+        and at least the radius holding ``PSF_EE`` of the PSF's light."""
+        r, env, rmax, r_ee = self._envelope()
         flux = np.asarray(flux, float)
         if self.threshold <= 0:
             return np.full(flux.shape, float(self.sizes[-1]))
@@ -162,7 +174,7 @@ class Renderer:
         beyond = k >= len(r)
         if beyond.any():
             out[beyond] = rmax * (flux[beyond] * env[-1] / self.threshold) ** (1 / 3)
-        return out
+        return np.maximum(out, r_ee)
 
     def _table(self, n, beta, kappa_max):
         key = round(float(n), 3)
