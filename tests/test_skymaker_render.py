@@ -162,8 +162,9 @@ def test_gaussian_galaxy_is_analytic():
     f, cx, cy, qm = moments(img)
     want = q_component(a, q, pa, 1.0) + np.eye(2) * (A_PSF ** 2 / 2 + 1 / 12)
     assert f == pytest.approx(1e4) and cx == pytest.approx(150.2) and cy == pytest.approx(149.7)
-    np.testing.assert_allclose(qm, [want[0, 0], want[1, 1], want[0, 1]], rtol=1e-6,
-                               atol=1e-9)
+    # (profiles are evaluated in float32: ~1e-5 of the moments)
+    np.testing.assert_allclose(qm, [want[0, 0], want[1, 1], want[0, 1]], rtol=1e-4,
+                               atol=1e-4 * want[0, 0])
 
 
 def test_point_source_is_the_psf():

@@ -96,7 +96,7 @@ class TruncatedProfileFT:
         y = np.concatenate([y[:, 1:2], y], axis=1)        # T(-s) = T(s)
         # cubic through nodes j-1 .. j+2 on [s_j, s_j+1], in t = s / ds - j
         ym, y0, y1, y2 = y[:, :-3], y[:, 1:-2], y[:, 2:-1], y[:, 3:]
-        self._coef = [np.ascontiguousarray(c).ravel() for c in (
+        self._coef = [np.ascontiguousarray(c, dtype=np.float32).ravel() for c in (
             y0, -ym / 3 - y0 / 2 + y1 - y2 / 6, ym / 2 - y0 + y1 / 2,
             (y2 - ym) / 6 + (y0 - y1) / 2)]
         self.nint = ns
@@ -143,12 +143,14 @@ class TruncatedProfileFT:
 
     def __call__(self, kappa2, ic):
         """``T_c`` at squared ``kappa2 = kappa^2`` for rungs ``ic`` (broadcast)."""
-        kappa2 = np.asarray(kappa2, float)
+        kappa2 = np.asarray(kappa2)
+        if kappa2.dtype != np.float32:
+            kappa2 = kappa2.astype(float)
         shape = np.broadcast_shapes(kappa2.shape, np.shape(ic))
         kappa2 = np.atleast_1d(kappa2)
         pos = np.sqrt(np.sqrt(kappa2))
-        pos *= 1.0 / self.ds
-        np.minimum(pos, self.nint - 1e-9, out=pos)
+        pos *= pos.dtype.type(1.0 / self.ds)
+        np.minimum(pos, pos.dtype.type(self.nint - 1e-3), out=pos)
         i0 = pos.astype(np.intp)
         t = pos - i0
         base = np.asarray(ic, np.intp) * self.nint + i0

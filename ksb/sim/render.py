@@ -25,14 +25,14 @@ its flux is then renormalised to the catalogue value
 core, so it changes a faint galaxy's size and observed ellipticity: cut at
 95 % of the light, adaptive-moment sizes of I ~ 27 disks after the 0.7"
 seeing shrink by 2 % and their ellipticities by up to 10 %; at 99.5 % by
-0.2 % and 0.5 % (``bin/bench_skymaker.py`` prints the comparison).  The stamp
+0.2 % and 0.5 % (against renderings cut at 99.999 %).  The stamp
 radius is the largest truncation radius (semi-major axis) plus the radius
 beyond which ``F`` times the PSF's azimuthal maximum stays below the
 threshold.
 
 Objects are grouped by stamp size, sorted by row, and processed in chunks of
-stacked stamps; the chunks are added into the image with one ``bincount``
-over the rows they cover.  There is no Python loop over objects or pixels.
+stacked stamps; a chunk is added into the image with one ``np.add.at``.
+There is no Python loop over objects or pixels.
 """
 
 from dataclasses import dataclass, fields
@@ -244,9 +244,15 @@ class Renderer:
 
     # -- drawing -----------------------------------------------------------------
     def _profile_ft(self, src, plan, idx, kx, ky):
-        """T(k) of objects ``idx`` on the grid (kx, ky) in radians/pixel."""
+        """T(k) of objects ``idx`` on the grid (kx, ky) in radians/pixel.
+
+        In float32 (the image is float32; T is needed to ~1e-6 of the flux):
+        half the memory traffic of this, the costliest step.
+        """
         shape = (len(idx), ky.shape[1], kx.shape[2])
-        out = np.zeros(shape)
+        out = np.zeros(shape, np.float32)
+        kx, ky = kx.astype(np.float32), ky.astype(np.float32)
+        f4 = np.float32
         kind = src.kind[idx]
         out[kind == POINT] = 1.0
         bt = src.bt[idx]
@@ -255,22 +261,22 @@ class Renderer:
         for nn in np.unique(src.bulge_n[idx[sel]]):
             s = sel[src.bulge_n[idx[sel]] == nn]
             j = idx[s]
-            kap = ellipse_kappa2(kx, ky, src.bulge_a[j, None, None], src.bulge_q[j, None, None],
-                                src.bulge_pa[j, None, None])
+            kap = ellipse_kappa2(kx, ky, f4(src.bulge_a[j, None, None]),
+                                 f4(src.bulge_q[j, None, None]), f4(src.bulge_pa[j, None, None]))
             t = self._tables[round(float(nn), 3)]
-            out[s] += bt[s, None, None] * t(kap, plan["bulge_rung"][j, None, None])
+            out[s] += f4(bt[s, None, None]) * t(kap, plan["bulge_rung"][j, None, None])
         s = np.flatnonzero(gal & (bt < 1))
         if len(s):
             j = idx[s]
-            kap = ellipse_kappa2(kx, ky, src.disk_a[j, None, None], src.disk_q[j, None, None],
-                                src.disk_pa[j, None, None])
+            kap = ellipse_kappa2(kx, ky, f4(src.disk_a[j, None, None]),
+                                 f4(src.disk_q[j, None, None]), f4(src.disk_pa[j, None, None]))
             t = self._tables[1.0]
-            out[s] += (1 - bt[s, None, None]) * t(kap, plan["disk_rung"][j, None, None])
+            out[s] += f4(1 - bt[s, None, None]) * t(kap, plan["disk_rung"][j, None, None])
         s = np.flatnonzero(kind == GAUSSIAN)
         if len(s):
             j = idx[s]
-            kap = ellipse_kappa2(kx, ky, src.disk_a[j, None, None], src.disk_q[j, None, None],
-                                src.disk_pa[j, None, None])
+            kap = ellipse_kappa2(kx, ky, f4(src.disk_a[j, None, None]),
+                                 f4(src.disk_q[j, None, None]), f4(src.disk_pa[j, None, None]))
             out[s] = gaussian_ft(kap)
         return out
 
@@ -327,6 +333,8 @@ class Renderer:
         dict
             The plan used.
         """
+        if not out.flags.c_contiguous:
+            raise ValueError("render needs a C-contiguous output array")
         if plan is None:
             plan = self.plan(src)
         H, W = out.shape
@@ -351,26 +359,24 @@ class Renderer:
 
 
 def _paste(out, stamps, ix0, iy0):
-    """Add stamps (m, n, n) with pixel (0, 0) at out[iy0, ix0]; clip at the edges."""
+    """Add stamps (m, n, n) with pixel (0, 0) at out[iy0, ix0]; clip at the edges.
+
+    One unbuffered ``np.add.at`` over all the pixels (overlapping stamps add
+    up); ``out`` must be C-contiguous.
+    """
     H, W = out.shape
     n = stamps.shape[1]
-    y0 = max(int(iy0.min()), 0)
-    y1 = min(int(iy0.max()) + n, H)
-    if y1 <= y0:
-        return
     off = np.arange(n)
     inside = (ix0 >= 0) & (ix0 + n <= W) & (iy0 >= 0) & (iy0 + n <= H)
+    flat_out = out.reshape(-1)
     # stamps wholly inside: one index per pixel, no mask
-    corner = (iy0[inside] - y0) * W + ix0[inside]
-    flat = (corner[:, None, None] + (off * W)[None, :, None] + off[None, None, :]).ravel()
-    vals = stamps[inside].ravel()
+    corner = iy0[inside] * W + ix0[inside]
+    flat = corner[:, None, None] + (off * W)[None, :, None] + off[None, None, :]
+    np.add.at(flat_out, flat.ravel(), stamps[inside].ravel())
     if not inside.all():
         part = ~inside
         jj = iy0[part, None] + off
         ii = ix0[part, None] + off
         ok = ((jj >= 0) & (jj < H))[:, :, None] & ((ii >= 0) & (ii < W))[:, None, :]
-        pf = (jj - y0)[:, :, None] * W + ii[:, None, :]
-        flat = np.concatenate([flat, pf[ok]])
-        vals = np.concatenate([vals, stamps[part][ok]])
-    band = np.bincount(flat, weights=vals, minlength=(y1 - y0) * W)
-    out[y0:y1] += band.reshape(y1 - y0, W)
+        pf = jj[:, :, None] * W + ii[:, None, :]
+        np.add.at(flat_out, pf[ok], stamps[part][ok])
