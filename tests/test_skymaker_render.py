@@ -104,9 +104,11 @@ def galsim_galaxy(gal, cb, cd, flux=1e4):
 def test_galaxy_matches_galsim(gal):
     """Pixel values, flux, centroid and adaptive moments agree with GalSim.
 
-    (Unweighted second moments are checked exactly above: GalSim's own
-    truncated de Vaucouleurs transform, good to its kvalue_accuracy 1e-5,
-    puts a pedestal under its stamp that moves them by ~0.5 %.)
+    (Unweighted second moments are checked exactly above, to 1e-4: GalSim's
+    own transform of a truncated de Vaucouleurs law, good to its
+    kvalue_accuracy 1e-5, puts a pedestal under its image that moves them by
+    0.5-5 % when the truncation is at 20 effective radii; they are dominated
+    by those far wings.)
     """
     r = Renderer(GAUSS, threshold=0.02)
     img, plan = draw(r, one(*gal))
