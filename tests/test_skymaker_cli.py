@@ -134,6 +134,8 @@ def test_config_file_and_command_line(tmp_path, listfile):
     ("200 1 2 x\n", "not a list of numbers"),
     ("200 10 10 20 1.5\n", "bt"),
     ("200 10 10 20 0.5 -1.0\n", "bulge_re"),
+    ("210 10 10 20 0.5 0.2 0.3\n", "bulge_n"),
+    ("200 10 10 20 0.0 0.1 1.0 0.0 0.4 1.5\n", "disk_q"),
 ])
 def test_bad_list(tmp_path, capsys, text, problem):
     p = tmp_path / "bad.list"

@@ -163,7 +163,8 @@ def sources_from_table(table, cfg, source="catalogue"):
     ------
     InputError
         Missing columns, non-finite positions or magnitudes, a present
-        component with a non-positive size or an axis ratio outside (0, 1].
+        component with a non-positive size or an axis ratio outside (0, 1],
+        a Sersic index outside [0.5, 10].
     """
     names = table.dtype.names
     missing = [c for c in ("x", "y", "mag") if c not in names]
@@ -206,8 +207,8 @@ def sources_from_table(table, cfg, source="catalogue"):
             raise InputError(f"{part}_q must lie in (0, 1]", source)
         comp[part] = (np.where(present, a, 1.0), np.where(present, q, 1.0), pa)
     bulge_n = col("bulge_n", 4.0)
-    if (has_b & ~(bulge_n > 0)).any():
-        raise InputError("bulge_n must be > 0", source)
+    if (has_b & ~((bulge_n >= 0.5) & (bulge_n <= 10))).any():
+        raise InputError("bulge_n (Sersic index) must lie in [0.5, 10]", source)
     kind = np.where(is_star, POINT, BULGE_DISK).astype(np.int8)
     (ba, bq, bpa), (da, dq, dpa) = comp["bulge"], comp["disk"]
     if cfg.galaxy_model == "gaussian":
