@@ -18,6 +18,7 @@ help:
 	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
+	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -36,7 +37,7 @@ demo: $(STAMP)
 	$(PY) bin/demo.py --workdir $(WORK)/demo
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure bench-stuff bench-findpeaks bench-shear
+bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker
 
 bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
@@ -48,6 +49,11 @@ bench-stuff: $(STAMP)
 bench-findpeaks: $(STAMP)
 	@mkdir -p $(WORK)/bench_findpeaks
 	$(PY) bin/bench_findpeaks.py --cache $(WORK)/bench_findpeaks
+
+# ksb-skymaker: a 2048^2 field end to end (target <= 7 s), GalSim drawing the
+# same galaxies, and the eight paper PSFs against table psfanisotab
+bench-skymaker: $(STAMP)
+	$(PY) bin/bench_skymaker.py
 
 # shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
 bench-shear: $(STAMP)
@@ -144,4 +150,4 @@ $(GRID)/psf%/shear.json: $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(CHAIN)
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-shear clean
+.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker clean

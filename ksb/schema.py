@@ -187,6 +187,15 @@ SHEAR = _cols(
     ("weight_scalar", F8, "", "U = 1 / sigma_g^2 of the scalar estimate"),
 )
 
+TRUTH = _cols(
+    ("id", I8, "", "catalogue id (internal stars: numbered after the catalogue)"),
+    ("x", F8, "pix", "true position x (light centroid), 1-based FITS pixel coordinates"),
+    ("y", F8, "pix", "true position y (light centroid), 1-based FITS pixel coordinates"),
+    ("mag", F8, "mag", "true magnitude, MAGZP - 2.5 log10(flux)"),
+    ("flux", F8, "ADU", "true total flux, before noise and saturation"),
+    ("is_star", "?", "", "true for stars (point sources)"),
+)
+
 #: table name -> ordered column list (the minimum a tool writes)
 TABLES = {
     "peaks": ["id", "x", "y", "xpeak", "ypeak", "rg", "nu", "rf", "flux", "flags"],
@@ -221,6 +230,8 @@ TABLES = {
         "e1_aniso", "e2_aniso", "pshpsm", "pg11", "pg12", "pg21", "pg22", "pg",
         "g1", "g2", "g1_scalar", "g2_scalar", "weight", "weight_scalar", "flags",
     ],
+    # ksb-skymaker --truth: every object whose stamp touches the image
+    "truth": ["id", "x", "y", "mag", "flux", "is_star"],
 }
 
 #: table name -> {column: Column} with the table's own definitions first
@@ -234,6 +245,7 @@ _DEFS = {
     "qpolyrg": QPOLYRG,
     "pshpsm": PSHPSM,
     "shear": {**COMMON, **SHEAR},
+    "truth": {**COMMON, **TRUTH},
 }
 
 
