@@ -32,9 +32,12 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q tests
 
+# one field of the SkyMaker experiment (PSF_1, the shear (0.03, 0.05) of
+# table summary2table) through the whole chain, then a short report
+DEMO := $(WORK)/demo
 demo: $(STAMP)
-	@mkdir -p $(WORK)/demo
-	$(PY) bin/demo.py --workdir $(WORK)/demo
+	$(MAKE) --no-print-directory grid GRID=$(DEMO) PSFS=1 SHEARS=2 N=1 RING=0
+	@$(PY) bin/report.py $(DEMO)/psf1/s2/1 $(DEMO)/cat/s2/1/cat.fits
 
 # each tool adds its bench-<tool> target here
 bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker

@@ -217,7 +217,8 @@ def _write_header(hdu, header):
             hdu.write_key(key, value, comment=comment)
 
 
-def write_table(path, table, header=(), table_name="", extname=None, extra_hdus=()):
+def write_table(path, table, header=(), table_name="", extname=None, extra_hdus=(),
+                primary=()):
     """Write ``table`` to HDU 1 of a new FITS file, atomically.
 
     Parameters
@@ -234,10 +235,13 @@ def write_table(path, table, header=(), table_name="", extname=None, extra_hdus=
         EXTNAME of the table HDU.
     extra_hdus : sequence of (structured ndarray, extname, header, table_name)
         Further table HDUs (e.g. the PSF model's STARS, QPOLY, PSHPSM).
+    primary : list of (key, value, comment)
+        Cards for the (data-less) primary HDU, e.g. a file-level summary.
     """
     with atomic_output(path) as tmp:
         with fitsio.FITS(tmp, "rw", clobber=True) as fits:
             fits.write(None)  # empty primary
+            _write_header(fits[0], primary)
             for arr, ext, hdr, tname in [(table, extname, header, table_name), *extra_hdus]:
                 _write_table_hdu(fits, arr, ext, hdr, tname)
 

@@ -146,8 +146,11 @@ def write(path, model, stars, cards=(), locus=None, info=None):
         extra.append((qpolyrg_table(model), "QPOLYRG",
                       [("COMMENT", ("q* polynomials of the stars measured at each "
                                     "filter scale rg (same u, v as QPOLY)"), "")], "qpolyrg"))
+    # the file-level summary (order, stars kept, locus, mean star ellipticities)
+    # also in the primary header, where a user looks first
+    summary = [c for c in model_cards(model, locus, info) if c[0] != "COMMENT"]
     write_table(path, stars, header=head, table_name="stars", extname="STARS",
-                extra_hdus=extra)
+                extra_hdus=extra, primary=summary)
 
 
 def _key(header, key, path, cast=float):
