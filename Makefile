@@ -100,8 +100,11 @@ _rest = $(subst $(_space),/,$(wordlist 2,9,$(subst /, ,$(1))))
 _reals := $(shell seq 1 $(N)) $(if $(filter 1,$(RING)),$(addsuffix r,$(shell seq 1 $(N))))
 FIELDS := $(foreach p,$(PSFS),$(foreach k,$(SHEARS),$(foreach i,$(_reals),$(GRID)/psf$(p)/s$(k)/$(i))))
 GRID_JSON := $(addsuffix /shear.json,$(FIELDS))
+# every product is named, so none is an intermediate that make would skip
+GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shapes.fits \
+	psf.fits shear.json))
 
-grid: $(GRID_JSON)
+grid: $(GRID_FILES)
 
 table: $(GRID)/table.md
 
