@@ -108,7 +108,7 @@ grid: $(GRID_FILES)
 
 table: $(GRID)/table.md
 
-$(GRID)/table.md: $(GRID_JSON) bin/skytable.py
+$(GRID)/table.md: $(GRID_FILES) bin/skytable.py
 	$(PY) bin/skytable.py $(GRID) --psfs "$(PSFS)" --shears "$(SHEARS)" --reals "$(_reals)" \
 	    $(foreach k,$(SHEARS),--g$(k) "$(G_$(k))")
 
