@@ -56,6 +56,27 @@ bench-shear: $(STAMP)
 	$(PY) bin/bench_shear.py --shears small --workdir $(WORK)/bench_shear \
 	    --json $(WORK)/bench_shear/small.json
 
+# ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
+# make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]
+#   -> $(GAUSS_DIR)/summary.md, *.csv, *.md, *.png   (~3-4 min at the paper's size)
+# make gauss-quick: 5000 galaxies, 50 bootstraps (~25 s) into $(WORK)/gauss_quick
+GAUSS_N ?= 75000
+GAUSS_NBOOT ?= 200
+GAUSS_SEED ?= 1
+GAUSS_DIR ?= $(WORK)/gauss
+GAUSS_ARGS ?=
+
+gauss: $(STAMP)
+	@mkdir -p $(GAUSS_DIR)
+	$(PY) bin/gauss_experiment.py --n $(GAUSS_N) --nboot $(GAUSS_NBOOT) --seed $(GAUSS_SEED) \
+	    --stuff-config configs/stuff.yaml --outdir $(GAUSS_DIR) $(GAUSS_ARGS)
+
+gauss-quick: $(STAMP)
+	$(MAKE) gauss GAUSS_N=5000 GAUSS_NBOOT=50 GAUSS_DIR=$(WORK)/gauss_quick
+
+.PHONY: gauss gauss-quick
+# ---- end gauss ----
+
 clean:
 	rm -rf $(WORK)
 

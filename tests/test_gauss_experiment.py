@@ -146,7 +146,7 @@ def test_star_table_interpolates_to_any_rg_and_matches_closed_forms():
     rg = np.array([2.31, 3.77, 5.05, 8.6])
     direct = []
     for r in rg:
-        t, k = G.measure_stars(psf, [r], cfg)
+        t, _k = G.measure_stars(psf, [r], cfg)
         tr = (t["psh11"] + t["psh22"]) / (t["psm11"] + t["psm22"])
         direct.append(tr.mean())
     assert np.allclose(stars.ratio_at(rg), direct, rtol=1e-5)
@@ -214,7 +214,7 @@ def test_stuff_catalogue_has_the_size_asked_and_disks_get_half_light_axes():
     cat = G.stuff_catalogue(cfg, 1500, np.random.default_rng(1), (15.0, 28.0))
     assert len(cat) == 1500
     assert (cat["mag"] > 15).all() and (cat["mag"] < 28).all()
-    a, b, pa = G.gaussian_scales(cat, 0.2)
+    a, b, _pa = G.gaussian_scales(cat, 0.2)
     disk = cat["bt"] == 0
     assert disk.sum() > 100
     assert np.allclose(a[disk], RE_TO_H * cat["disk_h0"][disk] / 0.2, rtol=1e-9)
@@ -271,3 +271,22 @@ def test_make_gauss_script_bad_config_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("gauss_experiment: error:")
     assert not (tmp_path / "x").exists()
+
+
+def test_same_seed_same_numbers():
+    cfg = G.GaussConfig(n=1, nboot=10)
+    rng = np.random.default_rng(11)
+    n = 200
+    a = np.exp(rng.normal(0.0, 0.5, n))
+    gal = G.Galaxies(a, a * rng.uniform(0.3, 1, n), rng.uniform(-90, 90, n),
+                     10 ** rng.uniform(2, 4, n), np.zeros(n), *rng.uniform(-0.5, 0.5, (2, n)))
+    psf = G.psf_shape(cfg, True)
+    stars = G.star_model(psf, 2.0, 12.0, cfg)
+    one = G.shear_run(gal, (0.1, 0.05), psf, stars, cfg, (0, 3))
+    two = G.shear_run(gal, (0.1, 0.05), psf, stars, cfg, (0, 3))
+    for k in (0, 1):
+        assert np.array_equal(one[k].g, two[k].g, equal_nan=True)
+        assert np.array_equal(one[k].snr, two[k].snr, equal_nan=True)
+    other = G.shear_run(gal, (0.1, 0.05), psf, stars, cfg, (0, 4))  # another noise draw
+    assert not np.array_equal(one[1].snr, other[1].snr)
+    assert np.array_equal(one[0].g, other[0].g)  # the noise-free part does not change

@@ -23,7 +23,7 @@ The steps:
    scales a and b from the output of the Stuff program" and reports a mean
    sqrt(ab) of 0.22" +- 0.13", peaked near 0.2": that is the distribution of
    Stuff's *half-light* semi-axes (the disk's 1.678 h, the bulge's r_e;
-   :mod:`bin.bench_stuff` finds 0.225" +- 0.124").  A galaxy's single
+   bin/bench_stuff.py finds 0.225" +- 0.124").  A galaxy's single
    Gaussian therefore gets the light-weighted mean of its components'
    half-light shape matrices, ``Q = (1 - B/T) Q(1.678 h, q_d) + B/T Q(r_e,
    q_b)`` (both at the galaxy's one position angle); for the 90 % of
@@ -66,7 +66,7 @@ The steps:
    rg-S/N; the paper settles on rg-S/N), the weighted mean of
    eq. (weightmean), errors from 200 bootstrap resamplings.  The S/N axis
    is linear (:func:`ksb.shear.weight_space` with ``snr_axis="linear"``):
-   a third of the noisy objects have S/N <= 0, which a log axis cannot
+   about 5 % of the noisy objects have S/N <= 0, which a log axis cannot
    place.  Weights are computed once over the whole catalogue; the
    sub-samples S/N > 2 and S/N < 2 (cut on the *noisy* S/N, the same
    galaxies for the noise-free numbers) average with them.
@@ -77,6 +77,7 @@ behind figures weightbestfig (g = (0.03, 0)) and rganisofig (g1 = 0.25).
 Everything is batched: there is no Python loop over objects or pixels.
 """
 
+import itertools
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -84,8 +85,17 @@ import numpy as np
 
 from ..measure import MeasureConfig, measure
 from ..psfmodel import anisotropy_correction, psh_matrix, psm_matrix, solve2
-from ..shear import (bootstrap_error, bootstrap_means, knn_weights, pre_seeing_polarisability,
-                     scalar_estimate, scalar_pg, tensor_estimate, weight_space, weighted_mean)
+from ..shear import (
+    bootstrap_error,
+    bootstrap_means,
+    knn_weights,
+    pre_seeing_polarisability,
+    scalar_estimate,
+    scalar_pg,
+    tensor_estimate,
+    weight_space,
+    weighted_mean,
+)
 from ..sim.shear import ellipse_from_matrix, shape_matrix, shear_matrix
 from ..sim.stuff import RE_TO_H, make_catalogue
 
@@ -458,9 +468,9 @@ def measure_gaussians(shape, flux, dx, dy, rg, cfg, noise_rng=None, progress=Non
             if progress is not None:
                 progress(len(idx))
     order = np.argsort(np.concatenate(out_idx)) if out_idx else np.zeros(0, int)
-    for key in parts:
-        if parts[key]:
-            tables[key] = np.concatenate(parts[key])[order]
+    for key, part in parts.items():
+        if part:
+            tables[key] = np.concatenate(part)[order]
             tables[key]["id"] = np.arange(1, n + 1)
     return Measured(tables["clean"], tables["noisy"], delta["clean"],
                     delta["noisy"] if noise_rng is not None else None)
@@ -741,7 +751,7 @@ def centroid_rows(delta, predicted, snr, base):
     """Measured and expected (:func:`centroid_noise`) centroid rms in S/N bins."""
     rows = []
     with np.errstate(invalid="ignore"):
-        for lo, hi in zip(SNR_BINS[:-1], SNR_BINS[1:]):
+        for lo, hi in itertools.pairwise(SNR_BINS):
             s = (snr > lo) & (snr <= hi) & np.isfinite(delta).all(axis=1)
             if not s.any():
                 continue
@@ -930,12 +940,12 @@ def weightbest(gal, stars, psf, cfg, progress=None):
             lo, hi = (edges[k], edges[k + 1]) if k >= 0 else (edges[0], edges[-1])
             for estimator, gg, ww in (("tensor", est.g, w), ("scalar", est.g_s, w_s)):
                 mean, err = field_mean(gg[base][sel], ww[sel], cfg.nboot, rng)
-                rows.append(dict(noise=noise, space=space, sample=sname, estimator=estimator,
-                                 bin=k, rg_lo=lo, rg_hi=hi, n=int(sel.sum()),
-                                 rg_mean=float(est.rg[base][sel].mean()) if sel.any()
-                                 else np.nan,
-                                 g1_true=g[0], g2_true=g[1], g1=mean[0], g1_err=err[0],
-                                 g2=mean[1], g2_err=err[1]))
+                rows.append({"noise": noise, "space": space, "sample": sname,
+                             "estimator": estimator, "bin": k, "rg_lo": lo, "rg_hi": hi,
+                             "n": int(sel.sum()),
+                             "rg_mean": float(est.rg[base][sel].mean()) if sel.any() else np.nan,
+                             "g1_true": g[0], "g2_true": g[1], "g1": mean[0], "g1_err": err[0],
+                             "g2": mean[1], "g2_err": err[1]})
     return rows
 
 
@@ -970,8 +980,8 @@ def rganiso(cfg, sizes=None, samplings=(1, 4), progress=None):
             gs = est.g_s.reshape(len(sizes), k, 2).mean(axis=1)
             rgm = rg.reshape(len(sizes), k).mean(axis=1) / f
             for i, s in enumerate(sizes):
-                rows.append(dict(psf=pname, sampling=f, a=s, rg=rgm[i],
-                                 g1_true=cfg.aniso_shear[0], g2_true=cfg.aniso_shear[1],
-                                 g1_tensor=gt[i, 0], g2_tensor=gt[i, 1],
-                                 g1_scalar=gs[i, 0], g2_scalar=gs[i, 1]))
+                rows.append({"psf": pname, "sampling": f, "a": s, "rg": rgm[i],
+                             "g1_true": cfg.aniso_shear[0], "g2_true": cfg.aniso_shear[1],
+                             "g1_tensor": gt[i, 0], "g2_tensor": gt[i, 1],
+                             "g1_scalar": gs[i, 0], "g2_scalar": gs[i, 1]})
     return rows

@@ -32,10 +32,7 @@ import os
 import numpy as np
 
 from ..fits import atomic_output
-from .gauss import PSFS, WEIGHT_SPACES, sample_name
-
-EST = ("tensor", "scalar")
-
+from .gauss import WEIGHT_SPACES, sample_name
 
 # -- derived tables -----------------------------------------------------------------
 
@@ -111,12 +108,12 @@ def fits(res):
             else:
                 m, c, me, ce = linear_fit(x, y, e)
             rel = [100.0 * (yy - xx) / xx for xx, yy in zip(x, y) if xx]
-            out.append(dict(noise=noise, psf=psf, sample=sample, estimator=est, component=k,
-                            m_pct=100 * m, m_err_pct=100 * me, c=c, c_err=ce,
-                            rel_mean_pct=float(np.mean(rel)) if rel else np.nan,
-                            rel_min_pct=float(np.min(rel)) if rel else np.nan,
-                            rel_max_pct=float(np.max(rel)) if rel else np.nan,
-                            n_mean=float(np.mean([r["n"] for r in rows]))))
+            out.append({"noise": noise, "psf": psf, "sample": sample, "estimator": est,
+                        "component": k, "m_pct": 100 * m, "m_err_pct": 100 * me, "c": c,
+                        "c_err": ce, "rel_mean_pct": float(np.mean(rel)) if rel else np.nan,
+                        "rel_min_pct": float(np.min(rel)) if rel else np.nan,
+                        "rel_max_pct": float(np.max(rel)) if rel else np.nan,
+                        "n_mean": float(np.mean([r["n"] for r in rows]))})
     return out
 
 
@@ -124,9 +121,9 @@ def star_rows(res):
     rows = []
     for psf, s in res.stars.items():
         for i, rg in enumerate(s.rg):
-            rows.append(dict(psf=psf, rg=rg, trace_ratio=s.ratio[i], t11=s.tensor[i, 0, 0],
-                             t12=s.tensor[i, 0, 1], t21=s.tensor[i, 1, 0],
-                             t22=s.tensor[i, 1, 1]))
+            rows.append({"psf": psf, "rg": rg, "trace_ratio": s.ratio[i],
+                         "t11": s.tensor[i, 0, 0], "t12": s.tensor[i, 0, 1],
+                         "t21": s.tensor[i, 1, 0], "t22": s.tensor[i, 1, 1]})
     return rows
 
 
@@ -147,9 +144,9 @@ def centroid_summary(res, psf="iso"):
     rows = []
     for (lo, hi), o in sorted(out.items()):
         n = o["n"]
-        rows.append(dict(psf=psf, snr_lo=lo, snr_hi=hi, n=n, rms_dx=np.sqrt(o["dx2"] / n),
-                         rms_dy=np.sqrt(o["dy2"] / n), expected_dx=np.sqrt(o["ex2"] / n),
-                         expected_dy=np.sqrt(o["ey2"] / n)))
+        rows.append({"psf": psf, "snr_lo": lo, "snr_hi": hi, "n": n,
+                     "rms_dx": np.sqrt(o["dx2"] / n), "rms_dy": np.sqrt(o["dy2"] / n),
+                     "expected_dx": np.sqrt(o["ex2"] / n), "expected_dy": np.sqrt(o["ey2"] / n)})
     return rows
 
 
@@ -200,9 +197,8 @@ def markdown_table(rows, columns=None, digits=None):
 
 
 def _write_text(path, text):
-    with atomic_output(path) as tmp:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
+    with atomic_output(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
 
 
 G_DIGITS = {k: ".4f" for k in ("g1", "g1_err", "g2", "g2_err", "dg1", "dg2")}
@@ -288,8 +284,8 @@ def comparison_rows(res):
     tv = truevalues(res)
     cat = res.catalogue
     rows = [("intrinsic size sqrt(ab) (arcsec)", "0.22 +- 0.13, peaked near 0.2",
-             f"{cat['sqrtab_mean']:.3f} +- {cat['sqrtab_std']:.3f}, mode "
-             f"{cat['sqrtab_mode']:.2f}, median {cat['sqrtab_median']:.3f}")]
+             (f"{cat['sqrtab_mean']:.3f} +- {cat['sqrtab_std']:.3f}, mode "
+              f"{cat['sqrtab_mode']:.2f}, median {cat['sqrtab_median']:.3f}"))]
     small = [r for r in tv if r["psf"] == "iso" and np.hypot(r["g1_true"], r["g2_true"]) <= 0.1]
     worst = max(max(abs(r["dg1"]), abs(r["dg2"])) for r in small) if small else np.nan
     rows.append(("noise-free, iso PSF, \\|g\\| <= 0.1: max \\|g - g_true\\|", "about 0.01",
@@ -299,11 +295,11 @@ def comparison_rows(res):
     rows.append(("noise-free, iso PSF, scalar: m", "-10 .. -15 %",
                  _m(fr, "none", "iso", "all", "scalar")))
     rows.append(("noise-free, iso PSF: g1 vs g2 (tensor m1 / m2)", "completely equivalent",
-                 f"{_m(fr, 'none', 'iso', 'all', 'tensor', comp=1)} / "
-                 f"{_m(fr, 'none', 'iso', 'all', 'tensor', comp=2)}"))
+                 (f"{_m(fr, 'none', 'iso', 'all', 'tensor', comp=1)} / "
+                  f"{_m(fr, 'none', 'iso', 'all', 'tensor', comp=2)}")))
     rows.append(("noise-free, b*/a* = 0.9: g2 (tensor / scalar m2)", "as for the iso PSF",
-                 f"{_m(fr, 'none', 'aniso', 'all', 'tensor', comp=2)} / "
-                 f"{_m(fr, 'none', 'aniso', 'all', 'scalar', comp=2)}"))
+                 (f"{_m(fr, 'none', 'aniso', 'all', 'tensor', comp=2)} / "
+                  f"{_m(fr, 'none', 'aniso', 'all', 'scalar', comp=2)}")))
     rows.append(("noise-free, b*/a* = 0.9: g1 scalar m1", "comparable to the iso PSF",
                  _m(fr, "none", "aniso", "all", "scalar", comp=1)))
     an = sorted([r for r in tv if r["psf"] == "aniso" and r["estimator"] == "tensor"],
@@ -312,9 +308,9 @@ def comparison_rows(res):
         low, high = an[0], an[-1]
         rows.append(("noise-free, b*/a* = 0.9: g1 tensor overestimate",
                      "about +20 % at high \\|g\\|, up to +100 % at the lowest shears",
-                     f"{high['rel1_pct']:+.0f} % at g1 = {high['g1_true']:g}, "
-                     f"{low['rel1_pct']:+.0f} % at g1 = {low['g1_true']:g}; m1 = "
-                     f"{_m(fr, 'none', 'aniso', 'all', 'tensor', comp=1)}"))
+                     (f"{high['rel1_pct']:+.0f} % at g1 = {high['g1_true']:g}, "
+                      f"{low['rel1_pct']:+.0f} % at g1 = {low['g1_true']:g}; m1 = "
+                      f"{_m(fr, 'none', 'aniso', 'all', 'tensor', comp=1)}")))
     for sample, paper_t, paper_s in ((hi, "no underestimate", "-10 .. -15 %"),
                                      (lo, "up to -50 %, growing with g", "about -30 %"),
                                      ("all", "-20 .. -30 %", "-10 .. -15 %")):
@@ -338,8 +334,8 @@ def comparison_rows(res):
     cnt = [c for c in res.counts]
     frac = np.mean([c["snr_low"] / c["n"] for c in cnt])
     rows.append((f"fraction of objects with S/N <= {cfg['snr_cut']:g}", "more than 60 %",
-                 f"{100 * frac:.0f} % (S/N <= 0: "
-                 f"{100 * np.mean([c['snr_le0'] / c['n'] for c in cnt]):.0f} %)"))
+                 (f"{100 * frac:.0f} % (S/N <= 0: "
+                  f"{100 * np.mean([c['snr_le0'] / c['n'] for c in cnt]):.0f} %)")))
     nonf = np.mean([c["nonfinite_noisy"] / c["n"] for c in cnt])
     pg0 = np.mean([c["pg_nonpos_noisy"] / c["n"] for c in cnt])
     rows.append(("noisy objects without an estimate (Tr Q <= 0) / with P^g_s <= 0",
@@ -360,8 +356,8 @@ def comparison_rows(res):
     rows.append((f"centroid rms per axis, {hi} (px)", "better than 1/20",
                  f"{m_hi:.3f} (linear noise theory: {e_hi:.3f})"))
     rows.append((f"centroid rms per axis, {lo} (px)", "about 1",
-                 f"{m_lo:.3f} (capped at max_shift = {cfg['max_shift']:g} px; theory "
-                 f"{e_lo:.3f})"))
+                 (f"{m_lo:.3f} (capped at max_shift = {cfg['max_shift']:g} px; theory "
+                  f"{e_lo:.3f})")))
     wb = [r for r in res.weightbest if r["bin"] == -1 and r["estimator"] == "tensor"]
     for space in WEIGHT_SPACES:
         for s in ("all", hi):
@@ -369,8 +365,8 @@ def comparison_rows(res):
                  and x["sample"] == s]
             if r:
                 r = r[0]
-                rows.append((f"round objects g1 = {r['g1_true']:g}, noisy, weights {space}, "
-                             f"{s}: tensor g1", "weighting improves on none; rg-m ~ rg-S/N best",
+                rows.append(((f"round objects g1 = {r['g1_true']:g}, noisy, weights {space}, "
+                             f"{s}: tensor g1"), "weighting improves on none; rg-m ~ rg-S/N best",
                              f"{r['g1']:.4f} +- {r['g1_err']:.4f}"))
     return rows
 
@@ -381,20 +377,22 @@ def summary_markdown(res, provenance=()):
     out = ["# The Gaussian experiment (Erben et al. 2001, sect. 4)", ""]
     out += [f"    {p}" for p in provenance] + [""]
     c = res.catalogue
+    k = cfg["oversample"]
+    sampling = "point" if k == 1 else f"{k}x{k} sub-pixel"
     out.append(f"{c['n']} Stuff galaxies, {c['mag_min']:.2f} < m < {c['mag_max']:.2f}, "
                f"zero-point {cfg['magzp']:g}, sigma_sky {cfg['sigma_sky']:g} ADU, "
                f"{cfg['pixscale']:g}\"/px, a* = {cfg['psf_a']:g} px, anisotropic b*/a* = "
                f"{cfg['psf_axis_ratio']:g}; weights kNN (N = {cfg['knn']}) in (rg, S/N); "
                f"{cfg['nboot']} bootstrap resamplings; P*-correction "
                f"'{cfg['star_correction']}'; sampling "
-               f"{'point' if cfg['oversample'] == 1 else str(cfg['oversample']) + 'x' + str(cfg['oversample'])}.")
+               f"{sampling}.")
     out.append("")
     for name, s in res.stars.items():
         out.append(f"* stars {name}: rg* = {s.rg_star:.3f} px, chi* = ({s.chi[0]:.4f}, "
                    f"{s.chi[1]:.4f}), q* = ({s.q[0]:.4f}, {s.q[1]:.4f}) px^2")
-    out += ["", "m is the slope of g_meas = (1 + m) g_true + c over the seven shears (mean of "
-            "the two components unless stated); errors propagate the bootstrap errors as if "
-            "the shears were independent.", "",
+    out += ["", ("m is the slope of g_meas = (1 + m) g_true + c over the seven shears (mean "
+                 "of the two components unless stated); errors propagate the bootstrap errors "
+                 "as if the shears were independent."), "",
             "| statement (sect. numericsection) | paper | ours |", "|---|---|---|"]
     for s, p, o in comparison_rows(res):
         out.append(f"| {s} | {p} | {o} |")
@@ -423,10 +421,10 @@ def write_summary(res, outdir, provenance=()):
 
 # -- figures ------------------------------------------------------------------------
 
-SERIES = {("iso", "scalar"): dict(marker="x", color="C0", label="scalar, no PSF anisotropy"),
-          ("iso", "tensor"): dict(marker="h", color="C1", label="tensor, no PSF anisotropy"),
-          ("aniso", "scalar"): dict(marker="*", color="C2", label="scalar, b*/a* = 0.9"),
-          ("aniso", "tensor"): dict(marker="p", color="C3", label="tensor, b*/a* = 0.9")}
+SERIES = {("iso", "scalar"): {"marker": "x", "color": "C0", "label": "scalar, no PSF anisotropy"},
+          ("iso", "tensor"): {"marker": "h", "color": "C1", "label": "tensor, no PSF anisotropy"},
+          ("aniso", "scalar"): {"marker": "*", "color": "C2", "label": "scalar, b*/a* = 0.9"},
+          ("aniso", "tensor"): {"marker": "p", "color": "C3", "label": "tensor, b*/a* = 0.9"}}
 
 
 def _pyplot():
@@ -512,8 +510,8 @@ def figures(res, outdir):
     lim = (g0 - 0.06, g0 + 0.06)
     for ax, (noise, space, s, title) in zip(axes.ravel(), cases):
         off = 0
-        for est, style in (("tensor", dict(marker="o", color="C1")),
-                           ("scalar", dict(marker="x", color="C0"))):
+        for est, style in (("tensor", {"marker": "o", "color": "C1"}),
+                           ("scalar", {"marker": "x", "color": "C0"})):
             sel = [r for r in wb if r["noise"] == noise and r["space"] == space
                    and r["sample"] == s and r["estimator"] == est]
             x = np.array([r["rg_mean"] for r in sel]) + (0.02 if est == "scalar" else 0.0)
@@ -565,7 +563,3 @@ def figures(res, outdir):
     _save(fig, paths[-1])
     plt.close(fig)
     return paths
-
-
-__all__ = ["write_tables", "write_summary", "figures", "summary_markdown", "fits",
-           "truevalues", "measuredvalues", "noisevalues", "PSFS", "EST"]
