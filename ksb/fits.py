@@ -94,6 +94,28 @@ def read_image(path, hdu=None):
         raise InputError("holds no 2-D image", path)
 
 
+def read_science_image(path):
+    """:func:`read_image`, refusing an image with no finite pixel."""
+    image, header = read_image(path)
+    if not np.isfinite(image).any():
+        raise InputError("image has no finite pixels", path)
+    return image, header
+
+
+def read_mask(path, shape):
+    """A bad-pixel mask: a FITS image of ``shape``, non-zero = bad.
+
+    Returns a boolean array; raises InputError naming the file otherwise.
+    """
+    if not os.path.exists(path):
+        raise InputError("no such mask file", path)
+    mask, _ = read_image(path)
+    if mask.shape != tuple(shape):
+        raise InputError(f"mask shape {mask.shape} differs from the image's {tuple(shape)}",
+                         path)
+    return mask != 0
+
+
 def _as_float(data):
     if data.dtype == np.float32 or (data.dtype.kind in "iu" and data.dtype.itemsize <= 2):
         return data.astype(np.float32, copy=False)

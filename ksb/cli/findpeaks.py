@@ -10,7 +10,7 @@ from .. import scalespace as ss
 from ..config import Option
 from ..detect import FindConfig, detect
 from ..errors import InputError
-from ..fits import atomic_output, image_meta, read_image, write_table
+from ..fits import atomic_output, image_meta, read_mask, read_science_image, write_table
 from ..progress import Progress
 from .common import Tool
 
@@ -72,16 +72,8 @@ DESCRIPTION = (
 def run(r):
     c = r.config
     image_path = r.inputs["IMAGE"]
-    image, header = read_image(image_path)
-    if not np.isfinite(image).any():
-        raise InputError("image has no finite pixels", image_path)
-    mask = None
-    if c["mask"]:
-        mask, _ = read_image(c["mask"])
-        if mask.shape != image.shape:
-            raise InputError(f"mask shape {mask.shape} differs from the image's "
-                             f"{image.shape}", c["mask"])
-        mask = mask != 0
+    image, header = read_science_image(image_path)
+    mask = read_mask(c["mask"], image.shape) if c["mask"] else None
     if c["rf_max"] <= c["rf_min"]:
         raise InputError(f"rf_max ({c['rf_max']:g}) must exceed rf_min ({c['rf_min']:g})",
                          "--rf-max")

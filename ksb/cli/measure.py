@@ -5,7 +5,7 @@ import numpy as np
 from .. import flags as F
 from ..config import Option
 from ..errors import InputError
-from ..fits import image_meta, read_image, read_table, write_table
+from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
 from ..measure import MeasureConfig, measure
 from ..progress import Progress
 from .common import Tool
@@ -56,19 +56,11 @@ DESCRIPTION = (
 def run(r):
     c = r.config
     image_path, peaks_path = r.inputs["IMAGE"], r.inputs["PEAKS"]
-    image, header = read_image(image_path)
-    if not np.isfinite(image).any():
-        raise InputError("image has no finite pixels", image_path)
+    image, header = read_science_image(image_path)
     peaks, _ = read_table(peaks_path, required=("x", "y"))
     if c["rg"] is None and "rg" not in peaks.dtype.names:
         raise InputError("table has no column 'rg'; give --rg PIX", peaks_path)
-    mask = None
-    if c["mask"]:
-        mask, _ = read_image(c["mask"])
-        if mask.shape != image.shape:
-            raise InputError(f"mask shape {mask.shape} differs from the image's "
-                             f"{image.shape}", c["mask"])
-        mask = mask != 0
+    mask = read_mask(c["mask"], image.shape) if c["mask"] else None
     meta = image_meta(header, {"saturate": c["saturate"], "magzp": c["magzp"]},
                       {"magzp": 30.0})
     cfg = MeasureConfig(box_factor=c["box_factor"], max_iter=c["max_iter"], tol=c["tol"],

@@ -3,12 +3,11 @@
 import os
 from dataclasses import replace
 
-import numpy as np
 
 from .. import flags as F
 from ..config import Option
 from ..errors import ConfigError, InputError
-from ..fits import read_image, read_table
+from ..fits import read_mask, read_science_image, read_table
 from ..measure import MeasureConfig
 from ..provenance import config_from_history, wrap
 from ..psffile import write as write_psfmodel
@@ -127,20 +126,14 @@ def run(r):
     shapes_path, image_path = r.inputs["SHAPES"], r.inputs["IMAGE"]
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "sky"),
                                nonempty=True)
-    image, ihead = read_image(image_path)
-    if not np.isfinite(image).any():
-        raise InputError("image has no finite pixels", image_path)
+    image, ihead = read_science_image(image_path)
     mcfg, mask_path = measure_config(c, shead.get("HISTORY", []), shapes_path, r.log)
     mask = None
     if mask_path:
         if not os.path.exists(mask_path):
             raise InputError("mask recorded in SHAPES' HISTORY (or given) does not exist; "
                              "give --mask", mask_path)
-        mask, _ = read_image(mask_path)
-        if mask.shape != image.shape:
-            raise InputError(f"mask shape {mask.shape} differs from the image's "
-                             f"{image.shape}", mask_path)
-        mask = mask != 0
+        mask = read_mask(mask_path, image.shape)
     saturate = c["saturate"]
     if saturate is None and ihead.get("SATURATE") is not None:
         try:
