@@ -61,8 +61,8 @@ bench-skymaker: $(STAMP)
 # shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
 bench-shear: $(STAMP)
 	@mkdir -p $(WORK)/bench_shear
-	$(PY) bin/bench_shear.py --workdir $(WORK)/bench_shear --json $(WORK)/bench_shear/paper.json
-	$(PY) bin/bench_shear.py --shears small --workdir $(WORK)/bench_shear \
+	$(PY) bin/bench_shear.py --findpeaks --workdir $(WORK)/bench_shear --json $(WORK)/bench_shear/paper.json
+	$(PY) bin/bench_shear.py --findpeaks --shears small --workdir $(WORK)/bench_shear \
 	    --json $(WORK)/bench_shear/small.json
 
 # ---------------------------------------------------------------------------
