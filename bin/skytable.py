@@ -62,6 +62,48 @@ def cell_estimates(table, rng, nboot):
     return out
 
 
+def _pasted_mean(grid, p, k, reals):
+    """{estimator: (g1, g2)} of the images ``reals`` of cell (p, k) pasted."""
+    tables = [fitsio.read(os.path.join(grid, f"psf{p}", f"s{k}", i, "shear.fits"))
+              for i in reals]
+    t = np.concatenate(tables)
+    out = {}
+    for name, c1, c2, cw in ESTIMATORS:
+        w = t[cw].astype(float)
+        g = np.stack([t[c1], t[c2]], axis=1).astype(float)
+        ok = np.isfinite(w) & np.isfinite(g).all(axis=1) & (w > 0)
+        out[name] = weighted_mean(g[ok], w[ok])[0]
+    return out
+
+
+def ring_gain(grid, psfs, shears, reals):
+    """How much ring pairs save, from the grid's own images.
+
+    With images 1, 2 and their twins 1r, 2r in every cell: the variance of
+    g(1) - g(2) is twice that of one image, the variance of the difference
+    of the pair means g(1+1r) - g(2+2r) twice that of one pair.  For the
+    same error, plain images need var_image / var_pair / 2 times as many
+    images as ring pairs do (a pair is two images).
+    """
+    if not {"1", "2", "1r", "2r"} <= set(reals):
+        return None
+    d_img, d_pair = {}, {}
+    for p in psfs:
+        for k in shears:
+            one, two = _pasted_mean(grid, p, k, ["1"]), _pasted_mean(grid, p, k, ["2"])
+            p1, p2 = (_pasted_mean(grid, p, k, ["1", "1r"]),
+                      _pasted_mean(grid, p, k, ["2", "2r"]))
+            for name, *_ in ESTIMATORS:
+                d_img.setdefault(name, []).append(one[name] - two[name])
+                d_pair.setdefault(name, []).append(p1[name] - p2[name])
+    out = {}
+    for name in d_img:
+        v_img = np.mean(np.square(d_img[name])) / 2
+        v_pair = np.mean(np.square(d_pair[name])) / 2
+        out[name] = (np.sqrt(v_img), np.sqrt(v_pair), v_img / v_pair / 2)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("grid")
@@ -119,6 +161,12 @@ def main(argv=None):
     note = (f"\nRelative error (g - g_true)/g_true in per cent; {len(reals)} images per cell "
             f"pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
             f"shear's images.\n")
+    gain = ring_gain(a.grid, psfs, shears, reals)
+    if gain:
+        note += ("\nRing pairs (from this grid: images 1, 2 and their 90-degree twins): "
+                 + "; ".join(f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a "
+                             f"plain grid needs {v[2]:.1f} x the images for the same error"
+                             for name, v in gain.items()) + ".\n")
     with open(os.path.join(a.grid, "table.md") + ".tmp", "w") as fh:
         fh.write("\n".join(md) + "\n" + note)
     plots(a.grid, psfs, shears, gtrue, cells)
