@@ -91,7 +91,7 @@ class StarSelectConfig:
     rh_max: float = None
     mag_bright: float = None
     mag_faint: float = None
-    bright_fraction: float = 0.5
+    bright_fraction: float = 0.2
     window: float = 0.02
     peak_fraction: float = 0.2
     nsigma: float = 3.0
@@ -148,8 +148,9 @@ def locus_rh(rh, mag, cfg):
     """Centre and half-width (dex) of the locus in log10 r_h (step 1).
 
     The density of the brightest objects in log r_h is a sum of Gaussians
-    of width ``window``.  Its peaks at least ``peak_fraction`` as high as
-    the highest are refined by iterated median / MAD clipping, and from
+    of width ``window`` minus the same with Gaussians five times as wide
+    (the narrow excess over the broad distribution of galaxy sizes).  Its
+    peaks at least ``peak_fraction`` as high as the highest are refined by iterated median / MAD clipping, and from
     the smallest r_h up the first one that is narrow (``nsigma`` sigma
     within ``max_halfwidth``) is the locus: stars are the smallest real
     objects and share one r_h, while a compact population of bright
@@ -172,9 +173,15 @@ def locus_rh(rh, mag, cfg):
     b = np.sort(lr[order[:nb]])
     w = cfg.window
     grid = np.arange(b[0] - 2 * w, b[-1] + 2 * w, w / 4.0)
+    # the stars' peak as an excess over the broad galaxy distribution: the
+    # density with a kernel of `window` minus the density with a kernel five
+    # times as wide (both normalised), so that a locus on the rising flank of
+    # the galaxies' sizes still makes a maximum
     dens = np.zeros(len(grid))
     for chunk in np.array_split(np.arange(len(b)), max(1, len(b) * len(grid) // 2_000_000)):
-        dens += np.exp(-0.5 * ((grid[:, None] - b[None, chunk]) / w) ** 2).sum(axis=1)
+        d = grid[:, None] - b[None, chunk]
+        dens += (np.exp(-0.5 * (d / w) ** 2) / w
+                 - np.exp(-0.5 * (d / (5 * w)) ** 2) / (5 * w)).sum(axis=1)
     left = np.r_[-np.inf, dens[:-1]]
     right = np.r_[dens[1:], -np.inf]
     peaks = np.flatnonzero((dens > left) & (dens >= right)

@@ -166,3 +166,20 @@ def test_too_few_objects_is_an_input_error():
     with pytest.raises(InputError, match="too few"):
         find_locus(np.array([2.0, 2.1]), np.array([18.0, 19.0]), np.ones(2, bool),
                    StarSelectConfig(), "s.fits")
+
+
+def test_locus_among_many_bright_galaxies():
+    """40 stars on a narrow locus and 2500 galaxies, as on a 2048^2 paper field
+    with a broad PSF (PSF_6): the locus is the stars', not the galaxies' peak."""
+    rng = np.random.default_rng(3)
+    n_star, n_gal = 40, 2500
+    rh = np.r_[3.05 * np.exp(rng.normal(0, 0.006, n_star)),
+               4.0 * np.exp(rng.normal(0, 0.3, n_gal))]   # the locus on the galaxies' flank
+    mag = np.r_[rng.uniform(17, 22, n_star), 20 + rng.exponential(1.5, n_gal)]
+    locus = find_locus(rh, mag, np.ones(len(rh), bool), StarSelectConfig())
+    inside = (rh >= locus.rh_min) & (rh <= locus.rh_max) & (mag <= locus.mag_faint) & (
+        mag >= locus.mag_bright)
+    assert locus.rh_min < 3.05 < locus.rh_max < 3.4
+    bright = mag[:n_star] < 20.0                  # brighter than the galaxies' onset
+    assert inside[:n_star][bright].mean() > 0.9   # those stars are selected
+    assert inside[n_star:].sum() < 0.25 * inside[:n_star].sum()  # few galaxies among them

@@ -42,8 +42,10 @@ STAR_OPTIONS = (
            "brightest clean locus object (saturated stars are removed separately)"),
     Option("mag_faint", float, None, "mag", "faintest star magnitude; default: where the "
            "locus merges with galaxies and noise"),
-    Option("bright_fraction", float, 0.5, "", "fraction of the clean objects (brightest "
-           "first) searched for the locus r_h", vmin=0.01, vmax=1.0),
+    Option("bright_fraction", float, StarSelectConfig.bright_fraction, "",
+           "fraction of the clean objects (brightest first) searched for the locus r_h "
+           "(0.5 let the galaxies drown the stars' peak on 8 of 224 paper fields)",
+           vmin=0.01, vmax=1.0),
     Option("locus_nsigma", float, 3.0, "", "half-width of the locus band in units of its "
            "robust scatter in log r_h", vmin=0.5),
     Option("merge_ratio", float, 0.5, "", "faint end: side-band / band object density above "
