@@ -112,6 +112,19 @@ $(GRID)/table.md: $(GRID_FILES) bin/skytable.py
 	$(PY) bin/skytable.py $(GRID) --psfs "$(PSFS)" --shears "$(SHEARS)" --reals "$(_reals)" \
 	    $(foreach k,$(SHEARS),--g$(k) "$(G_$(k))")
 
+# the same grid with ksb-shear --pg-smooth rg (the paper's P^g_smooth): reuses
+# every field's shapes and PSF model, writes shear_pgsmooth.* and table_pgsmooth.md
+GRID_PGS := $(addsuffix /shear_pgsmooth.json,$(FIELDS))
+table-pgsmooth: $(GRID)/table_pgsmooth.md
+
+$(GRID)/table_pgsmooth.md: $(GRID_FILES) $(GRID_PGS) bin/skytable.py
+	$(PY) bin/skytable.py $(GRID) --tag pgsmooth --psfs "$(PSFS)" --shears "$(SHEARS)" \
+	    --reals "$(_reals)" $(foreach k,$(SHEARS),--g$(k) "$(G_$(k))")
+
+$(GRID)/psf%/shear_pgsmooth.json: $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(CHAIN)
+	$(KSB)-shear $(word 1,$^) $(word 2,$^) -o $(@D)/shear_pgsmooth.fits -c $(CHAIN) -q \
+	    --seed 1 --pg-smooth rg > $@.tmp && mv $@.tmp $@
+
 $(GRID)/.started:
 	@mkdir -p $(@D) && date +%s > $@
 
@@ -151,7 +164,7 @@ $(GRID)/psf%/shear.json: $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(CHAIN)
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
 	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits
 
-.PHONY: grid table
+.PHONY: grid table table-pgsmooth
 
 # ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]

@@ -33,14 +33,14 @@ ESTIMATORS = (("scalar", "g1_scalar", "g2_scalar", "weight_scalar"),
               ("tensor", "g1", "g2", "weight"))
 
 
-def read_cell(grid, p, k, reals):
+def read_cell(grid, p, k, reals, base="shear"):
     """Pasted per-galaxy table and the per-field summaries of one cell."""
     tables, summaries, rh = [], [], []
     for i in reals:
         d = os.path.join(grid, f"psf{p}", f"s{k}", i)
-        with open(os.path.join(d, "shear.json")) as fh:
+        with open(os.path.join(d, f"{base}.json")) as fh:
             summaries.append(json.loads(fh.read().strip().splitlines()[-1]))
-        tables.append(fitsio.read(os.path.join(d, "shear.fits")))
+        tables.append(fitsio.read(os.path.join(d, f"{base}.fits")))
         rh.append(fitsio.read_header(os.path.join(d, "psf.fits"), 0).get("RHLOCUS", np.nan))
     return np.concatenate(tables), summaries, float(np.nanmedian(rh))
 
@@ -62,9 +62,9 @@ def cell_estimates(table, rng, nboot):
     return out
 
 
-def _pasted_mean(grid, p, k, reals):
+def _pasted_mean(grid, p, k, reals, base="shear"):
     """{estimator: (g1, g2)} of the images ``reals`` of cell (p, k) pasted."""
-    tables = [fitsio.read(os.path.join(grid, f"psf{p}", f"s{k}", i, "shear.fits"))
+    tables = [fitsio.read(os.path.join(grid, f"psf{p}", f"s{k}", i, f"{base}.fits"))
               for i in reals]
     t = np.concatenate(tables)
     out = {}
@@ -76,7 +76,7 @@ def _pasted_mean(grid, p, k, reals):
     return out
 
 
-def ring_gain(grid, psfs, shears, reals):
+def ring_gain(grid, psfs, shears, reals, base="shear"):
     """How much ring pairs save, from the grid's own images.
 
     With images 1, 2 and their twins 1r, 2r in every cell: the variance of
@@ -90,9 +90,10 @@ def ring_gain(grid, psfs, shears, reals):
     d_img, d_pair = {}, {}
     for p in psfs:
         for k in shears:
-            one, two = _pasted_mean(grid, p, k, ["1"]), _pasted_mean(grid, p, k, ["2"])
-            p1, p2 = (_pasted_mean(grid, p, k, ["1", "1r"]),
-                      _pasted_mean(grid, p, k, ["2", "2r"]))
+            one, two = (_pasted_mean(grid, p, k, ["1"], base),
+                        _pasted_mean(grid, p, k, ["2"], base))
+            p1, p2 = (_pasted_mean(grid, p, k, ["1", "1r"], base),
+                      _pasted_mean(grid, p, k, ["2", "2r"], base))
             for name, *_ in ESTIMATORS:
                 d_img.setdefault(name, []).append(one[name] - two[name])
                 d_pair.setdefault(name, []).append(p1[name] - p2[name])
@@ -112,17 +113,21 @@ def main(argv=None):
     ap.add_argument("--reals", required=True)
     ap.add_argument("--nboot", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--tag", default="", help="read shear_TAG.{json,fits} (a ksb-shear "
+                    "variant), write table_TAG.md etc.")
     for k in range(1, 8):
         ap.add_argument(f"--g{k}", default=None)
     a = ap.parse_args(argv)
     psfs, shears, reals = a.psfs.split(), a.shears.split(), a.reals.split()
     gtrue = {k: [float(v) for v in getattr(a, f"g{k}").split()] for k in shears}
     rng = np.random.default_rng(a.seed)
+    base = f"shear_{a.tag}" if a.tag else "shear"
+    sfx = f"_{a.tag}" if a.tag else ""
 
     cells, density, rh_star = {}, {}, {}
     for p in psfs:
         for k in shears:
-            table, summ, rh = read_cell(a.grid, p, k, reals)
+            table, summ, rh = read_cell(a.grid, p, k, reals, base)
             cells[p, k] = cell_estimates(table, rng, a.nboot) | {"ngal": len(table)}
             if k == shears[0]:
                 hdr = fitsio.read_header(os.path.join(a.grid, f"psf{p}", f"s{k}", reals[0],
@@ -133,7 +138,7 @@ def main(argv=None):
         print(f"skytable: PSF_{p} done", file=sys.stderr)
 
     # cells.csv
-    with open(os.path.join(a.grid, "cells.csv"), "w", newline="") as fh:
+    with open(os.path.join(a.grid, f"cells{sfx}.csv"), "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["psf", "shear", "g1_true", "g2_true", "estimator", "g1", "g2", "g1err",
                     "g2err", "ngal"])
@@ -154,28 +159,29 @@ def main(argv=None):
                         100 * (g2 - gtrue[k][1]) / gtrue[k][1]]
             rows.append([f"PSF_{p} {name}", *(f"{v:.2f}" for v in rel),
                          f"{density[p]:.0f}", f"{rh_star[p]:.2f}"])
-    with open(os.path.join(a.grid, "table.csv"), "w", newline="") as fh:
+    with open(os.path.join(a.grid, f"table{sfx}.csv"), "w", newline="") as fh:
         csv.writer(fh).writerows([head, *rows])
     md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     md += ["| " + " | ".join(r) + " |" for r in rows]
     note = (f"\nRelative error (g - g_true)/g_true in per cent; {len(reals)} images per cell "
             f"pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
             f"shear's images.\n")
-    gain = ring_gain(a.grid, psfs, shears, reals)
+    gain = ring_gain(a.grid, psfs, shears, reals, base)
     if gain:
         note += ("\nRing pairs (from this grid: images 1, 2 and their 90-degree twins): "
                  + "; ".join(f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a "
                              f"plain grid needs {v[2]:.1f} x the images for the same error"
                              for name, v in gain.items()) + ".\n")
-    with open(os.path.join(a.grid, "table.md") + ".tmp", "w") as fh:
+    with open(os.path.join(a.grid, f"table{sfx}.md") + ".tmp", "w") as fh:
         fh.write("\n".join(md) + "\n" + note)
-    plots(a.grid, psfs, shears, gtrue, cells)
-    os.replace(os.path.join(a.grid, "table.md") + ".tmp", os.path.join(a.grid, "table.md"))
+    plots(a.grid, psfs, shears, gtrue, cells, sfx)
+    final = os.path.join(a.grid, f"table{sfx}.md")
+    os.replace(final + ".tmp", final)
     print("\n".join(md))
     return 0
 
 
-def plots(grid, psfs, shears, gtrue, cells):
+def plots(grid, psfs, shears, gtrue, cells, sfx=""):
     try:
         import matplotlib
 
@@ -204,7 +210,7 @@ def plots(grid, psfs, shears, gtrue, cells):
     for ax in axes.ravel()[len(psfs):]:
         ax.set_visible(False)
     fig.tight_layout()
-    fig.savefig(os.path.join(grid, "shear_psf.png"), dpi=110)
+    fig.savefig(os.path.join(grid, f"shear_psf{sfx}.png"), dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5, 4))
@@ -227,7 +233,7 @@ def plots(grid, psfs, shears, gtrue, cells):
     ax.set_ylabel("theta_true - theta [deg]")
     ax.legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(os.path.join(grid, "angles.png"), dpi=110)
+    fig.savefig(os.path.join(grid, f"angles{sfx}.png"), dpi=110)
     plt.close(fig)
 
 

@@ -62,6 +62,36 @@ def scalar_estimate(pg, e_aniso):
         return np.asarray(e_aniso, dtype=float) / scalar_pg(pg)[:, None]
 
 
+def smooth_pg(rg, pg, k=20):
+    """P^g_smooth: the element-wise median of P^g over the k nearest galaxies in rg.
+
+    Erben et al. (2001, sect. 4.1, figure Pgammadifffig) smooth P^g with the
+    nearest-neighbour scheme of the weights and the median, and find P^g to
+    depend mainly on the object size rg (a smoothing in rg alone being "as
+    good as" one in rg and |chi|).  The tensor estimate inverts P^g per
+    galaxy, and the inverse of a noisy matrix is biased high (E[1/P] >
+    1/E[P]); the smoothed P^g is nearly noise-free.
+
+    Parameters
+    ----------
+    rg : ndarray (N,)
+    pg : ndarray (N, 2, 2)
+    k : int
+        Neighbours, the galaxy itself included.
+
+    Returns
+    -------
+    ndarray (N, 2, 2)
+    """
+    rg = np.asarray(rg, dtype=float)
+    n = len(rg)
+    if n == 0:
+        return np.asarray(pg, dtype=float).copy()
+    _, idx = cKDTree(rg[:, None]).query(rg[:, None], k=min(int(k), n))
+    idx = np.asarray(idx).reshape(n, -1)
+    return np.median(np.asarray(pg, dtype=float)[idx], axis=1)
+
+
 def _spread(v):
     s = robust_sigma(v)
     if not (np.isfinite(s) and s > 0):
@@ -181,6 +211,12 @@ class ShearConfig:
         carry no shear signal).
     q_scale : str
         "star" (the paper) or "rg" (see :func:`galaxy_shears`).
+    pg_smooth : str
+        "none" (the paper's final choice: raw P^g per galaxy) or "rg": P^g
+        replaced by its median over the ``pg_knn`` nearest galaxies in rg
+        (:func:`smooth_pg`), after the ``pg_min`` cut on the raw values.
+    pg_knn : int
+        Neighbours for ``pg_smooth``.
     knn : int
         Neighbours for the weights (the paper: N = 20).
     snr_axis : str
@@ -192,6 +228,8 @@ class ShearConfig:
 
     pg_min: float = 0.0
     q_scale: str = "star"
+    pg_smooth: str = "none"
+    pg_knn: int = 20
     knn: int = 20
     snr_axis: str = "log"
     nboot: int = 200
@@ -339,6 +377,18 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
     rows = rows[good]
     for name in ("q", "e_aniso", "ratio", "pg", "pg_s", "g", "g_s"):
         setattr(gal, name, getattr(gal, name)[good])
+    if cfg.pg_smooth == "rg":
+        gal.pg = smooth_pg(rows["rg"], gal.pg, cfg.pg_knn)
+        gal.pg_s = scalar_pg(gal.pg)
+        gal.g = tensor_estimate(gal.pg, gal.e_aniso)
+        gal.g_s = scalar_estimate(gal.pg, gal.e_aniso)
+        ok = np.isfinite(gal.g).all(axis=1) & np.isfinite(gal.g_s).all(axis=1)
+        counts["pg"] += int((~ok).sum())
+        rows = rows[ok]
+        for name in ("q", "e_aniso", "ratio", "pg", "pg_s", "g", "g_s"):
+            setattr(gal, name, getattr(gal, name)[ok])
+    elif cfg.pg_smooth != "none":
+        raise ValueError(f"pg_smooth must be 'none' or 'rg', not {cfg.pg_smooth!r}")
     fs = field_shear(rows["rg"], rows["snr"], gal.g, gal.g_s, cfg)
     return shear_table(rows, gal, fs), fs, counts
 

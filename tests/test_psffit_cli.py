@@ -248,3 +248,22 @@ def test_galaxies_without_snr_are_cut_not_fatal(field, psf):
     table, fs, counts = estimate(shapes, model, SelectionConfig())
     assert counts["nosnr"] == 5 and counts0["nosnr"] == 0
     assert len(table) == len(full) - 5 and np.isfinite(fs.g).all()
+
+
+def test_shear_pg_smooth_rg(field, psf, tmp_path):
+    """--pg-smooth rg: the table's P^g is the rg-neighbour median of the raw
+    P^g, and its g columns are (P^g)^-1 chi^aniso with that P^g."""
+    raw_out, sm_out = str(tmp_path / "raw.fits"), str(tmp_path / "sm.fits")
+    assert _shear(field, psf, raw_out)[0] == 0
+    assert _shear(field, psf, sm_out, "--pg-smooth", "rg", "--pg-knn", "10")[0] == 0
+    raw, _ = read_table(raw_out)
+    sm, _ = read_table(sm_out)
+    assert len(sm) == len(raw) and len(sm) > 20
+    pg_raw = np.stack([[raw["pg11"], raw["pg12"]], [raw["pg21"], raw["pg22"]]]).transpose(2, 0, 1)
+    from ksb.shear import smooth_pg
+    want = smooth_pg(raw["rg"], pg_raw, 10)
+    np.testing.assert_allclose(sm["pg11"], want[:, 0, 0], rtol=1e-12)
+    np.testing.assert_allclose(sm["pg12"], want[:, 0, 1], rtol=1e-12, atol=1e-15)
+    g = np.linalg.solve(want, np.column_stack([sm["e1_aniso"], sm["e2_aniso"]])[..., None])
+    np.testing.assert_allclose(sm["g1"], g[:, 0, 0], rtol=1e-9)
+    assert np.std(sm["pg11"]) < np.std(raw["pg11"])

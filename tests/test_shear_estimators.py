@@ -156,3 +156,25 @@ def test_field_shear_is_seeded():
 def test_field_shear_of_nothing():
     fs = field_shear(np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
     assert fs.ngal == 0 and np.isnan(fs.g).all()
+
+
+def test_smoothed_pg_removes_the_noise_bias_of_the_tensor_inverse():
+    """Noisy P^g measurements (true P^g a function of rg): averaging (P^g)^-1 chi
+    per galaxy overestimates g (the inverse of a noisy matrix is biased
+    high); with P^g smoothed over neighbours in rg (paper sect. 4.1) the bias
+    goes, and the smoothed P^g is close to the true one."""
+    from ksb.shear import smooth_pg
+
+    rng = np.random.default_rng(11)
+    n, g = 40000, np.array([0.05, -0.03])
+    rg = rng.uniform(2.0, 5.0, n)
+    p_true = (0.25 + 0.1 * rg)[:, None, None] * np.eye(2)[None]
+    chi = np.einsum("nij,j->ni", p_true, g) + rng.normal(0, 0.25, (n, 2))
+    noise = rng.normal(0, 0.08, (n, 2, 2))
+    p_meas = p_true + 0.5 * (noise + noise.transpose(0, 2, 1))
+    raw = tensor_estimate(p_meas, chi).mean(axis=0)
+    smooth = tensor_estimate(smooth_pg(rg, p_meas, 20), chi).mean(axis=0)
+    err = 0.25 / 0.6 / np.sqrt(n) * 3
+    assert np.all(raw / g - 1 > 0.03)                 # the raw inverse is biased high
+    assert np.all(np.abs(smooth - g) < err + 0.01 * np.abs(g))
+    assert np.abs(smooth_pg(rg, p_meas, 20) - p_true).max() < 0.1

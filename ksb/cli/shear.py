@@ -27,6 +27,11 @@ OPTIONS = SELECTION_OPTIONS + (
            "measured at the stars' own scale (Erben et al.), 'rg' = the stars remeasured "
            "with the galaxy's weight scale (Hoekstra et al. 1998; PSFMODEL's QPOLYRG, "
            "interpolated in rg)", choices=("star", "rg")),
+    Option("pg_smooth", str, "none", "", "P^g per galaxy: 'none' = raw (the paper's final "
+           "choice), 'rg' = its median over the pg_knn nearest galaxies in rg (the paper's "
+           "P^g_smooth, sect. 4.1), which removes the noise bias of the tensor inverse",
+           choices=("none", "rg")),
+    Option("pg_knn", int, 20, "", "neighbours in rg for --pg-smooth rg", vmin=1),
     Option("knn", int, 20, "", "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
            "the galaxy itself included (Erben et al.: 20)", vmin=1),
     Option("snr_axis", str, "log", "", "S/N axis of the weight space: log10(S/N) or S/N, "
@@ -79,7 +84,8 @@ def run(r):
     if c["q_scale"] == "rg" and (model.q_scales is None
                                  or not np.isfinite(model.q_coef).all(axis=(1, 2)).any()):
         raise InputError("has no per-scale q* fits (HDU QPOLYRG) for --q-scale rg", model_path)
-    cfg = ShearConfig(pg_min=c["pg_min"], q_scale=c["q_scale"], knn=c["knn"],
+    cfg = ShearConfig(pg_min=c["pg_min"], q_scale=c["q_scale"], pg_smooth=c["pg_smooth"],
+                      pg_knn=c["pg_knn"], knn=c["knn"],
                       snr_axis=c["snr_axis"], nboot=c["nboot"], seed=c["seed"])
     table, fs, counts = estimate(shapes, model, selcfg, cfg, rh_min=c["rh_min"],
                                  mag_min=c["mag_min"])
