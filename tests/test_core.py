@@ -129,3 +129,27 @@ def test_flags_unique_and_named():
     assert F.mask("EDGE", "MASKED") == F.EDGE | F.MASKED
     assert len({f.bit for f in F.FLAGS}) == len(F.FLAGS)
     assert "| 0 | 1 | `EDGE` |" in F.markdown_table()
+
+
+def test_table_cache(tmp_path, monkeypatch):
+    from ksb import cache
+
+    monkeypatch.setenv("KSB_CACHE", str(tmp_path))
+    calls = []
+
+    def build():
+        calls.append(1)
+        return {"a": np.arange(3.0), "b": np.ones((2, 2))}
+
+    first = cache.arrays("demo", [1, "x"], build)
+    again = cache.arrays("demo", [1, "x"], build)
+    assert len(calls) == 1 and np.array_equal(first["a"], again["a"])
+    cache.arrays("demo", [1, "y"], build)           # another key: built
+    assert len(calls) == 2
+    for f in tmp_path.glob("demo-*.npz"):             # a corrupt entry is rebuilt
+        f.write_bytes(b"junk")
+    assert np.array_equal(cache.arrays("demo", [1, "x"], build)["b"], np.ones((2, 2)))
+    assert len(calls) == 3
+    monkeypatch.setenv("KSB_CACHE", "off")
+    cache.arrays("demo", [1, "x"], build)
+    assert len(calls) == 4

@@ -155,3 +155,15 @@ def test_config_validation():
         StuffConfig(bt=(1.0, 0.5))
     with pytest.raises(ValueError, match="mag_limits"):
         StuffConfig(mag_limits=(28.0, 16.0))
+
+
+def test_cached_tables_give_the_same_catalogue(tmp_path, monkeypatch):
+    """A cold and a warm table cache (ksb.cache) make identical catalogues."""
+    monkeypatch.setenv("KSB_CACHE", str(tmp_path))
+    cfg = StuffConfig(nx=256, ny=256)
+    cold = make_catalogue(cfg, np.random.default_rng(5))
+    assert list(tmp_path.glob("ktables-*.npz")) and list(tmp_path.glob("cosmology-*.npz"))
+    warm = make_catalogue(cfg, np.random.default_rng(5))
+    assert cold.dtype == warm.dtype
+    for name in cold.dtype.names:
+        np.testing.assert_array_equal(cold[name], warm[name])

@@ -12,7 +12,8 @@ interpolate; the tests compare every distance with astropy's own.
 from functools import cached_property
 
 import numpy as np
-from astropy.cosmology import LambdaCDM
+
+from ksb import cache
 
 C_KMS = 299792.458  # speed of light [km/s]
 
@@ -46,19 +47,32 @@ class Cosmology:
         self.h = self.h0 / 100.0
         self.omega_k = 1.0 - self.omega_m - self.omega_l
         self.zmax = float(zmax)
-        self.astropy = LambdaCDM(H0=self.h0, Om0=self.omega_m, Ode0=self.omega_l, Tcmb0=0.0)
         self.d_h = C_KMS / self.h0
-        lz = np.linspace(0.0, np.log1p(self.zmax), nz)
-        self.z_grid = np.expm1(lz)
-        # d chi / d ln(1+z) = D_H (1+z) / E(z) is smooth in ln(1+z): a fine uniform
-        # grid there and the trapezoid rule give chi to ~1e-9 relative
-        f = self.d_h * (1.0 + self.z_grid) / self.astropy.efunc(self.z_grid)
-        dl = lz[1] - lz[0]
-        chi = np.zeros_like(lz)
-        chi[1:] = np.cumsum(0.5 * dl * (f[1:] + f[:-1]))
+        grid = cache.arrays("cosmology", [1, self.h0, self.omega_m, self.omega_l, self.zmax,
+                                          int(nz)], lambda: self._build(nz))
+        self.z_grid, chi = grid["z"], grid["chi"]
         self.chi_grid = chi
         dm = self._transverse(chi)
         self.dm_grid = dm
+
+    @cached_property
+    def astropy(self):
+        """astropy's LambdaCDM with these parameters (imported on first use)."""
+        from astropy.cosmology import LambdaCDM
+
+        return LambdaCDM(H0=self.h0, Om0=self.omega_m, Ode0=self.omega_l, Tcmb0=0.0)
+
+    def _build(self, nz):
+        """z and comoving distance on a grid uniform in ln(1 + z), from astropy's E(z)."""
+        lz = np.linspace(0.0, np.log1p(self.zmax), nz)
+        z = np.expm1(lz)
+        # d chi / d ln(1+z) = D_H (1+z) / E(z) is smooth in ln(1+z): a fine uniform
+        # grid there and the trapezoid rule give chi to ~1e-9 relative
+        f = self.d_h * (1.0 + z) / self.astropy.efunc(z)
+        dl = lz[1] - lz[0]
+        chi = np.zeros_like(lz)
+        chi[1:] = np.cumsum(0.5 * dl * (f[1:] + f[:-1]))
+        return {"z": z, "chi": chi}
 
     def _transverse(self, chi):
         ok = self.omega_k

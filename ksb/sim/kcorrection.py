@@ -282,6 +282,15 @@ class KTable:
         self.k = np.where(np.isfinite(k), k, 99.0)  # no flux: "infinitely faint"
         self._lz = np.log1p(self.z)
 
+    @classmethod
+    def from_table(cls, sed, z, dm, k):
+        """A KTable from a stored ``k`` array (see :mod:`ksb.cache`)."""
+        t = cls.__new__(cls)
+        t.sed, t.z, t.dm = sed, np.asarray(z, float), np.asarray(dm, float)
+        t.k = np.asarray(k, float)
+        t._lz = np.log1p(t.z)
+        return t
+
     def __call__(self, z, dm):
         """Bilinear interpolation of K' at (dm, z) per galaxy (arrays)."""
         lz = np.log1p(np.asarray(z, float))

@@ -53,7 +53,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from ksb import schema
+from ksb import cache, schema
 from ksb.sim import luminosity
 from ksb.sim.cosmology import Cosmology
 from ksb.sim.kcorrection import Band, KTable
@@ -162,23 +162,34 @@ class Model:
         self.cosmo = Cosmology(cfg.h0, cfg.omega_m, cfg.omega_l, zmax=cfg.zmax)
         h = self.cosmo.h
         self.delta_mh = 5.0 * np.log10(h)  # M(h=1) -> M for this H0
-        self.band = Band(cfg.band, cfg.magsys)
-        self.ref = Band(cfg.ref_band, cfg.ref_magsys)
         zg = np.expm1(np.linspace(0.0, np.log1p(cfg.zmax), 300))
         dmax = max(cfg.disk_extinct) * -np.log10(np.cos(np.radians(cfg.max_inclination)))
         self.dm_grid = self.DM_GRID[self.DM_GRID <= dmax + self.DM_GRID[1]]
         if len(self.dm_grid) < 2:
             self.dm_grid = self.DM_GRID[:2]
         seds = sorted(set(cfg.sed_bulge) | set(cfg.sed_disk))
-        self.k_obs = {s: KTable(s, self.band, self.ref, zg, self.dm_grid, cfg.igm, cfg.r_v)
-                      for s in seds}
-        if cfg.limit_band == "reference":
-            # Stuff's cut on the redshifted reference band, which it computes without
-            # intergalactic absorption (only the observed bands get it)
-            self.k_lim = {s: KTable(s, self.ref, self.ref, zg, self.dm_grid, False,
-                                    cfg.r_v) for s in seds}
-        else:
-            self.k_lim = self.k_obs
+        reference = cfg.limit_band == "reference"
+
+        def build():
+            band = Band(cfg.band, cfg.magsys)
+            ref = Band(cfg.ref_band, cfg.ref_magsys)
+            out = {f"obs_{s}": KTable(s, band, ref, zg, self.dm_grid, cfg.igm, cfg.r_v).k
+                   for s in seds}
+            if reference:
+                # Stuff's cut on the redshifted reference band, which it computes without
+                # intergalactic absorption (only the observed bands get it)
+                out.update({f"lim_{s}": KTable(s, ref, ref, zg, self.dm_grid, False,
+                                               cfg.r_v).k for s in seds})
+            return out
+
+        # the tables (and the GalSim import they need) are cached on disk
+        key = [1, cache.source(cfg.band), cfg.magsys, cache.source(cfg.ref_band),
+               cfg.ref_magsys, cfg.zmax, self.dm_grid.tolist(), cfg.igm, cfg.r_v,
+               [cache.source(s) for s in seds], reference]
+        tab = cache.arrays("ktables", key, build)
+        self.k_obs = {s: KTable.from_table(s, zg, self.dm_grid, tab[f"obs_{s}"]) for s in seds}
+        self.k_lim = ({s: KTable.from_table(s, zg, self.dm_grid, tab[f"lim_{s}"])
+                       for s in seds} if reference else self.k_obs)
         self.z_grid = zg
 
     # -- photometry ---------------------------------------------------------------
