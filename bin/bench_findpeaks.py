@@ -28,14 +28,14 @@ import time
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import numpy as np
+import numpy as np  # noqa: E402  (after the thread settings)
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
-import sep
-from galsim_fields import match, random_field
+import sep  # noqa: E402
+from galsim_fields import match, random_field  # noqa: E402
 
-from ksb.detect import FindConfig, detect
+from ksb.detect import FindConfig, detect  # noqa: E402
 
 
 def field(n, seed, cache):
@@ -106,7 +106,8 @@ def main():
     print("  ksb-findpeaks nu_min:   " + "  ".join(
         f"{u:.1f}:{int((nu_noise >= u).sum())}" for u in (3.5, 4.0, 4.5, 5.0, 5.5)))
     print("  sep thresh (sigma):     " + "  ".join(
-        f"{t:.1f}:{int(c)}" for t, c in zip(sep_thr, sep_false) if abs(t * 2 - round(t * 2)) < 1e-9))
+        f"{t:.1f}:{int(c)}" for t, c in zip(sep_thr, sep_false)
+        if abs(t * 2 - round(t * 2)) < 1e-9))
 
     # position accuracy of isolated, unflagged objects (no other object within 12 px)
     from scipy.spatial import cKDTree
