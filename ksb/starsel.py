@@ -150,8 +150,8 @@ def locus_rh(rh, mag, cfg):
     The density of the brightest objects in log r_h is a sum of Gaussians
     of width ``window`` minus the same with Gaussians five times as wide
     (the narrow excess over the broad distribution of galaxy sizes).  Its
-    peaks at least ``peak_fraction`` as high as the highest are refined by iterated median / MAD clipping, and from
-    the smallest r_h up the first one that is narrow (``nsigma`` sigma
+    peaks at least ``peak_fraction`` as high as the highest are refined by
+    iterated median / MAD clipping, and from the smallest r_h up the first one that is narrow (``nsigma`` sigma
     within ``max_halfwidth``) is the locus: stars are the smallest real
     objects and share one r_h, while a compact population of bright
     galaxies can make a peak as high as the stars', but broader and at
