@@ -36,6 +36,7 @@ import sep  # noqa: E402
 from galsim_fields import match, random_field  # noqa: E402
 
 from ksb.detect import FindConfig, detect  # noqa: E402
+from ksb.selection import nearest_neighbour  # noqa: E402
 
 
 def field(n, seed, cache):
@@ -66,11 +67,17 @@ def best_time(fn, repeat):
     return best, out
 
 
-def run_sep(img, thresh):
+def sep_background(img):
+    """sep's background of ``img``: (background-subtracted float32 image, global rms)."""
     data = np.ascontiguousarray(img, dtype=np.float32)
     bkg = sep.Background(data)
-    sub = data - bkg
-    return sep.extract(sub, thresh, err=bkg.globalrms, minarea=5)
+    return data - bkg, bkg.globalrms
+
+
+def run_sep(img, thresh, bkg=None):
+    """sep.Background + sep.extract; ``bkg`` reuses a sep_background(img) result."""
+    sub, rms = bkg if bkg is not None else sep_background(img)
+    return sep.extract(sub, thresh, err=rms, minarea=5)
 
 
 def main():
@@ -100,7 +107,8 @@ def main():
     low = FindConfig(nu_min=3.0, nu_floor=2.4)  # the default floor of nu_min = 4
     nu_noise = np.sort(detect(noise, low).peaks["nu"])[::-1]
     sep_thr = np.round(np.arange(0.6, 3.01, 0.025), 3)
-    sep_false = np.array([len(run_sep(noise, t)) for t in sep_thr])
+    noise_bkg = sep_background(noise)
+    sep_false = np.array([len(run_sep(noise, t, noise_bkg)) for t in sep_thr])
     fp_field = detect(image, low).peaks
     print("\nfalse detections on the pure-noise image vs threshold")
     print("  ksb-findpeaks nu_min:   " + "  ".join(
@@ -110,11 +118,7 @@ def main():
         if abs(t * 2 - round(t * 2)) < 1e-9))
 
     # position accuracy of isolated, unflagged objects (no other object within 12 px)
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(np.column_stack([truth["x"], truth["y"]]))
-    iso = np.array([len(v) == 1 for v in tree.query_ball_point(
-        np.column_stack([truth["x"], truth["y"]]), 12.0)])
+    iso = nearest_neighbour(truth["x"], truth["y"]) > 12.0
     d2t, _ = match(det.peaks["x"], det.peaks["y"], truth["x"], truth["y"], 2.0)
     ok = (d2t >= 0) & iso[np.maximum(d2t, 0)] & (det.peaks["flags"] == 0)
     off = np.hypot(det.peaks["x"][ok] - truth["x"][d2t[ok]],
@@ -136,7 +140,7 @@ def main():
     for nfalse in (10, 30, 100):
         if nfalse > len(nu_noise):
             continue
-        nu_cut = nu_noise[nfalse - 1] if nfalse <= len(nu_noise) else 3.0
+        nu_cut = nu_noise[nfalse - 1]
         k = int(np.argmin(np.abs(sep_false - nfalse)))
         t_cut = sep_thr[k]
         fp = fp_field[fp_field["nu"] >= nu_cut]

@@ -49,16 +49,12 @@ class Background:
     mesh_level, mesh_sigma : ndarray (ncy, ncx)
         Per-cell values after filling and median filtering (level) and the
         raw per-cell clipped sigma (NaN where a cell had too few pixels).
-    yc, xc : ndarray
-        0-based pixel coordinates of the cell centres along y and x.
     """
 
     level: np.ndarray
     sigma: float
     mesh_level: np.ndarray
     mesh_sigma: np.ndarray
-    yc: np.ndarray
-    xc: np.ndarray
 
 
 def _cells(n, mesh, step):
@@ -194,4 +190,4 @@ def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fra
     ax = spline_matrix(xc, nx)
     full = ay @ filled @ ax.T
     sig = float(np.nanmedian(sigma)) if np.isfinite(sigma).any() else float("nan")
-    return Background(full, sig, filled, sigma, yc, xc)
+    return Background(full, sig, filled, sigma)

@@ -40,7 +40,7 @@ Nick Kaiser's hfindpeaks (IMCAT), on images as they come from a telescope:
    The reported nu is the paper's: the smoothed value of the peak pixel at
    that level over sigma_d.  (The sub-pixel value would lift pure-noise
    peaks at sub-pixel filter scales more than real objects: at the same
-   false-detection rate it finds fewer objects; see bench_findpeaks.py.)
+   false-detection rate it found fewer objects in the tests that chose it.)
    Objects with nu < nu_min are rejected.  Position and integer peak come
    from the chosen level.
 7. **Scale rg.**  ksb-measure's weight sigma, rg = rg_per_rf * rf with
@@ -59,10 +59,11 @@ Everything is array operations: one loop over levels, no loop over
 pixels or peaks; linking uses a k-d tree.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft as sfft
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from . import background as bkg
@@ -142,8 +143,6 @@ class Detection:
         Sky noise sigma used (ADU).
     rf, sigma_d : ndarray
         Filter radii of the levels and sigma_d at each (ADU).
-    npeaks : ndarray of int
-        Peaks above nu_floor found at each level.
     nbad, nsaturated : int
         NaN/masked and saturated pixels.
     """
@@ -153,9 +152,8 @@ class Detection:
     sigma_sky: float
     rf: np.ndarray
     sigma_d: np.ndarray
-    npeaks: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    nbad: int = 0
-    nsaturated: int = 0
+    nbad: int
+    nsaturated: int
 
 
 def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
@@ -289,14 +287,7 @@ def _distance_to(pixels, x, y, radius):
     hit = np.zeros(len(x), dtype=bool)
     if len(x) == 0 or not pixels.any():
         return hit
-    inner = pixels.copy()
-    inner[1:, :] &= pixels[:-1, :]
-    inner[:-1, :] &= pixels[1:, :]
-    inner[:, 1:] &= pixels[:, :-1]
-    inner[:, :-1] &= pixels[:, 1:]
-    edge = pixels & ~inner
-    edge[[0, -1], :] |= pixels[[0, -1], :]
-    edge[:, [0, -1]] |= pixels[:, [0, -1]]
+    edge = pixels & ~ndimage.binary_erosion(pixels)  # border_value=0: image edges count
     py, px = np.nonzero(edge)
     tree = cKDTree(np.column_stack([px, py]).astype(float))
     dist, _ = tree.query(np.column_stack([x, y]), k=1, distance_upper_bound=float(radius.max()))
@@ -366,7 +357,7 @@ def detect(image, cfg=None, mask=None, progress=None):
     if not np.isfinite(sigma_sky) or sigma_sky <= 0:
         if not np.any(work):  # a constant image: nothing to find
             return Detection(_empty(), sky, float(sigma_sky), rf, np.full(len(rf), np.nan),
-                             np.zeros(len(rf), int), int(bad.sum()), int(saturated.sum()))
+                             int(bad.sum()), int(saturated.sum()))
         raise InputError("the sky noise is zero (a noise-free image?): give sigma_sky")
 
     # 2. scale space on a fast FFT size (zero padding = sky)
@@ -378,7 +369,6 @@ def detect(image, cfg=None, mask=None, progress=None):
     floor = 0.6 * cfg.nu_min if cfg.nu_floor is None else cfg.nu_floor
 
     sigma_d = np.zeros(len(rf))
-    npeaks = np.zeros(len(rf), dtype=int)
     cols = {k: [] for k in ("level", "line", "nu", "nus", "fs", "x", "y", "xpk", "ypk")}
     prev_xy = np.zeros((0, 2))
     prev_line = np.zeros(0, dtype=np.int64)
@@ -414,7 +404,6 @@ def detect(image, cfg=None, mask=None, progress=None):
         new = line < 0
         line[new] = next_line + np.arange(new.sum())
         next_line += int(new.sum())
-        npeaks[lev] = len(j)
         found = {"level": np.full(len(j), lev), "line": line,
                  "nu": s[j, i] / sigma_d[lev],  # the paper's nu: the peak pixel
                  "nus": fs / sigma_d[lev],  # sub-pixel peak value: smooth in rf
@@ -429,7 +418,7 @@ def detect(image, cfg=None, mask=None, progress=None):
 
     peaks = _objects({k: np.concatenate(v) for k, v in cols.items()}, rf, cfg)
     _set_flags(peaks, bad, saturated, cfg)
-    return Detection(peaks, sky, float(sigma_sky), rf, sigma_d, npeaks, int(bad.sum()),
+    return Detection(peaks, sky, float(sigma_sky), rf, sigma_d, int(bad.sum()),
                      int(saturated.sum()))
 
 

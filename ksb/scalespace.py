@@ -57,7 +57,7 @@ KSB_RG_PER_A = 1.107
 def levels(rf_min=0.5, rf_max=20.0, dlnr=0.2):
     """Filter radii rf_min * exp(i dlnr), i = 0 .. ceil(ln(rf_max/rf_min)/dlnr) - 1.
 
-    IMCAT's rule: with the defaults, 19 levels from 0.5 to 18.2 px.
+    IMCAT's rule: with the defaults, 19 levels from 0.5 to 18.3 px.
     """
     if not (rf_min > 0 and rf_max > rf_min and dlnr > 0):
         raise ValueError("need 0 < rf_min < rf_max and dlnr > 0")

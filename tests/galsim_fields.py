@@ -41,8 +41,7 @@ def draw(image, obj, x, y, method="auto"):
 
 
 def random_field(n=512, n_gal=300, n_star=40, seed=0, sky=170.0, sigma=13.0,
-                 mag_range=(20.0, 27.5), star_mag_range=(17.0, 26.0), psf_kind="moffat",
-                 fwhm=FWHM, margin=0, saturate=None, noise=True):
+                 mag_range=(20.0, 27.5), star_mag_range=(17.0, 26.0)):
     """A field of exponential-disc (+ bulge) galaxies and stars, with sky and noise.
 
     Magnitudes follow dN/dm ~ 10^(0.3 m) (galaxies) and are uniform for
@@ -55,7 +54,7 @@ def random_field(n=512, n_gal=300, n_star=40, seed=0, sky=170.0, sigma=13.0,
     truth : structured ndarray (x, y 1-based, mag, flux, hlr, is_star)
     """
     rng = np.random.default_rng(seed)
-    p = psf(psf_kind, fwhm)
+    p = psf("moffat", FWHM)
     img = np.zeros((n, n))
     ntot = n_gal + n_star
     truth = np.zeros(ntot, dtype=TRUTH_DTYPE)
@@ -64,8 +63,8 @@ def random_field(n=512, n_gal=300, n_star=40, seed=0, sky=170.0, sigma=13.0,
     a = 0.3 * np.log(10)
     mags = np.log(np.exp(a * lo) + u * (np.exp(a * hi) - np.exp(a * lo))) / a
     smags = rng.uniform(*star_mag_range, size=n_star)
-    x = rng.uniform(margin, n - 1 - margin, ntot)
-    y = rng.uniform(margin, n - 1 - margin, ntot)
+    x = rng.uniform(0, n - 1, ntot)
+    y = rng.uniform(0, n - 1, ntot)
     for k in range(ntot):
         if k < n_gal:
             m = mags[k]
@@ -84,17 +83,12 @@ def random_field(n=512, n_gal=300, n_star=40, seed=0, sky=170.0, sigma=13.0,
             obj = p.withFlux(flux)
             truth[k] = (x[k] + 1, y[k] + 1, m, flux, 0.0, True)
         draw(img, obj, x[k], y[k])
-    img += sky
-    if noise:
-        img += rng.normal(0.0, sigma, img.shape)
-    if saturate is not None:
-        img = np.minimum(img, saturate)
+    img += sky + rng.normal(0.0, sigma, img.shape)
     return img, truth
 
 
-def gaussian_grid(n, sigma_px, flux, spacing, seed=0, sky=0.0, noise=0.0, e=0.0, beta=0.0,
-                  method="no_pixel"):
-    """Isolated circular (or sheared) Gaussians on a grid, random sub-pixel offsets."""
+def gaussian_grid(n, sigma_px, flux, spacing, seed=0, sky=0.0, noise=0.0, method="no_pixel"):
+    """Isolated circular Gaussians on a grid, random sub-pixel offsets."""
     rng = np.random.default_rng(seed)
     img = np.zeros((n, n))
     centres = np.arange(spacing, n - spacing + 1, spacing, dtype=float)
@@ -103,8 +97,6 @@ def gaussian_grid(n, sigma_px, flux, spacing, seed=0, sky=0.0, noise=0.0, e=0.0,
         for xc in centres:
             x0, y0 = xc + rng.uniform(-0.5, 0.5), yc + rng.uniform(-0.5, 0.5)
             g = galsim.Gaussian(sigma=sigma_px, flux=flux)
-            if e:
-                g = g.shear(e=e, beta=beta * galsim.degrees)
             draw(img, g, x0, y0, method=method)
             pos.append((x0 + 1, y0 + 1))
     img += sky

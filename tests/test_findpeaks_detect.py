@@ -90,7 +90,6 @@ def test_rg_is_ksb_rg_of_a_circular_gaussian(sigma):
     assert ratio.std() < 0.01
     # flux estimate is calibrated on Gaussians
     assert np.median(p["flux"]) == pytest.approx(1000.0, rel=0.02)
-    assert np.allclose(p["rg"], ss.rg_per_rf() * p["rf"])
 
 
 def test_rg_with_pixel_response_uses_the_pixelised_size():

@@ -1,5 +1,6 @@
 """ksb-findpeaks IMAGE -o PEAKS: hierarchical object detection (IMCAT hfindpeaks)."""
 
+import contextlib
 import os
 
 import numpy as np
@@ -98,7 +99,7 @@ def run(r):
             raise InputError(exc.problem, image_path) from None
         raise
     peaks = det.peaks
-    sky_level = float(np.median(det.sky)) if np.ndim(det.sky) else float(det.sky)
+    sky_level = float(np.median(det.sky))
     cards = r.cards(previous=header.get("HISTORY", []))
     cards += [("SIGSKY", det.sigma_sky, "sky noise sigma used for nu [ADU]"),
               ("SKYLEVEL", sky_level, "median background subtracted [ADU]"),
@@ -111,13 +112,15 @@ def run(r):
               ("NBADPIX", det.nbad, "NaN or masked pixels"),
               ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")]
     cards += F.header_cards()
-    write_table(r.output, peaks, header=cards, table_name="peaks")
-    if c["regions"]:
-        text = regions.circles(peaks["x"], peaks["y"], peaks["rg"],
-                               labels=[str(i) for i in peaks["id"]],
-                               flagged=peaks["flags"] != 0)
-        with atomic_output(c["regions"]) as tmp, open(tmp, "w") as fh:
-            fh.write(text)
+    # PEAKS and the region file land together or not at all
+    with contextlib.ExitStack() as stack:
+        if c["regions"]:
+            tmp = stack.enter_context(atomic_output(c["regions"]))
+            with open(tmp, "w") as fh:
+                fh.write(regions.circles(peaks["x"], peaks["y"], peaks["rg"],
+                                         labels=[str(i) for i in peaks["id"]],
+                                         flagged=peaks["flags"] != 0))
+        write_table(r.output, peaks, header=cards, table_name="peaks")
     nflag = int((peaks["flags"] != 0).sum())
     r.log(f"{len(peaks)} objects with nu >= {cfg.nu_min:g} ({nflag} flagged), sigma_sky "
           f"{det.sigma_sky:.4g} ADU -> {r.output}")
