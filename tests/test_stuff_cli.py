@@ -105,3 +105,11 @@ def test_an_empty_catalogue_is_a_success(tmp_path):
     t, h = read_table(str(out))
     assert len(t) == 0 and h["NGAL"] == 0 and "bulge_re0" in t.dtype.names
     assert len(read_skymaker_list(lst)) == 0
+
+
+def test_list_and_catalogue_must_be_different_files(tmp_path, capsys):
+    """--list X -o X used to leave only the list (the catalogue overwritten)."""
+    out = tmp_path / "same.fits"
+    assert main(SMALL + ["-o", str(out), "--list", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "two outputs are the same file" in err and not out.exists()

@@ -95,10 +95,15 @@ class Tool:
         Further --help text (output columns, method), after the summary.
     seed : bool
         Whether the tool takes ``--seed N``.
+    outputs : sequence of str
+        Names of the options that are further output files (``truth``,
+        ``regions``, ...).  With -o they must all differ from each other and
+        from the inputs, and their directories must exist: checked before any
+        work is done.
     """
 
     def __init__(self, name, section, summary, inputs, options, run, description="",
-                 seed=False):
+                 seed=False, outputs=()):
         self.name = name
         self.section = section
         self.summary = summary
@@ -109,6 +114,7 @@ class Tool:
                                         "seed = identical output", vmin=0),)
         self.run = run
         self.description = description
+        self.outputs = tuple(outputs)
 
     # -- click -----------------------------------------------------------------
     def command(self):
@@ -170,6 +176,21 @@ class Tool:
         print(f"{self.name}: error: {message}", file=sys.stderr)
         return status
 
+    def _check_outputs(self, output, extra, inputs):
+        """Outputs differ from each other and from the inputs; their directories exist."""
+        ins = {os.path.abspath(p): role for role, p in inputs.items()}
+        outs = set()
+        for path in [output, *extra]:
+            full = os.path.abspath(path)
+            if full in ins:
+                raise InputError(f"the output would overwrite an input file ({ins[full]})",
+                                 path)
+            if full in outs:
+                raise InputError("two outputs are the same file", path)
+            if not os.path.isdir(os.path.dirname(full)):
+                raise InputError("output directory does not exist", path)
+            outs.add(full)
+
     def _main(self, argv):
         cmd = self.command()
         kw = cmd.main(args=argv, prog_name=self.name, standalone_mode=False)
@@ -184,9 +205,6 @@ class Tool:
         output = kw.pop("output")
         config_path = kw.pop("config") or ()
         quiet = kw.pop("quiet")
-        for path in inputs.values():
-            if os.path.abspath(path) == os.path.abspath(output):
-                raise InputError("the output would overwrite an input file", output)
         from_cli = {}
         for o in self.options:
             raw = kw.pop(o.name.replace(".", "__"), None)
@@ -195,6 +213,7 @@ class Tool:
         for path in config_path:  # layered: later files win
             from_file.update(cfg.load(path, self.options, self.section))
         config = cfg.resolve(self.options, from_file, from_cli)
+        self._check_outputs(output, [config[o] for o in self.outputs if config[o]], inputs)
         run = Run(self, inputs, output, config, quiet, [self.name, *argv])
         with np.errstate(all="ignore"):
             self.run(run)

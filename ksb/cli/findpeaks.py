@@ -1,7 +1,6 @@
 """ksb-findpeaks IMAGE -o PEAKS: hierarchical object detection (IMCAT hfindpeaks)."""
 
 import contextlib
-import os
 
 import numpy as np
 
@@ -78,12 +77,6 @@ def run(r):
     if c["rf_max"] <= c["rf_min"]:
         raise InputError(f"rf_max ({c['rf_max']:g}) must exceed rf_min ({c['rf_min']:g})",
                          "--rf-max")
-    if c["regions"]:
-        reg = os.path.abspath(c["regions"])
-        if not os.path.isdir(os.path.dirname(reg)):
-            raise InputError("output directory does not exist", c["regions"])
-        if reg in (os.path.abspath(image_path), os.path.abspath(r.output)):
-            raise InputError("the region file would overwrite the image or PEAKS", c["regions"])
     meta = image_meta(header, {"saturate": c["saturate"]})
     cfg = FindConfig(nu_min=c["nu_min"], rf_min=c["rf_min"], rf_max=c["rf_max"],
                      dlnr=c["dlnr"], link=c["link"], noise=c["noise"],
@@ -133,7 +126,7 @@ TOOL = Tool(
     "scales rg and significances nu to PEAKS.",
     [("IMAGE", ("FITS image (2-D; sky need not be subtracted; NaN = bad pixel; header "
       "SATURATE used if present)."))],
-    OPTIONS, run, DESCRIPTION)
+    OPTIONS, run, DESCRIPTION, outputs=("regions",))
 
 
 def main(argv=None):

@@ -1,7 +1,6 @@
 """ksb-skymaker CATALOG -o IMAGE: simulate an image (E. Bertin's SkyMaker)."""
 
 import contextlib
-import os
 
 import numpy as np
 
@@ -189,11 +188,6 @@ def _read_skymaker_list(path, rng):
 def run(r):
     c = r.config
     cat_path = r.inputs["CATALOG"]
-    extra = [p for p in (c["truth"], c["psf_out"]) if p]
-    paths = [os.path.abspath(p) for p in [r.output, *extra]]
-    if len(set(paths)) < len(paths) or os.path.abspath(cat_path) in paths:
-        raise InputError("--output, --truth and --psf-out must be different files, "
-                         "and not the catalogue", r.output)
     cfg = config_from_options(c)
     rng = np.random.default_rng(np.random.SeedSequence([c["seed"], 2]))
     table = read_catalog(cat_path, rng)
@@ -229,7 +223,7 @@ TOOL = Tool(
                   "in deg) or a SkyMaker ASCII list (100 star: x y mag; 200 galaxy: x y mag "
                   "bt bulge_re bulge_q bulge_pa disk_h disk_q disk_pa [z]; 210: as 200 with "
                   "the Sersic n after bt)."))],
-    OPTIONS, run, DESCRIPTION, seed=True)
+    OPTIONS, run, DESCRIPTION, seed=True, outputs=("truth", "psf_out"))
 
 
 def main(argv=None):
