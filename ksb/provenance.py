@@ -111,14 +111,7 @@ def config_from_history(lines, tool):
     """
     import ast
 
-    joined = []
-    for line in lines:
-        if line.startswith("  ") and joined:
-            # textwrap breaks at spaces, except inside words longer than a line
-            sep = "" if len(joined[-1]) >= WIDTH else " "
-            joined[-1] += sep + line[2:]
-        else:
-            joined.append(line)
+    joined = unwrap(lines)
     out = {}
     run_marker = f"{tool} "
     prefix = f"{tool} config: "

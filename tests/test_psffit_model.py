@@ -246,7 +246,8 @@ def test_reading_something_else_is_an_input_error(tmp_path):
 def test_config_from_history_survives_fits(tmp_path):
     """The HISTORY that ksb-measure writes reads back (wrapped lines too)."""
     cfg = {"box_factor": 2.5, "sky": None, "sigma_sky": 3.25,
-           "mask": "/a/long/path/" + "m" * 100 + ".fits", "scales": [1.0, 2.0]}
+           "mask": "/a/long/path/" + "m" * 100 + ".fits", "scales": [1.0, 2.0],
+           "regions": "/data/a dir with spaces/that breaks a wrapped line/at a space.reg"}
     cards = provenance.cards("ksb-measure", ["ksb-measure", "a", "b"], {"IMAGE": "a"}, cfg,
                              previous=["ksb-measure config: box_factor = 9.0"])
     path = str(tmp_path / "h.fits")
