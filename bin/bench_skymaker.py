@@ -7,8 +7,7 @@
       slope 0.33 dex/mag from I = 17, disk scale lengths ~0.45" at I = 22
       shrinking 0.1 dex/mag, 20 % bulge-dominated), the field the issue
       names; and
-   b. the default ksb-stuff catalogue (configs/stuff.yaml), when ksb.sim.stuff
-      is importable (or give --catalog FILE).
+   b. the default ksb-stuff catalogue (configs/stuff.yaml) (or give --catalog FILE).
    Timed end to end (the ksb-skymaker command, FITS output included) and in
    the library, with the time per stage.  SkyMaker itself takes 6.4-7 s on 2
    cores for such a field (issue 7); the target is <= 7 s.
@@ -40,7 +39,9 @@ from ksb.fits import write_table
 from ksb.sim.psf import PSFModel
 from ksb.sim.psfcheck import star_anisotropy
 from ksb.sim.render import Renderer
+from ksb.cli.stuff import stuff_config
 from ksb.sim.skymaker import config_from_options, simulate, sources_from_table
+from ksb.sim.stuff import make_catalogue
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, "..")
@@ -73,16 +74,9 @@ def standin_catalogue(n, nx, ny, rng, mmin=17.0, mmax=28.0, slope=0.33):
 
 
 def stuff_catalogue(seed):
-    try:
-        import yaml
-        from ksb.sim.stuff import StuffConfig, make_catalogue
-    except ImportError:
-        return None
-    with open(os.path.join(ROOT, "configs", "stuff.yaml")) as f:
-        d = yaml.safe_load(f)["stuff"]
-    keep = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()
-            if k in StuffConfig.names()}
-    return make_catalogue(StuffConfig(**keep), np.random.default_rng(seed))
+    """A default ksb-stuff catalogue (configs/stuff.yaml)."""
+    cfg = stuff_config(os.path.join(ROOT, "configs", "stuff.yaml"))
+    return make_catalogue(cfg, np.random.default_rng(seed))
 
 
 def time_cli(cat_path, out, args=()):
@@ -197,11 +191,7 @@ def main(argv=None):
     cfg = load(os.path.join(ROOT, "configs", "skymaker.yaml"))
     rng = np.random.default_rng(2001)
     cats = {"stand-in": standin_catalogue(a.ngal, cfg.nx, cfg.ny, rng)}
-    stuff = stuff_catalogue(1)
-    if stuff is not None:
-        cats["ksb-stuff default"] = stuff
-    else:
-        print("(ksb.sim.stuff is not importable here: the stand-in catalogue only)")
+    cats["ksb-stuff default"] = stuff_catalogue(1)
     if a.catalog:
         from ksb.fits import read_table
         cats[os.path.basename(a.catalog)] = read_table(a.catalog)[0]

@@ -23,8 +23,8 @@ import tempfile
 import time
 
 import numpy as np
-import yaml
 
+from ksb.cli.stuff import stuff_config
 from ksb.sim.stuff import Model, StuffConfig, make_catalogue
 
 STUFF_COUNTS = {22: 3.0, 23: 6.4, 24: 15.7, 25: 39.6, 26: 93.9}  # per arcmin^2, issue 6
@@ -52,11 +52,7 @@ def run(cfg, seeds):
 
 
 def paper_config():
-    with open(os.path.join(HERE, "..", "configs", "stuff.yaml")) as f:
-        d = yaml.safe_load(f)["stuff"]
-    keep = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()
-            if k in StuffConfig.names()}
-    return StuffConfig(**keep)
+    return stuff_config(os.path.join(HERE, "..", "configs", "stuff.yaml"))
 
 
 def main(argv=None):

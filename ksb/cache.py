@@ -12,9 +12,10 @@ nothing here ever fails a run.
 import hashlib
 import json
 import os
-import tempfile
 
 import numpy as np
+
+from .fits import atomic_output
 
 
 def _directory():
@@ -59,10 +60,8 @@ def arrays(kind, key, build):
     if path:
         try:
             os.makedirs(d, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=d, suffix=".npz.tmp")
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **out)
-            os.replace(tmp, path)
+            with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+                np.savez(fh, **out)  # a file handle: savez would append .npz to a name
         except OSError:
             pass  # a read-only home: no cache, no failure
     return out

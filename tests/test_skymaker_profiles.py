@@ -70,13 +70,11 @@ def test_cubic_interpolation_keeps_curvature():
     # under the whole stamp
     n, beta, c = 4.0, sersic_b(4.0), 11.0
     t = TruncatedProfileFT(n, beta, c, c, 5.0)
-    f = lambda r, k: np.exp(-beta * r ** (1 / n)) * j0(k * r) * r
     g = lambda u, k: np.exp(-beta * u) * n * u ** (2 * n - 1) * j0(k * u ** n)
     norm = quad(g, 0, c ** 0.25, args=(0.0,), epsabs=0, epsrel=1e-13, limit=200)[0]
     for k in (np.arange(1, 6) + 0.37) * t.dk / 3:              # between the nodes
         ref = 1 - quad(g, 0, c ** 0.25, args=(k,), epsabs=0, epsrel=1e-13, limit=200)[0] / norm
         assert 1 - t(np.array(k * k), 0) == pytest.approx(ref, abs=1e-6), k
-    assert f(1.0, 0.0) > 0
 
 
 def test_ellipse_kappa2():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ksb import schema
-from ksb.sim.shear import ellipticity, shear_ellipse, shear_matrix
+from ksb.sim.shear import ellipticity, shear_matrix
 from ksb.sim.stuff import Model, StuffConfig, make_catalogue
 
 CFG = StuffConfig(nx=400, ny=300, mag_limits=(16.0, 27.0))
@@ -63,9 +63,6 @@ def test_shear_changes_only_the_rendered_shapes(model):
     g1, g2 = 0.06, -0.03
     a, s = cat(model), cat(model, g1=g1, g2=g2)
     for name in a.dtype.names:
-        if name[:-1] in ("bulge_re", "bulge_q", "bulge_pa", "disk_h", "disk_q", "disk_pa") \
-                and name[-1] != "0":
-            continue
         if name in ("bulge_re", "bulge_q", "bulge_pa", "disk_h", "disk_q", "disk_pa"):
             continue
         np.testing.assert_array_equal(a[name], s[name], err_msg=name)  # intrinsic, mag, x...
@@ -74,9 +71,9 @@ def test_shear_changes_only_the_rendered_shapes(model):
         g = complex(g1, g2)
         np.testing.assert_allclose(ellipticity(s[f"{comp}_q"], s[f"{comp}_pa"]),
                                    (e0 + g) / (1 + np.conj(g) * e0), atol=1e-12)
-        a1, _, _ = shear_ellipse(s[f"{comp}_{size}0"], s[f"{comp}_q0"], s[f"{comp}_pa0"],
-                                 g1, g2)
-        np.testing.assert_allclose(s[f"{comp}_{size}"], a1, rtol=1e-12)
+        # the shear keeps the area pi a^2 q of every ellipse
+        np.testing.assert_allclose(s[f"{comp}_{size}"] ** 2 * s[f"{comp}_q"],
+                                   s[f"{comp}_{size}0"] ** 2 * s[f"{comp}_q0"], rtol=1e-12)
 
 
 def _galsim_galaxy(row, suffix, mag_zp=30.0):
@@ -135,7 +132,7 @@ def test_magnitude_limit_loses_no_galaxy(model):
         assert np.all(b["absmag"] <= lim + 1e-9)
 
 
-def test_inclination_options(model):
+def test_inclination_options():
     from scipy import stats
     # isotropic: cos i uniform.  Internal extinction makes the magnitude cut select on
     # inclination, so switch it off to see the draw itself

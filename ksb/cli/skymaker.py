@@ -5,10 +5,10 @@ import contextlib
 import numpy as np
 
 from ..config import Option
-from ..errors import InputError
 from ..fits import atomic_output, read_table, write_image, write_table
 from ..progress import Progress
 from ..sim.optics import TERMS
+from ..sim.skylist import read_skymaker_list
 from ..sim.skymaker import SkyConfig, config_from_options, header_cards, simulate
 from .common import Tool
 
@@ -135,54 +135,7 @@ def read_catalog(path, rng):
     if head.startswith(b"SIMPLE"):
         table, _ = read_table(path, required=("x", "y", "mag"))
         return table
-    try:
-        from ..sim.skylist import read_skymaker_list  # ksb-stuff's reader
-    except ImportError:  # pragma: no cover - until branch stuff is merged
-        read_skymaker_list = _read_skymaker_list
     return read_skymaker_list(path, rng=rng)
-
-
-_LIST_FIELDS = {200: ("bt", "bulge_re", "bulge_q", "bulge_pa", "disk_h", "disk_q", "disk_pa",
-                      "z"),
-                210: ("bt", "bulge_n", "bulge_re", "bulge_q", "bulge_pa", "disk_h", "disk_q",
-                      "disk_pa", "z")}
-_LIST_DEFAULTS = {"bt": 1.0, "bulge_n": 4.0, "bulge_re": 1.0, "bulge_q": 1.0, "bulge_pa": None,
-                  "disk_h": 1.0, "disk_q": 1.0, "disk_pa": None, "z": 0.0}
-
-
-def _read_skymaker_list(path, rng):
-    """SkyMaker's list format (list.c): ``code x y mag`` then, for codes
-    200/210, ``bt [n] bulge_re bulge_q bulge_pa disk_h disk_q disk_pa z``;
-    missing trailing fields take SkyMaker's defaults (angles at random)."""
-    names = ("id", "code", "x", "y", "mag") + _LIST_FIELDS[210]
-    rows = []
-    try:
-        with open(path, encoding="ascii") as fh:
-            lines = fh.read().splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read as a SkyMaker list ({type(exc).__name__})",
-                         path) from None
-    for lineno, line in enumerate(lines, 1):
-        words = line.split()
-        if not words or words[0].startswith("#"):
-            continue
-        try:
-            code, vals = int(words[0]), [float(w) for w in words[1:]]
-        except ValueError:
-            raise InputError(f"line {lineno}: not a list of numbers", path) from None
-        if code not in (100, 200, 210) or len(vals) < 3:
-            raise InputError(f"line {lineno}: code {code}: expected 'code x y mag ...' with "
-                             "code 100, 200 or 210", path)
-        order = _LIST_FIELDS[210 if code == 210 else 200]
-        given = dict(zip(order, vals[3:]))
-        gal = [given.get(f, _LIST_DEFAULTS[f]) for f in _LIST_FIELDS[210]]
-        gal = [rng.uniform(-180, 180) if v is None else v for v in gal]
-        rows.append((len(rows) + 1, code, *vals[:3], *gal))
-    out = np.zeros(len(rows), dtype=[(n, "i8" if n in ("id", "code") else "f8")
-                                     for n in names])
-    for i, r in enumerate(rows):
-        out[i] = r
-    return out
 
 
 def run(r):

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from .. import config
 from ..config import Option
 from ..errors import ConfigError
 from ..fits import atomic_output, write_table
@@ -114,6 +115,12 @@ DESCRIPTION = (
     "disk_q0 disk_pa0: intrinsic. Header: G1 G2 SEED ROTATE, NX NY PIXSCALE "
     "BAND MAGSYS, and the effective configuration."
 )
+
+
+def stuff_config(path=None):
+    """The :class:`StuffConfig` a YAML file gives ksb-stuff (validated, defaults filled)."""
+    from_file = config.load(path, OPTIONS, "stuff") if path else {}
+    return config_from_options(config.resolve(OPTIONS, from_file, {}))
 
 
 def config_from_options(c):

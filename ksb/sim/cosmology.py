@@ -50,10 +50,7 @@ class Cosmology:
         self.d_h = C_KMS / self.h0
         grid = cache.arrays("cosmology", [1, self.h0, self.omega_m, self.omega_l, self.zmax,
                                           int(nz)], lambda: self._build(nz))
-        self.z_grid, chi = grid["z"], grid["chi"]
-        self.chi_grid = chi
-        dm = self._transverse(chi)
-        self.dm_grid = dm
+        self.z_grid, self.chi_grid = grid["z"], grid["chi"]
 
     @cached_property
     def astropy(self):
@@ -156,7 +153,3 @@ class Cosmology:
         z[-1] = zmax
         vol = self._volume_at(edges)
         return z[:-1], z[1:], np.diff(vol)
-
-    @cached_property
-    def description(self):
-        return (f"H0={self.h0:g} Om={self.omega_m:g} OL={self.omega_l:g}")

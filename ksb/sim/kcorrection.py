@@ -304,13 +304,3 @@ class KTable:
         k = self.k
         return ((k[idd, iz] * (1 - tz) + k[idd, iz + 1] * tz) * (1 - td)
                 + (k[idd + 1, iz] * (1 - tz) + k[idd + 1, iz + 1] * tz) * td)
-
-
-def photon_rate(sed, band, z=0.0):
-    """Photon rate of ``sed`` redshifted to ``z`` through ``band`` (no IGM, no dust).
-
-    GalSim units (photons/s/cm^2 for the template's arbitrary normalisation,
-    wavelength stretched at constant photon density per unit wavelength);
-    for tests and diagnostics.
-    """
-    return float(band.weights @ sed_photons(sed, band.wave / (1.0 + z)))

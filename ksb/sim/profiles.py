@@ -100,7 +100,6 @@ class TruncatedProfileFT:
             y0, -ym / 3 - y0 / 2 + y1 - y2 / 6, ym / 2 - y0 + y1 / 2,
             (y2 - ym) / 6 + (y0 - y1) / 2)]
         self.nint = ns
-        self.table = y[:, 1:]                              # T at self.kappa
 
     def _nodes(self):
         """Gauss-Legendre nodes (in r) and weights of f(r) r dr, and panel ends."""

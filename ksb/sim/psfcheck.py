@@ -22,14 +22,9 @@ import numpy as np
 import scipy.fft as sfft
 from scipy.optimize import minimize_scalar
 
+from .. import scalespace as ss
 from ..measure import MeasureConfig, measure
 from .skymaker import simulate
-
-#: Mexican-hat ratio of ksb-findpeaks (IMCAT rfratio) and its rg / rf* factor
-RATIO = 2.0
-RG_PER_RF = 1.107 * np.sqrt(2.0 / ((1 + RATIO ** 2 + np.sqrt((1 + RATIO ** 2) ** 2
-                                                              + 12 * RATIO ** 2))
-                                   / (2 * RATIO ** 2)))
 
 
 def scale_space_rg(stamp, x0, y0):
@@ -47,13 +42,13 @@ def scale_space_rg(stamp, x0, y0):
 
     def minus_nu(lnrf):
         rf = np.exp(lnrf)
-        t = np.exp(-0.5 * k2 * rf * rf) - np.exp(-0.5 * k2 * (RATIO * rf) ** 2)
+        t = ss.transfer(k2, rf)
         peak = (weight * (spec * t * phase).real).sum() / (nx * ny)
         return -peak * rf  # sigma_d is proportional to 1 / rf
 
     res = minimize_scalar(minus_nu, bounds=(np.log(0.3), np.log(min(nx, ny) / 8)),
                           method="bounded", options={"xatol": 1e-5})
-    return RG_PER_RF * float(np.exp(res.x))
+    return ss.rg_per_rf() * float(np.exp(res.x))
 
 
 def _sigma_rg(stamp, x0, y0):
@@ -111,7 +106,7 @@ def star_anisotropy(cfg, method="scalespace", nside=3, seed=0):
         rgs.append(scale_space_rg(stamp, x0, y0) if method == "scalespace"
                    else _sigma_rg(stamp, x0, y0))
     rgs = np.array(rgs)
-    res = measure(img, xs, ys, rgs, MeasureConfig(sky=0.0, max_shift=2.0))
+    res = measure(img, xs, ys, rgs, MeasureConfig(sky=0.0))
     return {"e1": float(res["e1"].mean()), "e2": float(res["e2"].mean()),
             "rg": float(rgs.mean()), "e1s": res["e1"], "e2s": res["e2"], "rgs": rgs,
             "flags": res["flags"]}

@@ -61,7 +61,6 @@ from ksb.sim.shear import shear_ellipse
 
 ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
 RE_TO_H = 1.67835  # effective radius / scale length of an exponential disk
-TYPE_NAMES = ("E", "S0", "Sab", "Sbc", "Scd", "Irr")
 
 
 def _t(*v):
