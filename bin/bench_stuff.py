@@ -115,7 +115,7 @@ def main(argv=None):
     best_model, best_cat = np.inf, np.inf
     for s in range(3):
         t0 = time.perf_counter()
-        model = Model(cfg)
+        model = Model(cfg)  # (tables from the cache after the first run)
         t1 = time.perf_counter()
         cat = make_catalogue(cfg, np.random.default_rng(s), model=model)
         t2 = time.perf_counter()
@@ -126,12 +126,15 @@ def main(argv=None):
         exe = os.path.join(os.path.dirname(sys.executable), "ksb-stuff")
         cmd = [exe, "-c", os.path.join(HERE, "..", "configs", "stuff.yaml"),
                "-o", os.path.join(tmp, "c.fits"), "-q", "--list", os.path.join(tmp, "c.list")]
+        # cold: an empty table cache (ksb.cache); warm: the cache the cold run filled
+        env = dict(os.environ, KSB_CACHE=os.path.join(tmp, "cache"))
         walls = []
-        for _ in range(2):
+        for _ in range(3):
             t0 = time.perf_counter()
-            subprocess.run(cmd, check=True)
+            subprocess.run(cmd, check=True, env=env)
             walls.append(time.perf_counter() - t0)
-        print(f"  ksb-stuff CLI end to end (imports, tables, FITS + list): {min(walls):.2f} s")
+        print(f"  ksb-stuff CLI end to end (imports, tables, FITS + list): {walls[0]:.2f} s "
+              f"with an empty table cache, {min(walls[1:]):.2f} s with it filled")
 
 
 if __name__ == "__main__":
