@@ -48,13 +48,11 @@ def varying_psf(n):
 
 
 def psfs(n):
-    import galsim
-    optics = galsim.OpticalPSF(lam_over_diam=0.12, astig1=0.15, astig2=-0.1, coma1=0.1,
-                               obscuration=0.3)
+    optics = dict(lam_over_diam=0.12, astig1=0.15, astig2=-0.1, coma1=0.1, obscuration=0.3)
     return {
         "iso": gf.kolmogorov(),
         "aniso": gf.kolmogorov(g1=0.06, g2=-0.03),
-        "optics": galsim.Convolve(gf.kolmogorov(), optics),
+        "optics": gf.kolmogorov(optics=optics),
         "varying": varying_psf(n),
     }
 
@@ -90,7 +88,7 @@ def main(argv=None):
             s = chain.run_chain(os.path.join(args.workdir, f"{name}_{k}"), spec, peaks=peaks,
                                 shear_args=args.shear_args.split(),
                                 psffit_args=args.psffit_args.split())
-            run = {k2: v for k2, v in s.items() if k2 not in ("paths", "truth")}
+            run = {k2: v for k2, v in s.items() if k2 != "paths"}
             # the same catalogue corrected with q* at the galaxies' scale (Hoekstra et al.)
             p = s["paths"]
             st, out = chain.run_tool(shear_cli.main, [p["shapes"], p["psf"], "-o",

@@ -56,7 +56,7 @@ def cell_estimates(table, rng, nboot):
     boots = bootstrap_means([(g, w) for _, g, w in est], nboot=nboot, rng=rng)
     out = {}
     for (name, g, w), boot in zip(est, boots):
-        mean, _ = weighted_mean(g, w)
+        mean = weighted_mean(g, w)
         err = bootstrap_error(boot)
         out[name] = (mean[0], mean[1], err[0], err[1])
     return out
@@ -72,7 +72,7 @@ def _pasted_mean(grid, p, k, reals, base="shear"):
         w = t[cw].astype(float)
         g = np.stack([t[c1], t[c2]], axis=1).astype(float)
         ok = np.isfinite(w) & np.isfinite(g).all(axis=1) & (w > 0)
-        out[name] = weighted_mean(g[ok], w[ok])[0]
+        out[name] = weighted_mean(g[ok], w[ok])
     return out
 
 

@@ -130,7 +130,10 @@ def write(path, model, stars, cards=(), locus=None, info=None):
     locus, info : optional
         From :func:`ksb.psfmodel.build`, recorded in the header.
     """
-    head = list(cards) + model_cards(model, locus, info)
+    # the file-level summary (order, stars kept, locus, mean star ellipticities)
+    # in the STARS header and in the primary header, where a user looks first
+    summary = model_cards(model, locus, info)
+    head = list(cards) + summary
     norm = model.norm
     qcards = [("ORDER", int(model.order), "order of the q* polynomials"),
               ("XOFF", norm.xoff, "u = (x - XOFF) / XSCALE"),
@@ -146,9 +149,6 @@ def write(path, model, stars, cards=(), locus=None, info=None):
         extra.append((qpolyrg_table(model), "QPOLYRG",
                       [("COMMENT", ("q* polynomials of the stars measured at each "
                                     "filter scale rg (same u, v as QPOLY)"), "")], "qpolyrg"))
-    # the file-level summary (order, stars kept, locus, mean star ellipticities)
-    # also in the primary header, where a user looks first
-    summary = [c for c in model_cards(model, locus, info) if c[0] != "COMMENT"]
     write_table(path, stars, header=head, table_name="stars", extname="STARS",
                 extra_hdus=extra, primary=summary)
 

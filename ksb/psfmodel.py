@@ -33,12 +33,15 @@ so that u, v run over [-1, 1] across the image and the fit is well
 conditioned.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from . import flags as F
+from . import schema
 from .errors import InputError
+from .selection import select
+from .starsel import find_locus, in_locus, peak_pixels, saturated
 
 
 def poly_terms(order):
@@ -125,7 +128,6 @@ class QFit:
     used: np.ndarray          # (N,) bool: stars in the final fit
     clipped: np.ndarray       # (N,) bool: stars removed by the clipping
     sigma: np.ndarray         # (2,) sigma_qj of the final fit
-    sigma_first: np.ndarray   # (2,) sigma_qj of the preliminary fit
 
 
 def _lstsq(a, b):
@@ -181,8 +183,7 @@ def fit_q(u, v, q, order=2, clip_nsigma=1.0, clip_iter=1, source="stars"):
         res = q[sel] - a[sel] @ c
         return np.sqrt((res**2).sum(axis=0) / max(sel.sum() - 1, 1))
 
-    sigma_first = sigma_of(used, coef)
-    sigma = sigma_first
+    sigma = sigma_of(used, coef)
     if clip_nsigma:
         for _ in range(int(clip_iter)):
             res = np.abs(q - a @ coef)
@@ -200,8 +201,7 @@ def fit_q(u, v, q, order=2, clip_nsigma=1.0, clip_iter=1, source="stars"):
             coef = _lstsq(a[used], q[used])
             sigma = sigma_of(used, coef)
     clipped = finite & ~used
-    return QFit(coef=coef, terms=terms, used=used, clipped=clipped, sigma=sigma,
-                sigma_first=sigma_first)
+    return QFit(coef=coef, terms=terms, used=used, clipped=clipped, sigma=sigma)
 
 
 @dataclass
@@ -266,10 +266,7 @@ def remeasure(image, x, y, scales, measure_cfg, selection_cfg, mask=None):
     shapes : structured ndarray (S * N,)
         The raw measurements (scale-major).
     """
-    from dataclasses import replace
-
-    from .measure import measure
-    from .selection import select
+    from .measure import measure  # lazy: ksb-shear reads PSF models without it
 
     scales = np.asarray(scales, dtype=float)
     n, s = len(x), len(scales)
@@ -436,10 +433,6 @@ def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=Non
         Counts and diagnostics (selection counts, candidates, saturated,
         clipped, mean corrected star ellipticity and its error).
     """
-    from . import schema
-    from .selection import select
-    from .starsel import find_locus, in_locus, peak_pixels, saturated
-
     n = len(shapes)
     if n == 0:
         raise InputError("table is empty: no objects to select stars from", source)

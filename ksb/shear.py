@@ -30,7 +30,7 @@ For every galaxy (steps 7 and 8 of sect. selectionsec):
   resamplings), weights kept fixed.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -150,11 +150,14 @@ def knn_weights(points, g, k=20):
 
 
 def weighted_mean(g, w):
-    """<g> = sum g U / sum U and sigma^2 = 1 / sum U (eq. weightmean)."""
+    """<g> = sum g U / sum U (eq. weightmean).
+
+    The equation's error sigma^2 = 1 / sum U holds only for weights that are
+    absolute inverse variances; as the paper does, errors come from the
+    bootstrap (:func:`bootstrap_means`).
+    """
     w = np.asarray(w, dtype=float)
-    sw = w.sum()
-    mean = (np.asarray(g, dtype=float) * w[:, None]).sum(axis=0) / sw
-    return mean, np.full(mean.shape, 1.0 / np.sqrt(sw))
+    return (np.asarray(g, dtype=float) * w[:, None]).sum(axis=0) / w.sum()
 
 
 def bootstrap_means(estimates, nboot=200, rng=None, chunk_entries=4_000_000):
@@ -248,6 +251,20 @@ class Galaxies:
     g: np.ndarray          # (N, 2) tensor
     g_s: np.ndarray        # (N, 2) scalar
 
+    @classmethod
+    def from_pg(cls, q, e_aniso, ratio, pg):
+        """Both estimates from chi^aniso and P^g (eqs. tensorpgamma, scalarpgamma)."""
+        return cls(q=q, e_aniso=e_aniso, ratio=ratio, pg=pg, pg_s=scalar_pg(pg),
+                   g=tensor_estimate(pg, e_aniso), g_s=scalar_estimate(pg, e_aniso))
+
+    def finite(self):
+        """Galaxies whose tensor and scalar estimates are both finite."""
+        return np.isfinite(self.g).all(axis=1) & np.isfinite(self.g_s).all(axis=1)
+
+    def take(self, sel):
+        """The galaxies selected by the boolean or index array ``sel``."""
+        return Galaxies(**{f.name: getattr(self, f.name)[sel] for f in fields(self)})
+
 
 def galaxy_shears(table, model, q_scale="star"):
     """Anisotropy correction, P^g and both estimates for the rows of ``table``.
@@ -274,8 +291,7 @@ def galaxy_shears(table, model, q_scale="star"):
     e_aniso = anisotropy_correction(e, psm, q)
     ratio = model.pshpsm_at(table["rg"])
     pg = pre_seeing_polarisability(psh, psm, ratio)
-    return Galaxies(q=q, e_aniso=e_aniso, ratio=ratio, pg=pg, pg_s=scalar_pg(pg),
-                    g=tensor_estimate(pg, e_aniso), g_s=scalar_estimate(pg, e_aniso))
+    return Galaxies.from_pg(q, e_aniso, ratio, pg)
 
 
 @dataclass
@@ -289,7 +305,6 @@ class FieldShear:
     w: np.ndarray            # (N,) tensor weights
     w_s: np.ndarray          # (N,) scalar weights
     ngal: int
-    boot: list               # [(nboot, 2), (nboot, 2)]
 
 
 def field_shear(rg, snr, g, g_s, cfg=None):
@@ -306,17 +321,16 @@ def field_shear(rg, snr, g, g_s, cfg=None):
     n = len(rg)
     if n == 0:
         nan = np.full(2, np.nan)
-        return FieldShear(nan, nan, nan, nan, np.zeros(0), np.zeros(0), 0,
-                          [np.full((cfg.nboot, 2), np.nan)] * 2)
+        return FieldShear(nan, nan, nan, nan, np.zeros(0), np.zeros(0), 0)
     pts = weight_space(rg, snr, cfg.snr_axis)
     w = knn_weights(pts, g, cfg.knn)
     w_s = knn_weights(pts, g_s, cfg.knn)
-    mean, _ = weighted_mean(g, w)
-    mean_s, _ = weighted_mean(g_s, w_s)
+    mean = weighted_mean(g, w)
+    mean_s = weighted_mean(g_s, w_s)
     rng = np.random.default_rng(cfg.seed)
     boot = bootstrap_means([(g, w), (g_s, w_s)], cfg.nboot, rng)
     return FieldShear(g=mean, g_err=bootstrap_error(boot[0]), g_s=mean_s,
-                      g_s_err=bootstrap_error(boot[1]), w=w, w_s=w_s, ngal=n, boot=boot)
+                      g_s_err=bootstrap_error(boot[1]), w=w, w_s=w_s, ngal=n)
 
 
 def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=None):
@@ -345,6 +359,8 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
         Cut name -> objects removed (sequential; see :mod:`ksb.selection`).
     """
     cfg = cfg or ShearConfig()
+    if cfg.pg_smooth not in ("none", "rg"):
+        raise ValueError(f"pg_smooth must be 'none' or 'rg', not {cfg.pg_smooth!r}")
     sel = select(shapes, model.image_shape, selection_cfg)
     keep = sel.keep.copy()
     counts = dict(sel.counts)
@@ -365,7 +381,7 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
     rows = shapes[keep]
     gal = galaxy_shears(rows, model, cfg.q_scale)
     with np.errstate(invalid="ignore"):
-        bad = ~(np.isfinite(gal.g).all(axis=1) & np.isfinite(gal.g_s).all(axis=1))
+        bad = ~gal.finite()
         if cfg.pg_min is not None:
             bad |= ~(gal.pg_s > cfg.pg_min)
         snr = np.asarray(rows["snr"], dtype=float)
@@ -374,21 +390,13 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
     counts["pg"] = int(bad.sum())
     counts["nosnr"] = int(nosnr.sum())
     good = ~(bad | nosnr)
-    rows = rows[good]
-    for name in ("q", "e_aniso", "ratio", "pg", "pg_s", "g", "g_s"):
-        setattr(gal, name, getattr(gal, name)[good])
+    rows, gal = rows[good], gal.take(good)
     if cfg.pg_smooth == "rg":
-        gal.pg = smooth_pg(rows["rg"], gal.pg, cfg.pg_knn)
-        gal.pg_s = scalar_pg(gal.pg)
-        gal.g = tensor_estimate(gal.pg, gal.e_aniso)
-        gal.g_s = scalar_estimate(gal.pg, gal.e_aniso)
-        ok = np.isfinite(gal.g).all(axis=1) & np.isfinite(gal.g_s).all(axis=1)
+        gal = Galaxies.from_pg(gal.q, gal.e_aniso, gal.ratio,
+                               smooth_pg(rows["rg"], gal.pg, cfg.pg_knn))
+        ok = gal.finite()
         counts["pg"] += int((~ok).sum())
-        rows = rows[ok]
-        for name in ("q", "e_aniso", "ratio", "pg", "pg_s", "g", "g_s"):
-            setattr(gal, name, getattr(gal, name)[ok])
-    elif cfg.pg_smooth != "none":
-        raise ValueError(f"pg_smooth must be 'none' or 'rg', not {cfg.pg_smooth!r}")
+        rows, gal = rows[ok], gal.take(ok)
     fs = field_shear(rows["rg"], rows["snr"], gal.g, gal.g_s, cfg)
     return shear_table(rows, gal, fs), fs, counts
 

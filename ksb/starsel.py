@@ -41,8 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-
-MAD_TO_SIGMA = 1.482602218505602
+from .sky import MAD_TO_SIGMA
 
 
 @dataclass
@@ -151,11 +150,12 @@ def locus_rh(rh, mag, cfg):
     of width ``window`` minus the same with Gaussians five times as wide
     (the narrow excess over the broad distribution of galaxy sizes).  Its
     peaks at least ``peak_fraction`` as high as the highest are refined by
-    iterated median / MAD clipping, and from the smallest r_h up the first one that is narrow (``nsigma`` sigma
-    within ``max_halfwidth``) is the locus: stars are the smallest real
-    objects and share one r_h, while a compact population of bright
-    galaxies can make a peak as high as the stars', but broader and at
-    larger r_h.  If no peak is narrow enough, the narrowest is taken.
+    iterated median / MAD clipping, and from the smallest r_h up the first
+    one that is narrow (``nsigma`` sigma within ``max_halfwidth``) is the
+    locus: stars are the smallest real objects and share one r_h, while a
+    compact population of bright galaxies can make a peak as high as the
+    stars', but broader and at larger r_h.  If no peak is narrow enough,
+    the narrowest is taken.
 
     Parameters
     ----------
@@ -216,13 +216,15 @@ def faint_end(lr, mag, centre, half, cfg):
     k = cfg.window_stars
     if len(mb) < k:
         return float(mb[-1]) if len(mb) else np.nan
-    for i in range(len(mb) - k + 1):
-        m0, m1 = mb[i], mb[i + k - 1]
-        nside = np.searchsorted(ms, m1, "right") - np.searchsorted(ms, m0, "left")
-        # the side bands are twice as wide as the band: compare per unit width
-        if 0.5 * nside > cfg.merge_ratio * k:
-            return float(mb[i - 1]) if i > 0 else float(m0)
-    return float(mb[-1])
+    # side-band objects in every window of k consecutive band objects; the
+    # side bands are twice as wide as the band: compare per unit width
+    nside = np.searchsorted(ms, mb[k - 1:], "right") - np.searchsorted(ms, mb[:len(mb) - k + 1],
+                                                                        "left")
+    merged = np.flatnonzero(0.5 * nside > cfg.merge_ratio * k)
+    if not len(merged):
+        return float(mb[-1])
+    i = int(merged[0])
+    return float(mb[i - 1]) if i > 0 else float(mb[0])
 
 
 def saturated(peak_raw, peak, flux, mag, cfg, known=None):

@@ -60,8 +60,7 @@ def run_tool(main, argv):
     return status, out.getvalue()
 
 
-def run_chain(workdir, spec, peaks=truth_peaks, psffit_args=(), shear_args=(),
-              measure_args=(), render=None):
+def run_chain(workdir, spec, peaks=truth_peaks, psffit_args=(), shear_args=(), render=None):
     """Render ``spec``, run ksb-measure -> ksb-psffit -> ksb-shear; return the summary.
 
     Returns
@@ -76,7 +75,7 @@ def run_chain(workdir, spec, peaks=truth_peaks, psffit_args=(), shear_args=(),
     pk = peaks(paths["image"], image, header, truth, spec)
     fitsio.write(paths["peaks"], pk, clobber=True)
     st, _ = run_tool(measure_cli.main, [paths["image"], paths["peaks"], "-o", paths["shapes"],
-                                        "-q", *measure_args])
+                                        "-q"])
     assert st == 0, "ksb-measure failed"
     st, _ = run_tool(psffit_cli.main, [paths["shapes"], paths["image"], "-o", paths["psf"],
                                        "-q", *psffit_args])
@@ -86,7 +85,6 @@ def run_chain(workdir, spec, peaks=truth_peaks, psffit_args=(), shear_args=(),
     assert st == 0, "ksb-shear failed"
     summary = json.loads(out)
     summary["paths"] = paths
-    summary["truth"] = truth
     return summary
 
 

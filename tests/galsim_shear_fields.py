@@ -17,7 +17,7 @@ GalSim's adaptive moments on the noisy image (the paper's relation between
 rg and the scale of a circular Gaussian, sect. numericsection).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import galsim
 import numpy as np
@@ -60,7 +60,6 @@ class FieldSpec:
     cell: int = 26                    # grid cell size (one object per cell)
     nsat_stars: int = 0               # extra bright stars (star_mag[0] - 3 .. - 1.5)
     seed: int = 1
-    extra: dict = field(default_factory=dict)
 
 
 def _psf_at(spec, x, y):

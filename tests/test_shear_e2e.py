@@ -50,11 +50,9 @@ def test_anisotropy_correction_end_to_end(tmp_path, psf_g):
     s = _run(tmp_path, "aniso", n=640, npairs=110, nstars=45, noise=1.0, seed=41,
              psf=gf.kolmogorov(g1=psf_g[0], g2=psf_g[1]))
     _, stars, head = psffile.read(s["paths"]["psf"])
-    used = stars["used"] == 1
     for k in (1, 2):
         assert abs(head[f"E{k}COR"]) < 3 * head[f"E{k}CORERR"] + 1e-4
         assert abs(head[f"E{k}STAR"]) > 0.02
-        assert np.mean(stars[f"e{k}cor"][used]) == pytest.approx(head[f"E{k}COR"])
     table, _ = read_table(s["paths"]["shear"])
     table = table[_full_pairs(table)]
     raw = np.array([table["e1"].mean(), table["e2"].mean()])

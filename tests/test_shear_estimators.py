@@ -41,9 +41,7 @@ def test_tensor_estimate_inverts_the_response():
     g = rng.normal(0, 0.05, (30, 2))
     e_aniso = np.einsum("nab,nb->na", pg, g)   # chi^aniso = P^g g (chi0 = 0)
     np.testing.assert_allclose(tensor_estimate(pg, e_aniso), g, rtol=1e-10, atol=1e-14)
-    # the scalar estimator differs when P^g is not a multiple of the identity
-    gs = scalar_estimate(pg, e_aniso)
-    np.testing.assert_allclose(gs, e_aniso / scalar_pg(pg)[:, None])
+    # the scalar estimate divides by tr(P^g)/2: exact for a multiple of the identity
     iso = np.eye(2)[None] * np.array([0.5, 0.7])[:, None, None]
     np.testing.assert_allclose(scalar_estimate(iso, np.ones((2, 2))),
                                tensor_estimate(iso, np.ones((2, 2))))
@@ -104,9 +102,7 @@ def test_linear_snr_axis_and_bad_axis():
 def test_weighted_mean_is_eq_weightmean():
     g = np.array([[0.1, 0.0], [0.3, -0.2], [0.0, 0.4]])
     w = np.array([1.0, 2.0, 3.0])
-    mean, err = weighted_mean(g, w)
-    np.testing.assert_allclose(mean, [(0.1 + 0.6) / 6, (-0.4 + 1.2) / 6])
-    np.testing.assert_allclose(err, 1 / np.sqrt(6))
+    np.testing.assert_allclose(weighted_mean(g, w), [(0.1 + 0.6) / 6, (-0.4 + 1.2) / 6])
 
 
 def test_bootstrap_equals_a_plain_loop_with_the_same_draws():

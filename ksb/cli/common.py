@@ -18,10 +18,11 @@ import traceback
 import click
 import numpy as np
 
-from .. import __version__
+from .. import __version__, provenance
 from .. import config as cfg
-from .. import provenance
+from ..config import Option
 from ..errors import InputError
+from ..selection import DEFAULT_REJECT, SelectionConfig
 
 CONVENTIONS = (
     "Conventions: x, y are 1-based FITS pixel coordinates (x along NAXIS1, the "
@@ -30,6 +31,29 @@ CONVENTIONS = (
     "Options may also come from -c FILE.yaml (a command-line option beats the "
     "file). Bad input: one-line error, exit status 2, no output written."
 )
+
+
+#: the paper's object cuts (steps 3-4), shared by ksb-psffit and ksb-shear
+SELECTION_OPTIONS = (
+    Option("border", float, SelectionConfig.border, "rg",
+           "cut objects closer than this to the image border "
+           "(Erben et al. step 3; 0 = off)", vmin=0.0),
+    Option("max_dpos", float, SelectionConfig.max_dpos, "pix",
+           "cut objects whose weighted centroid is further "
+           "than this from the PEAKS position (step 3; blends; 0 = off)", vmin=0.0),
+    Option("neighbour", float, SelectionConfig.neighbour, "rg",
+           "cut objects with another object closer than "
+           "this (step 4; 0 = off)", vmin=0.0),
+    Option("reject_flags", int, DEFAULT_REJECT, "", "cut objects with any of these flag "
+           "bits (see README; NEGEIG and NEGFLUX are always cut)", vmin=0),
+)
+
+
+def selection_config(c, **extra):
+    """The :class:`ksb.selection.SelectionConfig` of resolved option values (0 = off)."""
+    return SelectionConfig(border=c["border"] or None, max_dpos=c["max_dpos"] or None,
+                           neighbour=c["neighbour"] or None, reject_flags=c["reject_flags"],
+                           **extra)
 
 
 def _fmt_default(o):

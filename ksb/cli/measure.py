@@ -13,19 +13,25 @@ from .common import Tool
 OPTIONS = (
     Option("rg", float, None, "pix", "Gaussian weight scale (sigma of W) for every object, "
            "instead of PEAKS' rg column", vmin=0.05),
-    Option("box_factor", float, 3.0, "rg", "integration box |dx|, |dy| <= box_factor * rg "
+    Option("box_factor", float, MeasureConfig.box_factor, "rg",
+           "integration box |dx|, |dy| <= box_factor * rg "
            "(Erben et al.: 3); also the aperture radius for flux and rh", vmin=0.5),
-    Option("max_iter", int, 30, "", "centroid iterations cap (flag NOCONVERGE)", vmin=1),
-    Option("tol", float, 1e-4, "pix", "centroid converged when a step is below this",
+    Option("max_iter", int, MeasureConfig.max_iter, "",
+           "centroid iterations cap (flag NOCONVERGE)", vmin=1),
+    Option("tol", float, MeasureConfig.tol, "pix", "centroid converged when a step is below this",
            vmin=0.0),
-    Option("max_shift", float, 2.0, "pix", "flag WANDER and stop when the centroid moves "
+    Option("max_shift", float, MeasureConfig.max_shift, "pix",
+           "flag WANDER and stop when the centroid moves "
            "further than this from the PEAKS position", vmin=0.0),
     Option("sky", float, None, "ADU", "fixed sky level to subtract instead of each object's "
            "annulus estimate (0 for sky-subtracted images)"),
-    Option("sky_inner", float, 5.0, "rg", "inner radius of the sky annulus", vmin=0.0),
-    Option("sky_inner_min", float, 6.0, "pix", "the inner radius is at least this",
+    Option("sky_inner", float, MeasureConfig.sky_inner, "rg",
+           "inner radius of the sky annulus", vmin=0.0),
+    Option("sky_inner_min", float, MeasureConfig.sky_inner_min, "pix",
+           "the inner radius is at least this",
            vmin=0.0),
-    Option("sky_width", float, 10.0, "pix", "width of the sky annulus", vmin=1.0),
+    Option("sky_width", float, MeasureConfig.sky_width, "pix",
+           "width of the sky annulus", vmin=1.0),
     Option("sigma_sky", float, None, "ADU", "sky noise sigma for snr; default: median of the "
            "annuli's clipped sigma", vmin=0.0),
     Option("saturate", float, None, "ADU", "saturation level; default: header SATURATE"),
@@ -62,7 +68,7 @@ def run(r):
         raise InputError("table has no column 'rg'; give --rg PIX", peaks_path)
     mask = read_mask(c["mask"], image.shape) if c["mask"] else None
     meta = image_meta(header, {"saturate": c["saturate"], "magzp": c["magzp"]},
-                      {"magzp": 30.0})
+                      {"magzp": MeasureConfig.magzp})
     cfg = MeasureConfig(box_factor=c["box_factor"], max_iter=c["max_iter"], tol=c["tol"],
                         max_shift=c["max_shift"], sky=c["sky"], sky_inner=c["sky_inner"],
                         sky_inner_min=c["sky_inner_min"], sky_width=c["sky_width"],

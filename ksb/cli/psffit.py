@@ -3,35 +3,24 @@
 import os
 from dataclasses import replace
 
-
 from .. import flags as F
 from ..config import Option
 from ..errors import ConfigError, InputError
-from ..fits import read_mask, read_science_image, read_table
+from ..fits import image_meta, read_mask, read_science_image, read_table
 from ..measure import MeasureConfig
+from ..plots import _pyplot
 from ..provenance import config_from_history, wrap
 from ..psffile import write as write_psfmodel
 from ..psfmodel import FitConfig, build
-from ..selection import DEFAULT_REJECT, REQUIRED, SelectionConfig
+from ..selection import REQUIRED
 from ..starsel import StarSelectConfig
-from .common import Tool
+from .common import SELECTION_OPTIONS, Tool, selection_config
 from .measure import OPTIONS as MEASURE_OPTIONS
 
 #: ksb-measure options that matter when the stars are remeasured; default:
 #: the value SHAPES' HISTORY records for ksb-measure, else ksb-measure's default.
 _REMEASURE = ("box_factor", "max_iter", "tol", "max_shift", "sky", "sky_inner",
               "sky_inner_min", "sky_width", "sigma_sky", "mask")
-
-SELECTION_OPTIONS = (
-    Option("border", float, 3.0, "rg", "cut objects closer than this to the image border "
-           "(Erben et al. step 3; 0 = off)", vmin=0.0),
-    Option("max_dpos", float, 0.1, "pix", "cut objects whose weighted centroid is further "
-           "than this from the PEAKS position (step 3; blends; 0 = off)", vmin=0.0),
-    Option("neighbour", float, 3.0, "rg", "cut objects with another object closer than "
-           "this (step 4; 0 = off)", vmin=0.0),
-    Option("reject_flags", int, DEFAULT_REJECT, "", "cut objects with any of these flag "
-           "bits (see README; NEGEIG and NEGFLUX are always cut)", vmin=0),
-)
 
 STAR_OPTIONS = (
     Option("rh_min", float, None, "pix", "lower r_h edge of the stellar locus; default: "
@@ -46,25 +35,31 @@ STAR_OPTIONS = (
            "fraction of the clean objects (brightest first) searched for the locus r_h "
            "(0.5 let the galaxies drown the stars' peak on 8 of 224 paper fields)",
            vmin=0.01, vmax=1.0),
-    Option("locus_nsigma", float, 3.0, "", "half-width of the locus band in units of its "
+    Option("locus_nsigma", float, StarSelectConfig.nsigma, "",
+           "half-width of the locus band in units of its "
            "robust scatter in log r_h", vmin=0.5),
-    Option("merge_ratio", float, 0.5, "", "faint end: side-band / band object density above "
+    Option("merge_ratio", float, StarSelectConfig.merge_ratio, "",
+           "faint end: side-band / band object density above "
            "which stars and galaxies have merged", vmin=0.0),
     Option("saturate", float, None, "ADU", "saturation level of IMAGE; default: header "
            "SATURATE, else found from the flattening of the locus"),
-    Option("sat_drop", float, 0.1, "", "relative drop of a star's peak/flux ratio that "
+    Option("sat_drop", float, StarSelectConfig.sat_drop, "",
+           "relative drop of a star's peak/flux ratio that "
            "marks it saturated (at least 3x the locus's scatter)", vmin=0.0, vmax=1.0),
     Option("star_snr_min", float, None, "", "minimum S/N of a star (off by default)",
            vmin=0.0),
 )
 
 FIT_OPTIONS = (
-    Option("order", int, 2, "", "order of the 2-D polynomials for q*_1(x, y), q*_2(x, y) "
+    Option("order", int, FitConfig.order, "",
+           "order of the 2-D polynomials for q*_1(x, y), q*_2(x, y) "
            "(Erben et al.: 2)", vmin=0, vmax=6),
-    Option("clip_nsigma", float, 1.0, "sigma_q", "reject stars deviating by more than this "
+    Option("clip_nsigma", float, FitConfig.clip_nsigma, "sigma_q",
+           "reject stars deviating by more than this "
            "in q*_1 or q*_2 and refit (Erben et al.: 1; 0 = no clipping)", vmin=0.0),
-    Option("clip_iter", int, 1, "", "reject-and-refit rounds (Erben et al.: 1)", vmin=0),
-    Option("scales", list, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0], "pix",
+    Option("clip_iter", int, FitConfig.clip_iter, "",
+           "reject-and-refit rounds (Erben et al.: 1)", vmin=0),
+    Option("scales", list, [float(v) for v in FitConfig.scales], "pix",
            "filter scales rg at which the kept stars are remeasured for "
            "<tr P*sh / tr P*sm> (comma-separated)", vmin=0.05),
     Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
@@ -125,6 +120,8 @@ def measure_config(c, history, shapes_path, log):
 
 def run(r):
     c = r.config
+    if c["plot"]:
+        _pyplot()  # fail now, not after the fit, when matplotlib is missing
     shapes_path, image_path = r.inputs["SHAPES"], r.inputs["IMAGE"]
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "sky"),
                                nonempty=True)
@@ -136,19 +133,13 @@ def run(r):
             raise InputError("mask recorded in SHAPES' HISTORY (or given) does not exist; "
                              "give --mask", mask_path)
         mask = read_mask(mask_path, image.shape)
-    saturate = c["saturate"]
-    if saturate is None and ihead.get("SATURATE") is not None:
-        try:
-            saturate = float(ihead["SATURATE"])
-        except (TypeError, ValueError):
-            saturate = None
+    saturate = image_meta(ihead, {"saturate": c["saturate"]})["saturate"]
     mcfg.saturate = saturate
     if c["rh_min"] is not None and c["rh_max"] is not None and c["rh_min"] >= c["rh_max"]:
         raise ConfigError("must be below --rh-max", "--rh-min")
     if len(set(c["scales"])) != len(c["scales"]):
         raise ConfigError("filter scales must be distinct", "--scales")
-    selcfg = SelectionConfig(border=c["border"] or None, max_dpos=c["max_dpos"] or None,
-                             neighbour=c["neighbour"] or None, reject_flags=c["reject_flags"])
+    selcfg = selection_config(c)
     starcfg = StarSelectConfig(rh_min=c["rh_min"], rh_max=c["rh_max"],
                                mag_bright=c["mag_bright"], mag_faint=c["mag_faint"],
                                bright_fraction=c["bright_fraction"],

@@ -9,10 +9,9 @@ from ..config import Option
 from ..errors import InputError
 from ..fits import read_table, write_table
 from ..psffile import read as read_psfmodel
-from ..selection import REQUIRED, SelectionConfig
+from ..selection import REQUIRED
 from ..shear import ShearConfig, estimate
-from .common import Tool
-from .psffit import SELECTION_OPTIONS
+from .common import SELECTION_OPTIONS, Tool, selection_config
 
 OPTIONS = SELECTION_OPTIONS + (
     Option("snr_min", float, None, "", "cut galaxies below this S/N (off by default: the "
@@ -21,23 +20,28 @@ OPTIONS = SELECTION_OPTIONS + (
            "edge of the stellar locus in PSFMODEL (RHMAX)", vmin=0.0),
     Option("mag_min", float, None, "mag", "galaxies are fainter than this; default: the "
            "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one"),
-    Option("pg_min", float, 0.0, "", "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
+    Option("pg_min", float, ShearConfig.pg_min, "",
+           "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
            "(P^g <= 0 objects carry no shear signal)"),
-    Option("q_scale", str, "star", "", "q* for the anisotropy correction: 'star' = "
+    Option("q_scale", str, ShearConfig.q_scale, "", "q* for the anisotropy correction: 'star' = "
            "measured at the stars' own scale (Erben et al.), 'rg' = the stars remeasured "
            "with the galaxy's weight scale (Hoekstra et al. 1998; PSFMODEL's QPOLYRG, "
            "interpolated in rg)", choices=("star", "rg")),
-    Option("pg_smooth", str, "none", "", "P^g per galaxy: 'none' = raw (the paper's final "
+    Option("pg_smooth", str, ShearConfig.pg_smooth, "",
+           "P^g per galaxy: 'none' = raw (the paper's final "
            "choice), 'rg' = its median over the pg_knn nearest galaxies in rg (the paper's "
            "P^g_smooth, sect. 4.1), which removes the noise bias of the tensor inverse",
            choices=("none", "rg")),
-    Option("pg_knn", int, 20, "", "neighbours in rg for --pg-smooth rg", vmin=1),
-    Option("knn", int, 20, "", "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
+    Option("pg_knn", int, ShearConfig.pg_knn, "", "neighbours in rg for --pg-smooth rg", vmin=1),
+    Option("knn", int, ShearConfig.knn, "",
+           "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
            "the galaxy itself included (Erben et al.: 20)", vmin=1),
-    Option("snr_axis", str, "log", "", "S/N axis of the weight space: log10(S/N) or S/N, "
+    Option("snr_axis", str, ShearConfig.snr_axis, "",
+           "S/N axis of the weight space: log10(S/N) or S/N, "
            "divided by its robust spread (rg is divided by its own)",
            choices=("log", "linear")),
-    Option("nboot", int, 200, "", "bootstrap resamplings for the errors of the field means",
+    Option("nboot", int, ShearConfig.nboot, "",
+           "bootstrap resamplings for the errors of the field means",
            vmin=2),
 )
 
@@ -78,9 +82,7 @@ def run(r):
     model, _, mhead = read_psfmodel(model_path)
     if not np.isfinite(model.coef).all():
         raise InputError("q* coefficients are not finite", model_path)
-    selcfg = SelectionConfig(border=c["border"] or None, max_dpos=c["max_dpos"] or None,
-                             neighbour=c["neighbour"] or None, reject_flags=c["reject_flags"],
-                             snr_min=c["snr_min"])
+    selcfg = selection_config(c, snr_min=c["snr_min"])
     if c["q_scale"] == "rg" and (model.q_scales is None
                                  or not np.isfinite(model.q_coef).all(axis=(1, 2)).any()):
         raise InputError("has no per-scale q* fits (HDU QPOLYRG) for --q-scale rg", model_path)

@@ -649,7 +649,7 @@ def field_mean(g, w, nboot, rng):
     if len(w) == 0:
         nan = np.full(2, np.nan)
         return nan, nan
-    mean, _ = weighted_mean(g, w)
+    mean = weighted_mean(g, w)
     boot = bootstrap_means([(g, w)], nboot, rng)[0]
     return mean, bootstrap_error(boot)
 
