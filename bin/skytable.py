@@ -27,6 +27,7 @@ import sys
 import fitsio
 import numpy as np
 
+from ksb.fits import atomic_output
 from ksb.shear import bootstrap_error, bootstrap_means, weighted_mean
 
 ESTIMATORS = (("scalar", "g1_scalar", "g2_scalar", "weight_scalar"),
@@ -34,25 +35,31 @@ ESTIMATORS = (("scalar", "g1_scalar", "g2_scalar", "weight_scalar"),
 
 
 def read_cell(grid, p, k, reals, base="shear"):
-    """Pasted per-galaxy table and the per-field summaries of one cell."""
-    tables, summaries, rh = [], [], []
+    """One cell: {real: per-galaxy table}, the per-field summaries, the stars' r_h."""
+    tables, summaries, rh = {}, [], []
     for i in reals:
         d = os.path.join(grid, f"psf{p}", f"s{k}", i)
         with open(os.path.join(d, f"{base}.json")) as fh:
             summaries.append(json.loads(fh.read().strip().splitlines()[-1]))
-        tables.append(fitsio.read(os.path.join(d, f"{base}.fits")))
+        tables[i] = fitsio.read(os.path.join(d, f"{base}.fits"))
         rh.append(fitsio.read_header(os.path.join(d, "psf.fits"), 0).get("RHLOCUS", np.nan))
-    return np.concatenate(tables), summaries, float(np.nanmedian(rh))
+    return tables, summaries, float(np.nanmedian(rh))
 
 
-def cell_estimates(table, rng, nboot):
-    """{estimator: (g1, g2, err1, err2)} for a pasted catalogue."""
-    est = []
+def estimator_arrays(table):
+    """[(name, g (N, 2), w (N,))] of both estimators; unusable rows get weight 0."""
+    out = []
     for name, c1, c2, cw in ESTIMATORS:
         w = table[cw].astype(float)
         g = np.stack([table[c1], table[c2]], axis=1).astype(float)
         ok = np.isfinite(w) & np.isfinite(g).all(axis=1) & (w > 0)
-        est.append((name, np.where(ok[:, None], g, 0.0), np.where(ok, w, 0.0)))
+        out.append((name, np.where(ok[:, None], g, 0.0), np.where(ok, w, 0.0)))
+    return out
+
+
+def cell_estimates(table, rng, nboot):
+    """{estimator: (g1, g2, err1, err2)} for a pasted catalogue."""
+    est = estimator_arrays(table)
     boots = bootstrap_means([(g, w) for _, g, w in est], nboot=nboot, rng=rng)
     out = {}
     for (name, g, w), boot in zip(est, boots):
@@ -62,21 +69,13 @@ def cell_estimates(table, rng, nboot):
     return out
 
 
-def _pasted_mean(grid, p, k, reals, base="shear"):
-    """{estimator: (g1, g2)} of the images ``reals`` of cell (p, k) pasted."""
-    tables = [fitsio.read(os.path.join(grid, f"psf{p}", f"s{k}", i, f"{base}.fits"))
-              for i in reals]
-    t = np.concatenate(tables)
-    out = {}
-    for name, c1, c2, cw in ESTIMATORS:
-        w = t[cw].astype(float)
-        g = np.stack([t[c1], t[c2]], axis=1).astype(float)
-        ok = np.isfinite(w) & np.isfinite(g).all(axis=1) & (w > 0)
-        out[name] = weighted_mean(g[ok], w[ok])
-    return out
+def _pasted_mean(tables, reals):
+    """{estimator: (g1, g2)} of the images ``reals`` of a cell pasted."""
+    est = estimator_arrays(np.concatenate([tables[i] for i in reals]))
+    return {name: weighted_mean(g, w) for name, g, w in est}
 
 
-def ring_gain(grid, psfs, shears, reals, base="shear"):
+def ring_gain(cell_tables, reals):
     """How much ring pairs save, from the grid's own images.
 
     With images 1, 2 and their twins 1r, 2r in every cell: the variance of
@@ -84,19 +83,20 @@ def ring_gain(grid, psfs, shears, reals, base="shear"):
     of the pair means g(1+1r) - g(2+2r) twice that of one pair.  For the
     same error, plain images need var_image / var_pair / 2 times as many
     images as ring pairs do (a pair is two images).
+
+    Parameters
+    ----------
+    cell_tables : dict (psf, shear) -> {real: table}
     """
     if not {"1", "2", "1r", "2r"} <= set(reals):
         return None
     d_img, d_pair = {}, {}
-    for p in psfs:
-        for k in shears:
-            one, two = (_pasted_mean(grid, p, k, ["1"], base),
-                        _pasted_mean(grid, p, k, ["2"], base))
-            p1, p2 = (_pasted_mean(grid, p, k, ["1", "1r"], base),
-                      _pasted_mean(grid, p, k, ["2", "2r"], base))
-            for name, *_ in ESTIMATORS:
-                d_img.setdefault(name, []).append(one[name] - two[name])
-                d_pair.setdefault(name, []).append(p1[name] - p2[name])
+    for tables in cell_tables.values():
+        one, two = _pasted_mean(tables, ["1"]), _pasted_mean(tables, ["2"])
+        p1, p2 = _pasted_mean(tables, ["1", "1r"]), _pasted_mean(tables, ["2", "2r"])
+        for name, *_ in ESTIMATORS:
+            d_img.setdefault(name, []).append(one[name] - two[name])
+            d_pair.setdefault(name, []).append(p1[name] - p2[name])
     out = {}
     for name in d_img:
         v_img = np.mean(np.square(d_img[name])) / 2
@@ -124,10 +124,12 @@ def main(argv=None):
     base = f"shear_{a.tag}" if a.tag else "shear"
     sfx = f"_{a.tag}" if a.tag else ""
 
-    cells, density, rh_star = {}, {}, {}
+    cells, cell_tables, density, rh_star = {}, {}, {}, {}
     for p in psfs:
         for k in shears:
-            table, summ, rh = read_cell(a.grid, p, k, reals, base)
+            tables, summ, rh = read_cell(a.grid, p, k, reals, base)
+            cell_tables[p, k] = tables
+            table = np.concatenate(list(tables.values()))
             cells[p, k] = cell_estimates(table, rng, a.nboot) | {"ngal": len(table)}
             if k == shears[0]:
                 hdr = fitsio.read_header(os.path.join(a.grid, f"psf{p}", f"s{k}", reals[0],
@@ -166,17 +168,17 @@ def main(argv=None):
     note = (f"\nRelative error (g - g_true)/g_true in per cent; {len(reals)} images per cell "
             f"pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
             f"shear's images.\n")
-    gain = ring_gain(a.grid, psfs, shears, reals, base)
+    gain = ring_gain(cell_tables, reals)
     if gain:
         note += ("\nRing pairs (from this grid: images 1, 2 and their 90-degree twins): "
                  + "; ".join(f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a "
                              f"plain grid needs {v[2]:.1f} x the images for the same error"
                              for name, v in gain.items()) + ".\n")
-    with open(os.path.join(a.grid, f"table{sfx}.md") + ".tmp", "w") as fh:
-        fh.write("\n".join(md) + "\n" + note)
-    plots(a.grid, psfs, shears, gtrue, cells, sfx)
-    final = os.path.join(a.grid, f"table{sfx}.md")
-    os.replace(final + ".tmp", final)
+    # the table (make's target) is renamed into place after the figures
+    with atomic_output(os.path.join(a.grid, f"table{sfx}.md")) as tmp:
+        with open(tmp, "w") as fh:
+            fh.write("\n".join(md) + "\n" + note)
+        plots(a.grid, psfs, shears, gtrue, cells, sfx)
     print("\n".join(md))
     return 0
 

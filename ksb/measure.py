@@ -80,7 +80,7 @@ class MeasureConfig:
     chunk_pixels: int = 2_000_000
 
 
-def _half_size(rg, cfg):
+def stamp_half_size(rg, cfg):
     """Stamp half-size (integer pixels) for objects of scale rg."""
     return np.ceil(cfg.box_factor * rg + cfg.max_shift).astype(int) + 1
 
@@ -275,7 +275,7 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
     ix0 = np.rint(np.clip(x0, -2**40, 2**40)).astype(np.int64)
     iy0 = np.rint(np.clip(y0, -2**40, 2**40)).astype(np.int64)
     rg_safe = np.where(good_in, rg, 1.0)
-    half = _half_size(rg_safe, cfg)
+    half = stamp_half_size(rg_safe, cfg)
     _, r_out = _annulus(rg_safe, cfg)
     pad = int(max(half.max(), np.ceil(r_out.max()) + 1)) + 1
     far = (ix0 < -pad) | (ix0 >= nx + pad) | (iy0 < -pad) | (iy0 >= ny + pad)

@@ -83,8 +83,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..measure import MeasureConfig, measure
-from ..psfmodel import anisotropy_correction, psh_matrix, psm_matrix, solve2
+from .. import flags as F
+from ..measure import MeasureConfig, measure, stamp_half_size
+from ..psfmodel import anisotropy_correction, psh_matrix, psm_matrix, q_star, trace_ratio
 from ..shear import (
     bootstrap_error,
     bootstrap_means,
@@ -96,7 +97,7 @@ from ..shear import (
     weight_space,
     weighted_mean,
 )
-from ..sim.shear import ellipse_from_matrix, shape_matrix, shear_matrix
+from ..sim.shear import ellipse_from_matrix, shape_matrix, shear_matrix, sheared_matrix
 from ..sim.stuff import RE_TO_H, make_catalogue
 
 #: the shears (g1, g2) of table summarytable
@@ -175,8 +176,8 @@ class GaussConfig:
     magzp: float = 32.6
     sigma_sky: float = 13.0
     rg_factor: float = 1.107
-    box_factor: float = 3.0
-    max_shift: float = 2.0
+    box_factor: float = MeasureConfig.box_factor
+    max_shift: float = MeasureConfig.max_shift
     oversample: int = 1
     knn: int = 20
     nboot: int = 200
@@ -317,13 +318,7 @@ def observed_shape(gal, g, psf):
     g : (g1, g2)
     psf : (Q11, Q12, Q22) of the PSF
     """
-    q11, q12, q22 = shape_matrix(gal.a, gal.b / gal.a, gal.pa)
-    s = shear_matrix(*g)
-    # S Q S^T for symmetric Q, S
-    p11 = s[0, 0] ** 2 * q11 + 2 * s[0, 0] * s[0, 1] * q12 + s[0, 1] ** 2 * q22
-    p12 = (s[0, 0] * s[1, 0] * q11 + (s[0, 0] * s[1, 1] + s[0, 1] * s[1, 0]) * q12
-           + s[0, 1] * s[1, 1] * q22)
-    p22 = s[1, 0] ** 2 * q11 + 2 * s[1, 0] * s[1, 1] * q12 + s[1, 1] ** 2 * q22
+    p11, p12, p22 = sheared_matrix(*shape_matrix(gal.a, gal.b / gal.a, gal.pa), *g)
     return p11 + psf[0], p12 + psf[1], p22 + psf[2]
 
 
@@ -341,7 +336,7 @@ def weight_scale(q11, q12, q22, factor=1.107):
 
 def cell_half(rg, cfg):
     """Half-size of an object's stamp: holds ksb-measure's whole stamp around it."""
-    return np.ceil(cfg.box_factor * np.asarray(rg) + cfg.max_shift).astype(int) + 2
+    return stamp_half_size(np.asarray(rg, dtype=float), cfg.measure_config()) + 1
 
 
 def render(q11, q12, q22, flux, dx, dy, half, oversample=1):
@@ -562,14 +557,14 @@ def star_model(psf, rg_lo, rg_hi, cfg):
     grid = np.exp(np.linspace(lo, hi, max(2, int(np.ceil((hi - lo) / step)) + 1)))
     t, k = measure_stars(psf, grid, cfg)
     psm, psh = psm_matrix(t), psh_matrix(t)
-    ratio = (np.trace(psh, axis1=1, axis2=2) / np.trace(psm, axis1=1, axis2=2))
+    ratio = trace_ratio(t)
     tensor = np.linalg.solve(psm, psh)
     ratio = ratio.reshape(len(grid), k).mean(axis=1)
     tensor = tensor.reshape(len(grid), k, 2, 2).mean(axis=1)
     rg_star = float(weight_scale(*psf, factor=cfg.rg_factor))
     s, _ = measure_stars(psf, [rg_star], cfg)
     e = np.column_stack([s["e1"], s["e2"]])
-    q = solve2(psm_matrix(s), e).mean(axis=0)
+    q = q_star(e, psm_matrix(s)).mean(axis=0)
     return StarModel(grid, ratio, tensor, rg_star, e.mean(axis=0), q)
 
 
@@ -865,10 +860,11 @@ def run(cfg, stuff_cfg, progress=None, log=None):
             # noise-free: every galaxy, and the galaxies of each noisy sub-sample
             free = {"all": np.flatnonzero(clean.ok), "ok-noisy": groups["all"]}
             free.update({k: v for k, v in groups.items() if k != "all"})
-            res.main += means_rows(clean, np.flatnonzero(clean.ok), free, cfg, rng,
-                                   dict(base, noise="none"))
-            res.main += means_rows(noisy, groups["all"], groups, cfg, rng,
-                                   dict(base, noise="sky"))
+            rows_clean = means_rows(clean, np.flatnonzero(clean.ok), free, cfg, rng,
+                                    dict(base, noise="none"))
+            rows_noisy = means_rows(noisy, groups["all"], groups, cfg, rng,
+                                    dict(base, noise="sky"))
+            res.main += rows_clean + rows_noisy
             pred = centroid_noise(shape, gal.flux, noisy.rg, cfg.sigma_sky)
             res.centroid += centroid_rows(m.dnoisy, pred, noisy.snr, base)
             with np.errstate(invalid="ignore"):
@@ -879,12 +875,11 @@ def run(cfg, stuff_cfg, progress=None, log=None):
                     pg_nonpos_noisy=int((~(noisy.pg_s > 0)).sum()),
                     snr_le0=int((~(noisy.snr > 0)).sum()),
                     snr_low=int((~(noisy.snr > cfg.snr_cut)).sum()),
-                    wander=int(((m.noisy["flags"] & (1 << 6)) != 0).sum())))
+                    wander=int(((m.noisy["flags"] & F.WANDER) != 0).sum())))
             dt = time.perf_counter() - t0
             res.timing[f"{pname} g=({g[0]:g},{g[1]:g})"] = dt
-            r = {(x["noise"], x["estimator"]): x for x in res.main[-40:]
-                 if x["sample"] == "all" and x["psf"] == pname and x["g1_true"] == g[0]
-                 and x["g2_true"] == g[1]}
+            r = {(x["noise"], x["estimator"]): x for x in rows_clean + rows_noisy
+                 if x["sample"] == "all"}
             log(f"{pname} g = ({g[0]:g}, {g[1]:g}): tensor/scalar noise-free "
                 f"({r['none', 'tensor']['g1']:.4f}, {r['none', 'tensor']['g2']:.4f}) / "
                 f"({r['none', 'scalar']['g1']:.4f}, {r['none', 'scalar']['g2']:.4f}), noisy "

@@ -32,6 +32,7 @@ import os
 import numpy as np
 
 from ..fits import atomic_output
+from ..plots import _pyplot, _save
 from .gauss import WEIGHT_SPACES, sample_name
 
 # -- derived tables -----------------------------------------------------------------
@@ -203,6 +204,8 @@ def _write_text(path, text):
 
 G_DIGITS = {k: ".4f" for k in ("g1", "g1_err", "g2", "g2_err", "dg1", "dg2")}
 G_DIGITS.update({"rel1_pct": ".1f", "rel2_pct": ".1f"})
+FIT_DIGITS = {"m_pct": ".1f", "m_err_pct": ".1f", "c": ".4f", "c_err": ".4f",
+              "rel_mean_pct": ".1f", "rel_min_pct": ".1f", "rel_max_pct": ".1f", "n_mean": ".0f"}
 
 
 def write_tables(res, outdir, provenance=()):
@@ -215,9 +218,7 @@ def write_tables(res, outdir, provenance=()):
         "noisevalues": (noisevalues(res), {k: ".4g" for k in
                                            ("sigma1", "sigma1_true", "sigma2", "sigma2_true")}
                         | {"ratio1": ".2f", "ratio2": ".2f"}),
-        "fits": (fits(res), {"m_pct": ".1f", "m_err_pct": ".1f", "c": ".4f", "c_err": ".4f",
-                             "rel_mean_pct": ".1f", "rel_min_pct": ".1f",
-                             "rel_max_pct": ".1f", "n_mean": ".0f"}),
+        "fits": (fits(res), FIT_DIGITS),
         "weightbestfig": (res.weightbest, G_DIGITS | {"rg_lo": ".2f", "rg_hi": ".2f",
                                                       "rg_mean": ".2f"}),
         "rganisofig": (res.rganiso, {k: ".4f" for k in ("a", "rg", "g1_tensor", "g2_tensor",
@@ -402,8 +403,7 @@ def summary_markdown(res, provenance=()):
     out.append(markdown_table(keep, ["noise", "psf", "sample", "estimator", "component",
                                      "m_pct", "m_err_pct", "c", "c_err", "rel_min_pct",
                                      "rel_max_pct", "n_mean"],
-                              {"m_pct": ".1f", "m_err_pct": ".1f", "c": ".4f", "c_err": ".4f",
-                               "rel_min_pct": ".1f", "rel_max_pct": ".1f", "n_mean": ".0f"}))
+                              FIT_DIGITS))
     out += ["## Noise-free field means (truevalues.csv)", ""]
     out.append(markdown_table(truevalues(res), ["psf", "g1_true", "g2_true", "estimator", "n",
                                                 "g1", "g1_err", "g2", "g2_err", "rel1_pct",
@@ -427,14 +427,12 @@ SERIES = {("iso", "scalar"): {"marker": "x", "color": "C0", "label": "scalar, no
           ("aniso", "tensor"): {"marker": "p", "color": "C3", "label": "tensor, b*/a* = 0.9"}}
 
 
-def _pyplot():
-    from ..plots import _pyplot as p
-    return p()
-
-
-def _save(fig, path):
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
+def _finish(fig, plt, outdir, name, paths):
+    """Lay out, save (atomically) and close a figure; append its path."""
+    fig.tight_layout()
+    paths.append(os.path.join(outdir, name))
+    _save(fig, paths[-1])
+    plt.close(fig)
 
 
 def _shear_panels(ax_pair, rows, value, ylabel, errors=True):
@@ -462,10 +460,7 @@ def figures(res, outdir):
                   "g{k} - g{k}_true")
     axes[0].legend(fontsize=8)
     fig.suptitle("noise-free Gaussians, every galaxy (figure truevalues)")
-    fig.tight_layout()
-    paths.append(os.path.join(outdir, "truevalues.png"))
-    _save(fig, paths[-1])
-    plt.close(fig)
+    _finish(fig, plt, outdir, "truevalues.png", paths)
 
     mv = measuredvalues(res)
     order = (sample_name(">", cfg["snr_cut"]), sample_name("<", cfg["snr_cut"]), "all")
@@ -475,30 +470,18 @@ def figures(res, outdir):
                       lambda r, k: r[f"g{k}"] - r[f"g{k}_true"], f"[{s}] g{{k}} - g{{k}}_true")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"sky noise sigma = {cfg['sigma_sky']:g} ADU (figure measuredvalues)")
-    fig.tight_layout()
-    paths.append(os.path.join(outdir, "measuredvalues.png"))
-    _save(fig, paths[-1])
-    plt.close(fig)
+    _finish(fig, plt, outdir, "measuredvalues.png", paths)
 
     nv = noisevalues(res)
     fig, axes = plt.subplots(3, 2, figsize=(11, 11), sharex="col")
     for row, s in zip(axes, order):
-        sel = [r for r in nv if r["sample"] == s]
-        for (psf, est), style in SERIES.items():
-            ss = [r for r in sel if r["psf"] == psf and r["estimator"] == est]
-            for k, ax in zip((1, 2), row):
-                x = np.array([r[f"g{k}_true"] for r in ss]) + (0.004 if est == "scalar" else 0)
-                ax.plot(x, [r[f"ratio{k}"] for r in ss], ls="none", ms=6, **style)
-        for k, ax in zip((1, 2), row):
-            ax.set_xlabel(f"input g{k}")
-            ax.set_ylabel(f"[{s}] sigma / sigma_true (g{k})")
+        _shear_panels(row, [r for r in nv if r["sample"] == s], lambda r, k: r[f"ratio{k}"],
+                      f"[{s}] sigma / sigma_true (g{{k}})", errors=False)
+        for ax in row:
             ax.set_ylim(bottom=0)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("noise amplitude of the estimators (figure noisevalues)")
-    fig.tight_layout()
-    paths.append(os.path.join(outdir, "noisevalues.png"))
-    _save(fig, paths[-1])
-    plt.close(fig)
+    _finish(fig, plt, outdir, "noisevalues.png", paths)
 
     wb = [r for r in res.weightbest if r["bin"] >= 0]
     hi = sample_name(">", cfg["snr_cut"])
@@ -532,10 +515,7 @@ def figures(res, outdir):
         ax.set_ylabel("g1")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"round objects, g = {tuple(cfg['round_shear'])} (figure weightbestfig)")
-    fig.tight_layout()
-    paths.append(os.path.join(outdir, "weightbestfig.png"))
-    _save(fig, paths[-1])
-    plt.close(fig)
+    _finish(fig, plt, outdir, "weightbestfig.png", paths)
 
     fig, ax = plt.subplots(figsize=(7, 5))
     styles = {("iso", "scalar"): "-", ("iso", "tensor"): "--", ("aniso", "scalar"): (0, (8, 3)),
@@ -558,8 +538,5 @@ def figures(res, outdir):
     ax.set_ylabel("g1")
     ax.legend(fontsize=7)
     ax.set_title(f"round objects, g1 = {cfg['aniso_shear'][0]:g} (figure rganisofig)")
-    fig.tight_layout()
-    paths.append(os.path.join(outdir, "rganisofig.png"))
-    _save(fig, paths[-1])
-    plt.close(fig)
+    _finish(fig, plt, outdir, "rganisofig.png", paths)
     return paths

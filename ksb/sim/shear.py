@@ -85,6 +85,17 @@ def shear_matrix(g1, g2):
     return f * np.array([[1.0 + g1, g2], [g2, 1.0 - g1]])
 
 
+def sheared_matrix(q11, q12, q22, g1, g2):
+    """Q' = S Q S^T of a symmetric shape matrix (arrays Q11, Q12, Q22)."""
+    s = shear_matrix(g1, g2)
+    t11 = s[0, 0] * q11 + s[0, 1] * q12
+    t12 = s[0, 0] * q12 + s[0, 1] * q22
+    t21 = s[1, 0] * q11 + s[1, 1] * q12
+    t22 = s[1, 0] * q12 + s[1, 1] * q22
+    return (t11 * s[0, 0] + t12 * s[0, 1], t11 * s[1, 0] + t12 * s[1, 1],
+            t21 * s[1, 0] + t22 * s[1, 1])
+
+
 def shear_ellipse(a, q, pa, g1, g2):
     """Shear ellipses (a, q, pa) exactly by the reduced shear (g1, g2).
 
@@ -104,17 +115,7 @@ def shear_ellipse(a, q, pa, g1, g2):
     a, q, pa : arrays
         The sheared ellipse; pa in [-90, 90).  The area pi a^2 q is kept.
     """
-    q11, q12, q22 = shape_matrix(a, q, pa)
-    s = shear_matrix(g1, g2)
-    # Q' = S Q S^T, written out for the symmetric 2x2 case
-    t11 = s[0, 0] * q11 + s[0, 1] * q12
-    t12 = s[0, 0] * q12 + s[0, 1] * q22
-    t21 = s[1, 0] * q11 + s[1, 1] * q12
-    t22 = s[1, 0] * q12 + s[1, 1] * q22
-    p11 = t11 * s[0, 0] + t12 * s[0, 1]
-    p12 = t11 * s[1, 0] + t12 * s[1, 1]
-    p22 = t21 * s[1, 0] + t22 * s[1, 1]
-    return ellipse_from_matrix(p11, p12, p22)
+    return ellipse_from_matrix(*sheared_matrix(*shape_matrix(a, q, pa), g1, g2))
 
 
 def ellipticity(q, pa):
