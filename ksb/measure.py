@@ -91,7 +91,7 @@ def _annulus(rg, cfg):
 
 
 def local_sky(padded, ix0, iy0, rg, cfg):
-    """Sky level, sigma and pixel count of each object's annulus.
+    """Sky level and sigma of each object's annulus.
 
     Objects are grouped by annulus radii rounded to whole pixels, so that
     each group is one gather at shared offsets.
@@ -99,16 +99,15 @@ def local_sky(padded, ix0, iy0, rg, cfg):
     n = len(ix0)
     level = np.full(n, np.nan)
     sigma = np.full(n, np.nan)
-    npix = np.zeros(n, dtype=int)
-    r_in, r_out = _annulus(rg, cfg)
+    r_in, _ = _annulus(rg, cfg)
     key = np.round(r_in).astype(int)
     for k in np.unique(key):
         sel = np.flatnonzero(key == k)
         off = annulus_offsets(float(k), float(k) + cfg.sky_width, cfg.sky_max_pixels)
         for chunk in np.array_split(sel, max(1, len(sel) * len(off) // cfg.chunk_pixels + 1)):
             vals = padded.pixels(ix0[chunk], iy0[chunk], off)
-            level[chunk], sigma[chunk], npix[chunk] = clipped_stats(vals)
-    return level, sigma, npix
+            level[chunk], sigma[chunk], _ = clipped_stats(vals)
+    return level, sigma
 
 
 def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
@@ -286,7 +285,7 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
 
     # 1. sky
     if cfg.sky is None or cfg.sigma_sky is None:
-        level, sig_local, _ = local_sky(padded, ix0, iy0, rg_safe, cfg)
+        level, sig_local = local_sky(padded, ix0, iy0, rg_safe, cfg)
     if cfg.sky is None:
         sky = level
         flags[~np.isfinite(sky)] |= F.NOSKY

@@ -46,7 +46,11 @@ def unwrap(lines, indent="  "):
     return out
 
 
-def history(tool, argv, inputs, config, previous=()):
+def _utc_now():
+    return datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0)
+
+
+def history(tool, argv, inputs, config, previous=(), when=None):
     """HISTORY lines for this step, after the input's own history.
 
     Parameters
@@ -61,12 +65,14 @@ def history(tool, argv, inputs, config, previous=()):
         The effective configuration (every option).
     previous : list of str
         HISTORY of the primary input, copied forward.
+    when : datetime.datetime, optional
+        Time of the run (UTC; default now).
 
     Returns
     -------
     list of str
     """
-    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    now = (when or _utc_now()).strftime("%Y-%m-%dT%H:%M:%SZ")
     lines = list(previous)
     lines += wrap(f"{tool} {__version__} run {now} (python {platform.python_version()})")
     lines += wrap(f"{tool} argv: {shlex.join(argv)}")
@@ -79,13 +85,14 @@ def history(tool, argv, inputs, config, previous=()):
 
 def cards(tool, argv, inputs, config, previous=()):
     """Header cards (key, value, comment) carrying the provenance."""
+    when = _utc_now()  # one time for DATE and the HISTORY record
     out = [
         ("KSBTOOL", tool, "ksb tool that wrote this file"),
         ("KSBVERS", __version__, "ksb version"),
-        ("DATE", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S"),
-         "UTC date the file was written"),
+        ("DATE", when.strftime("%Y-%m-%dT%H:%M:%S"), "UTC date the file was written"),
     ]
-    out += [("HISTORY", line, "") for line in history(tool, argv, inputs, config, previous)]
+    out += [("HISTORY", line, "")
+            for line in history(tool, argv, inputs, config, previous, when)]
     return out
 
 

@@ -102,13 +102,7 @@ SKYLIST = _cols(
     ("code", I4, "", ("SkyMaker object code: 100 = star, 200 = galaxy (de Vaucouleurs "
      "bulge + exponential disk), 210 = galaxy with a Sersic bulge")),
     ("bulge_n", F8, "", "bulge Sersic index (4 for code 200)"),
-    ("bulge_re", F8, "arcsec", "bulge effective radius, semi-major axis"),
-    ("bulge_q", F8, "", "bulge axis ratio b/a"),
-    ("bulge_pa", F8, "deg", "bulge position angle, CCW from +x"),
-    ("disk_h", F8, "arcsec", "disk exponential scale length, semi-major axis"),
-    ("disk_q", F8, "", "disk axis ratio b/a"),
-    ("disk_pa", F8, "deg", "disk position angle, CCW from +x"),
-)
+)  # the bulge_ and disk_ columns are CATALOGUE's
 
 #: ksb-psffit, HDU STARS: the stellar-locus candidates and the stars used
 STARS = _cols(
@@ -147,8 +141,8 @@ QPOLY = _cols(
 #: (for ksb-shear --q-scale rg, after Hoekstra et al. 1998)
 QPOLYRG = _cols(
     ("rg", F8, "pix", "filter scale the stars were measured with"),
-    ("xpow", I4, "", "power i of u = (x - XOFF) / XSCALE"),
-    ("ypow", I4, "", "power j of v = (y - YOFF) / YSCALE"),
+    QPOLY["xpow"],
+    QPOLY["ypow"],
     ("q1", F8, "pix2", "coefficient of u^i v^j in q*_1(x, y; rg)"),
     ("q2", F8, "pix2", "coefficient of u^i v^j in q*_2(x, y; rg)"),
 )

@@ -65,7 +65,7 @@ class PaddedImage:
 
         Returns
         -------
-        values : ndarray (N, n, n) float64 (bad and off-image pixels are 0)
+        values : ndarray (N, n, n) float64 (bad and off-image pixels are NaN)
         status : ndarray (N, n, n) uint8
         """
         n = 2 * half + 1
@@ -73,7 +73,6 @@ class PaddedImage:
         ix = self._clip(np.asarray(ix0) - half, 1, n)
         # a view of every n x n window; indexing it copies whole rows
         values = sliding_window_view(self.data, (n, n))[iy, ix].astype(np.float64)
-        values[np.isnan(values)] = 0.0
         status = sliding_window_view(self.status, (n, n))[iy, ix]
         return values, status
 

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from gaussians import Mixture, covariance
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaussians import Mixture, covariance
 from ksb import flags as F
 from ksb.measure import MeasureConfig, measure
 
@@ -114,10 +114,10 @@ def test_constant_sky_changes_nothing():
     assert np.median(np.abs(c["e1"] - a["e1"])) < 0.005
 
 
-def test_noise_free_field_matches_closed_form():
+def test_batched_chunks_equal_one_by_one():
     """Many objects measured in one call (several chunks) equal one-by-one results."""
     rng = np.random.default_rng(3)
-    img, x, y, objs = _field(rng, noise=0.0)
+    img, x, y, _ = _field(rng, noise=0.0)
     cfg = MeasureConfig(sky=0.0, sigma_sky=1.0, chunk_pixels=5000, tol=1e-10)
     out = measure(img, x, y, 3.0, cfg)
     for k in range(len(x)):

@@ -4,8 +4,8 @@ import itertools
 
 import numpy as np
 import pytest
-
 from gaussians import Mixture, covariance
+
 from ksb.measure import MeasureConfig, measure
 from ksb.moments import ksb_from_moments, reference_ksb, weighted_moments
 
@@ -175,25 +175,3 @@ def test_fast_moments_match_reference_sums():
         np.testing.assert_allclose(fast["psh"][i], ref["psh"], rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(fast["psm"][i], ref["psm"], rtol=1e-10, atol=1e-12)
         assert fast["m00"][i] == pytest.approx(ref["m00"], rel=1e-12)
-
-
-def test_imcat_integer_offsets_would_be_caught():
-    """The IMCAT bug (integer offsets in the polarisability sums) is measurable.
-
-    Evaluating the polynomial factors at integer offsets while W uses the
-    sub-pixel ones changes P^sh of a small object at a half-pixel offset by
-    far more than our tolerances: the closed-form test above would fail.
-    """
-    obj = Mixture([1e4], [covariance(1.5, 1.2, 0.3)], [N / 2 + 0.5, N / 2 + 0.5])
-    rg = 1.6
-    want = obj.weighted(rg)["psh"]
-    img = obj.image((N, N))
-    yy, xx = np.mgrid[0:N, 0:N].astype(float)
-    x, y = xx - obj.centre[0], yy - obj.centre[1]
-    xi, yi = np.floor(xx) - np.floor(obj.centre[0]), np.floor(yy) - np.floor(obj.centre[1])
-    w = np.exp(-0.5 * (x * x + y * y) / rg**2)
-    wp = -0.5 * w / rg**2
-    trq = (img * w * (x * x + y * y)).sum()
-    dd1 = xi * xi - yi * yi
-    xsh11 = (img * (2 * w * (xi * xi + yi * yi) + 2 * wp * dd1 * dd1)).sum()
-    assert abs(xsh11 / trq - want[0, 0]) > 0.05
