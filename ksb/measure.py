@@ -25,58 +25,47 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from . import flags as F
 from . import schema
+from .config import Config, param
 from .moments import axis_weights, box_fraction, ksb_from_moments, weighted_moments
 from .sky import clipped_stats
 from .stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
 
 
-@dataclass
-class MeasureConfig:
-    """Parameters of :func:`measure` (the ksb-measure options, same names).
+#: magnitude zero-point when neither the option nor the image header gives one
+DEFAULT_MAGZP = 30.0
 
-    Attributes
-    ----------
-    box_factor : float
-        Integration box half-size in units of rg (paper: 3).
-    max_iter : int
-        Centroid iterations cap.
-    tol : float
-        Centroid convergence: last step below this (pixels).
-    max_shift : float
-        WANDER when the centroid moves further than this from the input (px).
-    sky : float or None
-        Fixed sky level (ADU) instead of the annulus estimate.
-    sky_inner : float
-        Inner radius of the sky annulus, in units of rg.
-    sky_inner_min : float
-        Inner radius at least this (pixels).
-    sky_width : float
-        Annulus width (pixels).
-    sky_max_pixels : int
-        At most this many annulus pixels are used (evenly thinned).
-    sigma_sky : float or None
-        Sky noise sigma (ADU); default: median of the annuli's robust sigma.
-    saturate : float or None
-        Saturation level (ADU).
-    magzp : float
-        Magnitude zero-point.
-    chunk_pixels : int
-        Pixels per processing chunk (bounds memory: ~25 float64 arrays of
-        this size are alive at once).
+
+@dataclass(frozen=True)
+class MeasureConfig(Config):
+    """Parameters of :func:`measure`: the ksb-measure options.
+
+    Each field is declared once, here, with its unit, help and bounds
+    (:func:`ksb.config.param`); the command line, the YAML files, --help and
+    the docs are derived from it.  ``sky_max_pixels`` and ``chunk_pixels``
+    are internal (speed and memory), not options.
     """
 
-    box_factor: float = 3.0
-    max_iter: int = 30
-    tol: float = 1e-4
-    max_shift: float = 2.0
-    sky: float = None
-    sky_inner: float = 5.0
-    sky_inner_min: float = 6.0
-    sky_width: float = 10.0
+    box_factor: float = param(3.0, "rg", "integration box |dx|, |dy| <= box_factor * rg "
+                              "(Erben et al. 2001, sect. 5: 3); also the aperture radius for "
+                              "flux and rh", ge=0.5)
+    max_iter: int = param(30, "", "centroid iterations cap (flag NOCONVERGE)", ge=1)
+    tol: float = param(1e-4, "pix", "centroid converged when a step is below this", ge=0.0)
+    max_shift: float = param(2.0, "pix", "flag WANDER and stop when the centroid moves "
+                             "further than this from the PEAKS position", ge=0.0)
+    sky: float = param(None, "ADU", "fixed sky level to subtract instead of each object's "
+                       "annulus estimate (0 for sky-subtracted images)")
+    sky_inner: float = param(5.0, "rg", "inner radius of the sky annulus", ge=0.0)
+    sky_inner_min: float = param(6.0, "pix", "the inner radius is at least this", ge=0.0)
+    sky_width: float = param(10.0, "pix", "width of the sky annulus", ge=1.0)
+    sigma_sky: float = param(None, "ADU", "sky noise sigma for snr; default: median of the "
+                             "annuli's clipped sigma", gt=0.0)
+    saturate: float = param(None, "ADU", "saturation level; default: header SATURATE")
+    magzp: float = param(None, "mag", "magnitude zero-point; default: header MAGZP, else "
+                         f"{DEFAULT_MAGZP:g}")
+    #: at most this many annulus pixels are used (evenly thinned)
     sky_max_pixels: int = 256
-    sigma_sky: float = None
-    saturate: float = None
-    magzp: float = 30.0
+    #: pixels per processing chunk (bounds memory: ~25 float64 arrays of this
+    #: size are alive at once)
     chunk_pixels: int = 2_000_000
 
 
@@ -328,7 +317,8 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
     out["y"] = yc_all + 1.0
     out["dpos"] = np.hypot(xc_all - x0, yc_all - y0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        out["mag"] = np.where(out["flux"] > 0, cfg.magzp - 2.5 * np.log10(out["flux"]), np.nan)
+        magzp = DEFAULT_MAGZP if cfg.magzp is None else cfg.magzp
+        out["mag"] = np.where(out["flux"] > 0, magzp - 2.5 * np.log10(out["flux"]), np.nan)
     bad_rows = ~good_in | far  # nothing measurable there
     for name in out.dtype.names:
         if out.dtype[name].kind == "f" and name not in ("xin", "yin", "rg"):

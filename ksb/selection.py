@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import flags as F
+from .config import Config, param
 
 #: measurement / detection flags that make an object unusable by default
 DEFAULT_REJECT = F.mask("EDGE", "MASKED", "SATURATED", "NOCONVERGE", "WANDER", "NOSKY",
@@ -38,31 +39,20 @@ REQUIRED = ("x", "y", "rg", "e1", "e2", "psm11", "psm12", "psm21", "psm22",
             "psh11", "psh12", "psh21", "psh22", "flux", "flags")
 
 
-@dataclass
-class SelectionConfig:
-    """Parameters of :func:`select` (``None`` switches a cut off).
+@dataclass(frozen=True)
+class SelectionConfig(Config):
+    """Parameters of :func:`select` (the paper's cuts; 0 or None switches one off)."""
 
-    Attributes
-    ----------
-    border : float or None
-        Minimum distance of the centroid from the image border, in rg.
-    max_dpos : float or None
-        Maximum distance between input (detection) position and weighted
-        centroid, pixels.
-    neighbour : float or None
-        Reject objects with another object closer than this many rg (their
-        own rg).
-    reject_flags : int
-        Rows with any of these flag bits are cut ("flags").
-    snr_min : float or None
-        Optional minimum S/N (not one of the paper's cuts; off by default).
-    """
-
-    border: float = 3.0
-    max_dpos: float = 0.1
-    neighbour: float = 3.0
-    reject_flags: int = DEFAULT_REJECT
-    snr_min: float = None
+    border: float = param(3.0, "rg", "cut objects closer than this to the image border "
+                          "(Erben et al. 2001, sect. 5, step 3; 0 = off)", ge=0.0)
+    max_dpos: float = param(0.1, "pix", "cut objects whose weighted centroid is further than "
+                            "this from the PEAKS position (step 3; blends; 0 = off)", ge=0.0)
+    neighbour: float = param(3.0, "rg", "cut objects with another object closer than this "
+                             "(step 4; 0 = off)", ge=0.0)
+    reject_flags: int = param(DEFAULT_REJECT, "", "cut objects with any of these flag bits "
+                              "(see README; NEGEIG and NEGFLUX are always cut)", ge=0)
+    snr_min: float = param(None, "", "cut galaxies below this S/N (off by default: the paper "
+                           "uses all objects, the weights take care of the noisy ones)", ge=0.0)
 
 
 @dataclass
@@ -155,7 +145,7 @@ def select(table, image_shape, cfg=None, mask=None):
     fails = {}  # cut name -> bool array (True = cut)
 
     with np.errstate(invalid="ignore"):
-        if cfg.border is not None:
+        if cfg.border:
             fails["border"] = ~(border_distance(x, y, image_shape) >= cfg.border * rg)
             reasons[fails["border"]] |= F.SEL_BORDER
         b2 = _col(table, "b2", default=1.0)
@@ -163,10 +153,10 @@ def select(table, image_shape, cfg=None, mask=None):
         reasons[fails["negeig"]] |= F.NEGEIG
         fails["negflux"] = ((flags & F.NEGFLUX) != 0) | ~(_col(table, "flux") > 0)
         reasons[fails["negflux"]] |= F.NEGFLUX
-        if cfg.max_dpos is not None:
+        if cfg.max_dpos:
             fails["dpos"] = ~(_col(table, "dpos", default=0.0) <= cfg.max_dpos)
             reasons[fails["dpos"]] |= F.SEL_DPOS
-        if cfg.neighbour is not None:
+        if cfg.neighbour:
             fails["neighbour"] = ~(nearest_neighbour(x, y) >= cfg.neighbour * rg)
             reasons[fails["neighbour"]] |= F.SEL_NEIGHBOUR
         fails["flags"] = (flags & int(cfg.reject_flags)) != 0

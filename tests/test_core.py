@@ -8,17 +8,19 @@ from hypothesis import strategies as st
 
 from ksb import flags as F
 from ksb import schema
-from ksb.config import Option, load, resolve
-from ksb.errors import ConfigError, InputError
+from dataclasses import dataclass
+
+from ksb.config import Config, Option, from_values, load, nested, param, resolve
+from ksb.errors import ConfigError, InputError, KsbError, KsbValueError
 from ksb.fits import atomic_output, image_meta, read_image, read_table, write_image, write_table
 from ksb.provenance import unwrap, wrap
 
 OPTS = (
-    Option("alpha", float, 1.0, "pix", "a float", vmin=0.0),
+    Option("alpha", float, 1.0, "pix", "a float", ge=0.0),
     Option("n", int, 3, "", "an int"),
     Option("mode", str, "a", "", "a choice", choices=("a", "b")),
     Option("switch", bool, False, "", "a switch"),
-    Option("scales", list, [1.0, 2.0], "pix", "a list"),
+    Option("scales", tuple, (1.0, 2.0), "pix", "a list"),
     Option("psf.defocus", float, 0.0, "arcsec", "nested"),
 )
 
@@ -39,7 +41,112 @@ def test_config_flat_sections_nested_and_precedence(tmp_path):
     assert load(_yaml(tmp_path, "psf:\n  defocus: 0.1\n"), OPTS, "measure") == {
         "psf.defocus": 0.1}
     assert load(_yaml(tmp_path, "scales: 1, 2.5\nswitch: yes\n"), OPTS, "measure") == {
-        "scales": [1.0, 2.5], "switch": True}
+        "scales": (1.0, 2.5), "switch": True}
+
+
+@dataclass(frozen=True)
+class _Inner(Config):
+    width: float = param(2.0, "pix", "a width", gt=0.0)
+    terms: tuple = param((0.0,), "arcsec", "c0 or c0,cx,cy", length=(1, 3))
+
+
+@dataclass(frozen=True)
+class _Outer(Config):
+    lo: float = param(1.0, "pix", "low end", ge=0.0)
+    hi: float = param(5.0, "pix", "high end")
+    kind: str = param("a", "", "a choice", choices=("a", "b"))
+    names: tuple = param(("E", "Sbc"), "", "names", item=str, name="sed.names")
+    inner: _Inner = nested(_Inner)
+    flat: _Inner = nested(_Inner, prefix="")
+    internal: int = 7  # not an option
+
+    def check(self):
+        if self.hi <= self.lo:
+            raise ConfigError(f"must exceed lo ({self.lo:g})", "hi")
+
+
+def test_config_dataclass_options_declared_once():
+    opts = {o.name: o for o in _Outer.options()}
+    assert list(opts) == ["lo", "hi", "kind", "sed.names", "inner.width", "inner.terms",
+                          "width", "terms"]
+    assert opts["inner.width"].flag == "--inner-width" and opts["inner.width"].gt == 0.0
+    assert opts["inner.width"].path == ("inner", "width")
+    assert opts["width"].path == ("flat", "width")
+    assert opts["sed.names"].default == ("E", "Sbc") and opts["sed.names"].item is str
+    assert "internal" not in opts and _Outer.options(exclude=("lo",))[0].name == "hi"
+
+
+def test_config_from_values_builds_nested_and_round_trips():
+    c = from_values(_Outer, {"hi": 9.0, "inner.width": 3.0, "terms": [0.1, 0.2, 0.3],
+                             "kind": None, "not_mine": 1}, lo=2.0)
+    assert c.hi == 9.0 and c.lo == 2.0 and c.kind == "a"  # None keeps the default
+    assert c.inner.width == 3.0 and c.flat.terms == (0.1, 0.2, 0.3) and c.flat.width == 2.0
+    assert from_values(_Outer, c.values()) == c
+    assert _Outer.from_values(c.values()) == c
+
+
+@pytest.mark.parametrize("kw,needle", [
+    ({"lo": -1.0}, "below the minimum"),
+    ({"lo": float("nan")}, "not a finite number"),
+    ({"hi": float("inf")}, "not a finite number"),
+    ({"kind": "c"}, "not one of"),
+    ({"hi": 0.5}, "hi: must exceed lo"),
+    ({"flat": _Inner(width=1.0, terms=(1.0, 2.0, 3.0))}, None),
+])
+def test_config_dataclass_validates_every_value(kw, needle):
+    if needle is None:
+        _Outer(**kw)
+        return
+    with pytest.raises(ConfigError, match=needle):
+        _Outer(**kw)
+
+
+@pytest.mark.parametrize("kw,needle", [
+    ({"width": 0.0}, "must be above 0"),
+    ({"terms": (1.0, 2.0)}, "needs 1 or 3 values"),
+    ({"terms": (1.0, float("nan"), 2.0)}, "not a finite number"),
+])
+def test_config_nested_dataclass_validates(kw, needle):
+    with pytest.raises(ConfigError, match=needle):
+        _Inner(**kw)
+
+
+@pytest.mark.parametrize("opt,raw,want", [
+    (Option("s", tuple, (), "", "floats"), "1, 2.5", (1.0, 2.5)),
+    (Option("s", tuple, (), "", "floats"), 3, (3.0,)),
+    (Option("s", tuple, (), "", "names", item=str), "E,Sbc", ("E", "Sbc")),
+    (Option("n", int, 0, "", "an int"), "1e3", 1000),
+    (Option("n", int, 0, "", "an int"), 4.0, 4),
+    (Option("b", bool, False, "", "a switch"), "no", False),
+])
+def test_option_convert(opt, raw, want):
+    assert opt.convert(raw, "command line") == want
+
+
+@pytest.mark.parametrize("opt,raw", [
+    (Option("s", tuple, (), "", "floats"), "1,nan,3"),
+    (Option("x", float, 1.0, "", "a float"), "inf"),
+    (Option("x", float, 1.0, "", "a float"), "1e999"),
+    (Option("x", float, 1.0, "", "a float"), [1.0]),
+    (Option("n", int, 0, "", "an int"), "2.5"),
+    (Option("n", int, 0, "", "an int"), True),
+    (Option("b", bool, False, "", "a switch"), 2),
+    (Option("t", str, "", "", "text"), 5),
+])
+def test_option_convert_refuses(opt, raw):
+    with pytest.raises(ConfigError, match="command line: "):
+        opt.convert(raw, "command line")
+
+
+def test_errors_are_also_builtin():
+    assert issubclass(KsbValueError, ValueError) and issubclass(InputError, KsbValueError)
+    assert issubclass(ConfigError, InputError) and issubclass(KsbValueError, KsbError)
+    assert str(KsbValueError("must be below 1", "g1, g2")) == "g1, g2: must be below 1"
+
+
+def test_yaml_nan_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match="alpha: nan is not a finite number"):
+        load(_yaml(tmp_path, "alpha: .nan\n"), OPTS, "measure")
 
 
 @pytest.mark.parametrize("text,needle", [

@@ -21,8 +21,7 @@ import numpy as np
 from .. import __version__, provenance
 from .. import config as cfg
 from ..config import Option
-from ..errors import InputError
-from ..selection import DEFAULT_REJECT, SelectionConfig
+from ..errors import InputError, KsbError
 
 CONVENTIONS = (
     "Conventions: x, y are 1-based FITS pixel coordinates (x along NAXIS1, the "
@@ -33,48 +32,17 @@ CONVENTIONS = (
 )
 
 
-#: the paper's object cuts (steps 3-4), shared by ksb-psffit and ksb-shear
-SELECTION_OPTIONS = (
-    Option("border", float, SelectionConfig.border, "rg",
-           "cut objects closer than this to the image border "
-           "(Erben et al. step 3; 0 = off)", vmin=0.0),
-    Option("max_dpos", float, SelectionConfig.max_dpos, "pix",
-           "cut objects whose weighted centroid is further "
-           "than this from the PEAKS position (step 3; blends; 0 = off)", vmin=0.0),
-    Option("neighbour", float, SelectionConfig.neighbour, "rg",
-           "cut objects with another object closer than "
-           "this (step 4; 0 = off)", vmin=0.0),
-    Option("reject_flags", int, DEFAULT_REJECT, "", "cut objects with any of these flag "
-           "bits (see README; NEGEIG and NEGFLUX are always cut)", vmin=0),
-)
-
-
-def selection_config(c, **extra):
-    """The :class:`ksb.selection.SelectionConfig` of resolved option values (0 = off)."""
-    return SelectionConfig(border=c["border"] or None, max_dpos=c["max_dpos"] or None,
-                           neighbour=c["neighbour"] or None, reject_flags=c["reject_flags"],
-                           **extra)
-
-
-def _fmt_default(o):
-    if o.default is None:
-        return "none"
-    if isinstance(o.default, list):
-        return ",".join(f"{v:g}" for v in o.default)
-    return str(o.default)
-
-
 def _click_option(o):
     unit = f"{o.unit}; " if o.unit else ""
-    text = f"{o.help} [{unit}default: {_fmt_default(o)}]"
+    text = f"{o.help} [{unit}default: {o.default_text()}]"
     name = o.name.replace(".", "__")
     if o.type is bool:
         base = o.flag[2:]
         return click.option(f"--{base}/--no-{base}", name, default=None, help=text)
-    if o.choices:
+    if o.choices and o.type is not tuple:
         ctype = click.Choice(list(o.choices))
     else:
-        ctype = {float: float, int: int, str: str, list: str}[o.type]
+        ctype = {float: float, int: int, str: str, tuple: str}[o.type]
     return click.option(o.flag, name, type=ctype, default=None, help=text,
                         metavar=o.unit.upper() if o.unit and o.type in (float, int) else None)
 
@@ -93,6 +61,11 @@ class Run:
     def cards(self, previous=()):
         """Provenance header cards for an output of this run."""
         return provenance.cards(self.tool.name, self.argv, self.inputs, self.config, previous)
+
+    def make(self, cls, **overrides):
+        """The config dataclass ``cls`` from this run's option values
+        (:func:`ksb.config.from_values`); ``overrides`` beat them."""
+        return cfg.from_values(cls, self.config, **overrides)
 
     def log(self, message):
         if not self.quiet:
@@ -134,8 +107,8 @@ class Tool:
         self.inputs = list(inputs)
         self.options = tuple(options)
         if seed:
-            self.options += (cfg.Option("seed", int, 0, "", "random seed; same inputs + same "
-                                        "seed = identical output", vmin=0),)
+            self.options += (Option("seed", int, 0, "", "random seed; same inputs + same "
+                                    "seed = identical output", ge=0),)
         self.run = run
         self.description = description
         self.outputs = tuple(outputs)
@@ -179,7 +152,7 @@ class Tool:
         argv = sys.argv[1:] if argv is None else list(argv)
         try:
             return self._main(argv)
-        except InputError as exc:
+        except KsbError as exc:
             return self._fail(exc.message, 2)
         except click.exceptions.Exit as exc:
             return exc.exit_code

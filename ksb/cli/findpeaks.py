@@ -17,34 +17,34 @@ from .common import Tool
 OPTIONS = (
     Option("nu_min", float, FindConfig.nu_min, "",
            "reject objects whose significance nu (at their best "
-           "scale) is below this (IMCAT -n; Erben et al.: 4)", vmin=0.0),
+           "scale) is below this (IMCAT -n; Erben et al.: 4)", ge=0.0),
     Option("rf_min", float, FindConfig.rf_min, "pix",
-           "smallest filter radius rf (IMCAT -r)", vmin=0.1),
+           "smallest filter radius rf (IMCAT -r)", ge=0.1),
     Option("rf_max", float, FindConfig.rf_max, "pix",
            "filter radii run up to (not including) this",
-           vmin=0.2),
+           ge=0.2),
     Option("dlnr", float, FindConfig.dlnr, "", "step in ln rf between filter levels (IMCAT -d)",
-           vmin=0.01, vmax=1.0),
+           ge=0.01, le=1.0),
     Option("link", float, FindConfig.link, "rf",
            "peaks of adjacent levels closer than link * rf belong "
-           "to the same object (IMCAT -l)", vmin=0.1),
+           "to the same object (IMCAT -l)", ge=0.1),
     Option("noise", str, FindConfig.noise, "",
            "sigma_d from sigma_sky and the filter (white pixel "
            "noise, the paper's eq.) or the robust rms of each smoothed image (measured: "
            "correlated noise, e.g. resampled or co-added images)",
            choices=("white", "measured")),
     Option("sigma_sky", float, None, "ADU", "sky noise sigma per pixel; default: median of "
-           "the background mesh cells' clipped sigma", vmin=0.0),
+           "the background mesh cells' clipped sigma", ge=0.0),
     Option("sky", float, None, "ADU", "constant sky level to subtract instead of the mesh "
            "background (0 for a sky-subtracted image)"),
     Option("back_size", int, FindConfig.back_size, "pix",
            "background mesh cell size (SExtractor BACK_SIZE)",
-           vmin=4),
+           ge=4),
     Option("back_filter", int, FindConfig.back_filter, "",
            "median filter of the background mesh, in cells "
-           "(SExtractor BACK_FILTERSIZE; 1 = none)", vmin=1),
+           "(SExtractor BACK_FILTERSIZE; 1 = none)", ge=1),
     Option("nu_floor", float, None, "", "peaks below this nu are not followed across "
-           "levels (speed only); default 0.6 * nu_min", vmin=0.0),
+           "levels (speed only); default 0.6 * nu_min", ge=0.0),
     Option("saturate", float, None, "ADU", "saturation level; default: header SATURATE"),
     Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel"),
     Option("regions", str, None, "", "also write a DS9 region file: circles of radius rg "

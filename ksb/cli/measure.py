@@ -6,39 +6,16 @@ from .. import flags as F
 from ..config import Option
 from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
-from ..measure import MeasureConfig, measure
+from ..measure import DEFAULT_MAGZP, MeasureConfig, measure
 from ..progress import Progress
 from .common import Tool
 
-OPTIONS = (
-    Option("rg", float, None, "pix", "Gaussian weight scale (sigma of W) for every object, "
-           "instead of PEAKS' rg column", vmin=0.05),
-    Option("box_factor", float, MeasureConfig.box_factor, "rg",
-           "integration box |dx|, |dy| <= box_factor * rg "
-           "(Erben et al.: 3); also the aperture radius for flux and rh", vmin=0.5),
-    Option("max_iter", int, MeasureConfig.max_iter, "",
-           "centroid iterations cap (flag NOCONVERGE)", vmin=1),
-    Option("tol", float, MeasureConfig.tol, "pix", "centroid converged when a step is below this",
-           vmin=0.0),
-    Option("max_shift", float, MeasureConfig.max_shift, "pix",
-           "flag WANDER and stop when the centroid moves "
-           "further than this from the PEAKS position", vmin=0.0),
-    Option("sky", float, None, "ADU", "fixed sky level to subtract instead of each object's "
-           "annulus estimate (0 for sky-subtracted images)"),
-    Option("sky_inner", float, MeasureConfig.sky_inner, "rg",
-           "inner radius of the sky annulus", vmin=0.0),
-    Option("sky_inner_min", float, MeasureConfig.sky_inner_min, "pix",
-           "the inner radius is at least this",
-           vmin=0.0),
-    Option("sky_width", float, MeasureConfig.sky_width, "pix",
-           "width of the sky annulus", vmin=1.0),
-    Option("sigma_sky", float, None, "ADU", "sky noise sigma for snr; default: median of the "
-           "annuli's clipped sigma", vmin=0.0),
-    Option("saturate", float, None, "ADU", "saturation level; default: header SATURATE"),
-    Option("magzp", float, None, "mag", "magnitude zero-point; default: header MAGZP, else "
-           "30"),
-    Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel"),
-)
+#: ksb-measure's own options (file-level); the measurement's are MeasureConfig's
+RG = Option("rg", float, None, "pix", "Gaussian weight scale (sigma of W) for every object, "
+            "instead of PEAKS' rg column", ge=0.05)
+MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
+
+OPTIONS = (RG,) + MeasureConfig.options() + (MASK,)
 
 DESCRIPTION = (
     "Method (Erben et al. 2001, sect. 2 and step 2 of sect. 5): local sky from "
@@ -68,12 +45,8 @@ def run(r):
         raise InputError("table has no column 'rg'; give --rg PIX", peaks_path)
     mask = read_mask(c["mask"], image.shape) if c["mask"] else None
     meta = image_meta(header, {"saturate": c["saturate"], "magzp": c["magzp"]},
-                      {"magzp": MeasureConfig.magzp})
-    cfg = MeasureConfig(box_factor=c["box_factor"], max_iter=c["max_iter"], tol=c["tol"],
-                        max_shift=c["max_shift"], sky=c["sky"], sky_inner=c["sky_inner"],
-                        sky_inner_min=c["sky_inner_min"], sky_width=c["sky_width"],
-                        sigma_sky=c["sigma_sky"], saturate=meta["saturate"],
-                        magzp=meta["magzp"])
+                      {"magzp": DEFAULT_MAGZP})
+    cfg = r.make(MeasureConfig, saturate=meta["saturate"], magzp=meta["magzp"])
     rg = c["rg"] if c["rg"] is not None else peaks["rg"].astype(float)
     with Progress(len(peaks), "ksb-measure", quiet=r.quiet) as bar:
         shapes = measure(image, peaks["x"], peaks["y"], rg, cfg, mask=mask,

@@ -14,19 +14,22 @@ from ..psffile import write as write_psfmodel
 from ..psfmodel import FitConfig, build
 from ..selection import REQUIRED
 from ..starsel import StarSelectConfig
-from .common import SELECTION_OPTIONS, Tool, selection_config
+from ..selection import SelectionConfig
+from .common import Tool
+from .measure import MASK as MEASURE_MASK
 from .measure import OPTIONS as MEASURE_OPTIONS
 
-#: ksb-measure options that matter when the stars are remeasured; default:
+#: ksb-measure options that matter when the stars are remeasured (all of the
+#: measurement's but the header overrides; psffit has its own --saturate); default:
 #: the value SHAPES' HISTORY records for ksb-measure, else ksb-measure's default.
-_REMEASURE = ("box_factor", "max_iter", "tol", "max_shift", "sky", "sky_inner",
-              "sky_inner_min", "sky_width", "sigma_sky", "mask")
+_REMEASURE = tuple(o.name for o in MeasureConfig.options(exclude=("saturate", "magzp"))) \
+    + (MEASURE_MASK.name,)
 
 STAR_OPTIONS = (
     Option("rh_min", float, None, "pix", "lower r_h edge of the stellar locus; default: "
-           "found automatically", vmin=0.0),
+           "found automatically", ge=0.0),
     Option("rh_max", float, None, "pix", "upper r_h edge of the stellar locus; default: "
-           "found automatically", vmin=0.0),
+           "found automatically", ge=0.0),
     Option("mag_bright", float, None, "mag", "brightest star magnitude; default: the "
            "brightest clean locus object (saturated stars are removed separately)"),
     Option("mag_faint", float, None, "mag", "faintest star magnitude; default: where the "
@@ -34,34 +37,34 @@ STAR_OPTIONS = (
     Option("bright_fraction", float, StarSelectConfig.bright_fraction, "",
            "fraction of the clean objects (brightest first) searched for the locus r_h "
            "(0.5 let the galaxies drown the stars' peak on 8 of 224 paper fields)",
-           vmin=0.01, vmax=1.0),
+           ge=0.01, le=1.0),
     Option("locus_nsigma", float, StarSelectConfig.nsigma, "",
            "half-width of the locus band in units of its "
-           "robust scatter in log r_h", vmin=0.5),
+           "robust scatter in log r_h", ge=0.5),
     Option("merge_ratio", float, StarSelectConfig.merge_ratio, "",
            "faint end: side-band / band object density above "
-           "which stars and galaxies have merged", vmin=0.0),
+           "which stars and galaxies have merged", ge=0.0),
     Option("saturate", float, None, "ADU", "saturation level of IMAGE; default: header "
            "SATURATE, else found from the flattening of the locus"),
     Option("sat_drop", float, StarSelectConfig.sat_drop, "",
            "relative drop of a star's peak/flux ratio that "
-           "marks it saturated (at least 3x the locus's scatter)", vmin=0.0, vmax=1.0),
+           "marks it saturated (at least 3x the locus's scatter)", ge=0.0, le=1.0),
     Option("star_snr_min", float, None, "", "minimum S/N of a star (off by default)",
-           vmin=0.0),
+           ge=0.0),
 )
 
 FIT_OPTIONS = (
     Option("order", int, FitConfig.order, "",
            "order of the 2-D polynomials for q*_1(x, y), q*_2(x, y) "
-           "(Erben et al.: 2)", vmin=0, vmax=6),
+           "(Erben et al.: 2)", ge=0, le=6),
     Option("clip_nsigma", float, FitConfig.clip_nsigma, "sigma_q",
            "reject stars deviating by more than this "
-           "in q*_1 or q*_2 and refit (Erben et al.: 1; 0 = no clipping)", vmin=0.0),
+           "in q*_1 or q*_2 and refit (Erben et al.: 1; 0 = no clipping)", ge=0.0),
     Option("clip_iter", int, FitConfig.clip_iter, "",
-           "reject-and-refit rounds (Erben et al.: 1)", vmin=0),
-    Option("scales", list, [float(v) for v in FitConfig.scales], "pix",
+           "reject-and-refit rounds (Erben et al.: 1)", ge=0),
+    Option("scales", tuple, tuple(float(v) for v in FitConfig.scales), "pix",
            "filter scales rg at which the kept stars are remeasured for "
-           "<tr P*sh / tr P*sm> (comma-separated)", vmin=0.05),
+           "<tr P*sh / tr P*sm> (comma-separated)", ge=0.05),
     Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
            "(needs matplotlib: pip install 'ksb[plot]')"),
 )
@@ -77,7 +80,8 @@ def _remeasure_options():
     return tuple(out)
 
 
-OPTIONS = SELECTION_OPTIONS + STAR_OPTIONS + FIT_OPTIONS + _remeasure_options()
+OPTIONS = (SelectionConfig.options(exclude=("snr_min",)) + STAR_OPTIONS + FIT_OPTIONS
+           + _remeasure_options())
 
 DESCRIPTION = (
     "Method (Erben et al. 2001, steps 3-6 of sect. 5): the cuts of step 3-4 "
@@ -134,12 +138,12 @@ def run(r):
                              "give --mask", mask_path)
         mask = read_mask(mask_path, image.shape)
     saturate = image_meta(ihead, {"saturate": c["saturate"]})["saturate"]
-    mcfg.saturate = saturate
+    mcfg = replace(mcfg, saturate=saturate)
     if c["rh_min"] is not None and c["rh_max"] is not None and c["rh_min"] >= c["rh_max"]:
         raise ConfigError("must be below --rh-max", "--rh-min")
     if len(set(c["scales"])) != len(c["scales"]):
         raise ConfigError("filter scales must be distinct", "--scales")
-    selcfg = selection_config(c)
+    selcfg = r.make(SelectionConfig)
     starcfg = StarSelectConfig(rh_min=c["rh_min"], rh_max=c["rh_max"],
                                mag_bright=c["mag_bright"], mag_faint=c["mag_faint"],
                                bright_fraction=c["bright_fraction"],

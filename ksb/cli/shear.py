@@ -11,13 +11,12 @@ from ..fits import read_table, write_table
 from ..psffile import read as read_psfmodel
 from ..selection import REQUIRED
 from ..shear import ShearConfig, estimate
-from .common import SELECTION_OPTIONS, Tool, selection_config
+from ..selection import SelectionConfig
+from .common import Tool
 
-OPTIONS = SELECTION_OPTIONS + (
-    Option("snr_min", float, None, "", "cut galaxies below this S/N (off by default: the "
-           "paper uses all objects, the weights take care of the noisy ones)", vmin=0.0),
+OPTIONS = SelectionConfig.options() + (
     Option("rh_min", float, None, "pix", "galaxies have r_h above this; default: the upper "
-           "edge of the stellar locus in PSFMODEL (RHMAX)", vmin=0.0),
+           "edge of the stellar locus in PSFMODEL (RHMAX)", ge=0.0),
     Option("mag_min", float, None, "mag", "galaxies are fainter than this; default: the "
            "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one"),
     Option("pg_min", float, ShearConfig.pg_min, "",
@@ -32,17 +31,17 @@ OPTIONS = SELECTION_OPTIONS + (
            "choice), 'rg' = its median over the pg_knn nearest galaxies in rg (the paper's "
            "P^g_smooth, sect. 4.1), which removes the noise bias of the tensor inverse",
            choices=("none", "rg")),
-    Option("pg_knn", int, ShearConfig.pg_knn, "", "neighbours in rg for --pg-smooth rg", vmin=1),
+    Option("pg_knn", int, ShearConfig.pg_knn, "", "neighbours in rg for --pg-smooth rg", ge=1),
     Option("knn", int, ShearConfig.knn, "",
            "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
-           "the galaxy itself included (Erben et al.: 20)", vmin=1),
+           "the galaxy itself included (Erben et al.: 20)", ge=1),
     Option("snr_axis", str, ShearConfig.snr_axis, "",
            "S/N axis of the weight space: log10(S/N) or S/N, "
            "divided by its robust spread (rg is divided by its own)",
            choices=("log", "linear")),
     Option("nboot", int, ShearConfig.nboot, "",
            "bootstrap resamplings for the errors of the field means",
-           vmin=2),
+           ge=2),
 )
 
 #: header keyword -> (FieldShear attribute, component)
@@ -82,7 +81,7 @@ def run(r):
     model, _, mhead = read_psfmodel(model_path)
     if not np.isfinite(model.coef).all():
         raise InputError("q* coefficients are not finite", model_path)
-    selcfg = selection_config(c, snr_min=c["snr_min"])
+    selcfg = r.make(SelectionConfig)
     if c["q_scale"] == "rg" and (model.q_scales is None
                                  or not np.isfinite(model.q_coef).all(axis=(1, 2)).any()):
         raise InputError("has no per-scale q* fits (HDU QPOLYRG) for --q-scale rg", model_path)
