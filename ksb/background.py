@@ -33,6 +33,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.interpolate import CubicSpline
 
+from .errors import KsbValueError
 from .sky import clipped_stats
 
 
@@ -150,17 +151,17 @@ def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fra
 
     Raises
     ------
-    ValueError
+    KsbValueError
         If ``image`` is not 2-D or has no finite pixel.
     """
     img = np.asarray(image, dtype=float)
     if img.ndim != 2:
-        raise ValueError("image must be 2-D")
+        raise KsbValueError(f"must be 2-D, not {img.ndim}-D", "image")
     good = np.isfinite(img)
     if mask is not None:
         good &= ~np.asarray(mask, dtype=bool)
     if not good.any():
-        raise ValueError("image has no usable pixel")
+        raise KsbValueError("has no usable (finite, unmasked) pixel", "image")
     ny, nx = img.shape
     step = max(1, int(step))
     ncy, hy = _cells(ny, mesh, step)

@@ -167,7 +167,7 @@ def _scalar(kind, value, where):
             if not isinstance(value, (bool, int)) or value not in (0, 1):
                 raise ValueError(value)
             return bool(value)
-        if isinstance(value, bool) or isinstance(value, (list, tuple, dict)):
+        if isinstance(value, (bool, list, tuple, dict)):
             raise ValueError(value)
         if kind is int:
             if isinstance(value, str):

@@ -70,62 +70,58 @@ from . import background as bkg
 from . import flags as F
 from . import scalespace as ss
 from . import schema
-from .errors import InputError
+from .config import Config, param
+from .errors import ConfigError, InputError
 from .sky import robust_sigma
 
 
-@dataclass
-class FindConfig:
-    """Parameters of :func:`detect` (the ksb-findpeaks options, same names).
+@dataclass(frozen=True)
+class FindConfig(Config):
+    """Parameters of :func:`detect`: the ksb-findpeaks options.
 
-    Attributes
-    ----------
-    nu_min : float
-        Reject objects with nu below this (IMCAT -n, paper: 4).
-    rf_min, rf_max, dlnr : float
-        Filter radii rf_min exp(i dlnr) up to rf_max (px; IMCAT -r, -d).
-    link : float
-        Link peaks of adjacent levels closer than link * rf (IMCAT -l).
-    ratio : float
-        Ratio of the two Gaussians of W_d (the paper's r_f = 2).
-    nu_floor : float or None
-        Peaks below this nu are not followed (speed); default
-        0.6 nu_min.  (On a 2048^2 field and a pure-noise image the objects
-        found are the same as with a floor of 1, to one object in 600.)
-    noise : {"white", "measured"}
-        sigma_d from sigma_sky and the filter, or the robust rms of each
-        smoothed image.
-    sigma_sky : float or None
-        Sky noise sigma per pixel (ADU); default from the background mesh.
-    sky : float or None
-        Constant sky level to subtract instead of the mesh background.
-    back_size : int
-        Background mesh cell (px).
-    back_filter : int
-        Median filter of the mesh (cells).
-    saturate : float or None
-        Pixels at or above this (ADU, before sky subtraction) are saturated.
-    footprint : float
-        Radius for the flags, in units of rf.
-    zmax : float
-        Fourier cut for coarse grids (:mod:`ksb.scalespace`).
+    Each field is declared once, here (:func:`ksb.config.param`); the
+    command line, YAML, --help and docs derive from it.  ``ratio`` (the
+    paper's r_f = 2 of W_d), ``footprint`` (radius of the flags, in rf) and
+    ``zmax`` (the Fourier cut of the coarse grids, :mod:`ksb.scalespace`)
+    are internal.
     """
 
-    nu_min: float = 4.0
-    rf_min: float = 0.5
-    rf_max: float = 20.0
-    dlnr: float = 0.2
-    link: float = 1.0
+    nu_min: float = param(4.0, "", "reject objects whose significance nu (at their best "
+                          "scale) is below this (IMCAT -n; Erben et al. 2001, sect. 5: 4)",
+                          ge=0.0)
+    rf_min: float = param(0.5, "pix", "smallest filter radius rf (IMCAT -r)", ge=0.1)
+    rf_max: float = param(20.0, "pix", "filter radii run up to (not including) this",
+                          ge=0.2, le=1e4)
+    dlnr: float = param(0.2, "", "step in ln rf between filter levels (IMCAT -d)", ge=0.01,
+                        le=1.0)
+    link: float = param(1.0, "rf", "peaks of adjacent levels closer than link * rf belong "
+                        "to the same object (IMCAT -l)", ge=0.1)
+    noise: str = param("white", "", "sigma_d from sigma_sky and the filter (white pixel "
+                       "noise, the paper's eq.) or the robust rms of each smoothed image "
+                       "(measured: correlated noise, e.g. resampled or co-added images)",
+                       choices=("white", "measured"))
+    sigma_sky: float = param(None, "ADU", "sky noise sigma per pixel; default: median of "
+                             "the background mesh cells' clipped sigma", gt=0.0)
+    sky: float = param(None, "ADU", "constant sky level to subtract instead of the mesh "
+                       "background (0 for a sky-subtracted image)")
+    back_size: int = param(64, "pix", "background mesh cell size (SExtractor BACK_SIZE)",
+                           ge=4)
+    back_filter: int = param(3, "", "median filter of the background mesh, in cells "
+                             "(SExtractor BACK_FILTERSIZE; 1 = none)", ge=1)
+    nu_floor: float = param(None, "", "peaks below this nu are not followed across levels "
+                            "(speed only); default 0.6 * nu_min (on a 2048^2 field and a "
+                            "pure-noise image the objects found are the same as with a "
+                            "floor of 1, to one object in 600)", ge=0.0)
+    saturate: float = param(None, "ADU", "saturation level (before sky subtraction); "
+                            "default: header SATURATE")
     ratio: float = ss.RATIO
-    nu_floor: float = None
-    noise: str = "white"
-    sigma_sky: float = None
-    sky: float = None
-    back_size: int = 64
-    back_filter: int = 3
-    saturate: float = None
     footprint: float = 2.0
     zmax: float = ss.ZMAX
+
+    def check(self):
+        if self.rf_max <= self.rf_min:
+            raise ConfigError(f"{self.rf_max:g} must exceed rf_min ({self.rf_min:g})",
+                              "rf_max")
 
 
 @dataclass

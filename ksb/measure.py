@@ -30,7 +30,6 @@ from .moments import axis_weights, box_fraction, ksb_from_moments, weighted_mome
 from .sky import clipped_stats
 from .stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
 
-
 #: magnitude zero-point when neither the option nor the image header gives one
 DEFAULT_MAGZP = 30.0
 

@@ -45,6 +45,8 @@ the same band-limited smoothed image sampled every N/M pixels, at a cost
 import numpy as np
 import scipy.fft as sfft
 
+from .errors import KsbValueError
+
 #: Filter ratio r_f of the paper (IMCAT rfratio).
 RATIO = 2.0
 #: Fourier-space cut: drop |k| where the filter is below exp(-ZMAX).
@@ -60,7 +62,8 @@ def levels(rf_min=0.5, rf_max=20.0, dlnr=0.2):
     IMCAT's rule: with the defaults, 19 levels from 0.5 to 18.3 px.
     """
     if not (rf_min > 0 and rf_max > rf_min and dlnr > 0):
-        raise ValueError("need 0 < rf_min < rf_max and dlnr > 0")
+        raise KsbValueError(f"need 0 < rf_min < rf_max and dlnr > 0, not {rf_min:g}, {rf_max:g}, "
+                            f"{dlnr:g}", "rf_min, rf_max, dlnr")
     n = int(np.ceil(np.log(rf_max / rf_min) / dlnr - 1e-9))
     return rf_min * np.exp(dlnr * np.arange(max(n, 1)))
 

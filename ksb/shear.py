@@ -36,6 +36,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import schema
+from .config import Config, param
+from .errors import KsbValueError
 from .psfmodel import anisotropy_correction, psh_matrix, psm_matrix, solve2
 from .selection import select
 from .sky import robust_sigma
@@ -117,7 +119,7 @@ def weight_space(rg, snr, snr_axis="log"):
     elif snr_axis == "linear":
         s = snr
     else:
-        raise ValueError(f"snr_axis must be 'log' or 'linear', not {snr_axis!r}")
+        raise KsbValueError(f"must be 'log' or 'linear', not {snr_axis!r}", "snr_axis")
     return np.column_stack([rg / _spread(rg), s / _spread(s)])
 
 
@@ -203,39 +205,34 @@ def bootstrap_error(means):
     return np.sqrt(np.nanmean((means - np.nanmean(means, axis=0)) ** 2, axis=0))
 
 
-@dataclass
-class ShearConfig:
-    """Parameters of :func:`estimate`.
+@dataclass(frozen=True)
+class ShearConfig(Config):
+    """Parameters of :func:`estimate`: the ksb-shear options besides the cuts
+    of :class:`ksb.selection.SelectionConfig`.  ``seed`` (of the bootstrap)
+    is the tool's --seed."""
 
-    Attributes
-    ----------
-    pg_min : float or None
-        Galaxies with P^g_s <= pg_min are cut (the paper: P^g < 0 objects
-        carry no shear signal).
-    q_scale : str
-        "star" (the paper) or "rg" (see :func:`galaxy_shears`).
-    pg_smooth : str
-        "none" (the paper's final choice: raw P^g per galaxy) or "rg": P^g
-        replaced by its median over the ``pg_knn`` nearest galaxies in rg
-        (:func:`smooth_pg`), after the ``pg_min`` cut on the raw values.
-    pg_knn : int
-        Neighbours for ``pg_smooth``.
-    knn : int
-        Neighbours for the weights (the paper: N = 20).
-    snr_axis : str
-        "log" or "linear" S/N axis of the weight space.
-    nboot : int
-        Bootstrap resamplings.
-    seed : int
-    """
-
-    pg_min: float = 0.0
-    q_scale: str = "star"
-    pg_smooth: str = "none"
-    pg_knn: int = 20
-    knn: int = 20
-    snr_axis: str = "log"
-    nboot: int = 200
+    rh_min: float = param(None, "pix", "galaxies have r_h above this; default: the upper "
+                          "edge of the stellar locus in PSFMODEL (RHMAX)", ge=0.0)
+    mag_min: float = param(None, "mag", "galaxies are fainter than this; default: the "
+                           "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one")
+    pg_min: float = param(0.0, "", "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
+                          "(P^g <= 0 objects carry no shear signal)")
+    q_scale: str = param("star", "", "q* for the anisotropy correction: 'star' = measured at "
+                         "the stars' own scale (Erben et al. 2001), 'rg' = the stars "
+                         "remeasured with the galaxy's weight scale (Hoekstra et al. 1998; "
+                         "PSFMODEL's QPOLYRG, interpolated in rg)", choices=("star", "rg"))
+    pg_smooth: str = param("none", "", "P^g per galaxy: 'none' = raw (the paper's final "
+                           "choice), 'rg' = its median over the pg_knn nearest galaxies in rg "
+                           "(the paper's P^g_smooth, sect. 4.1), which removes the noise bias "
+                           "of the tensor inverse", choices=("none", "rg"))
+    pg_knn: int = param(20, "", "neighbours in rg for --pg-smooth rg", ge=1)
+    knn: int = param(20, "", "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
+                     "the galaxy itself included (Erben et al. 2001, sect. 5: 20)", ge=1)
+    snr_axis: str = param("log", "", "S/N axis of the weight space: log10(S/N) or S/N, "
+                          "divided by its robust spread (rg is divided by its own)",
+                          choices=("log", "linear"))
+    nboot: int = param(200, "", "bootstrap resamplings for the errors of the field means",
+                       ge=2)
     seed: int = 0
 
 
@@ -333,7 +330,7 @@ def field_shear(rg, snr, g, g_s, cfg=None):
                       g_s_err=bootstrap_error(boot[1]), w=w, w_s=w_s, ngal=n)
 
 
-def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=None):
+def estimate(shapes, model, selection_cfg=None, cfg=None):
     """Select the galaxies of a SHAPES table and estimate the field's shear.
 
     Parameters
@@ -344,12 +341,10 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
     selection_cfg : ksb.selection.SelectionConfig
         The paper's step-3/4 cuts.
     cfg : ShearConfig
-    rh_min : float, optional
-        Galaxies have r_h above this (pixels); default: the upper edge of
-        the stellar locus recorded in the PSF model (``RHMAX``).
-    mag_min : float, optional
-        Galaxies are fainter than this; default: the magnitude where the
-        star selection found saturation (``MAGSAT``), if it did.
+        With ``rh_min`` None, galaxies have r_h above the upper edge of the
+        stellar locus recorded in the PSF model (``RHMAX``); with
+        ``mag_min`` None, they are fainter than the magnitude where the star
+        selection found saturation (``MAGSAT``), if it did.
 
     Returns
     -------
@@ -359,8 +354,7 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
         Cut name -> objects removed (sequential; see :mod:`ksb.selection`).
     """
     cfg = cfg or ShearConfig()
-    if cfg.pg_smooth not in ("none", "rg"):
-        raise ValueError(f"pg_smooth must be 'none' or 'rg', not {cfg.pg_smooth!r}")
+    rh_min, mag_min = cfg.rh_min, cfg.mag_min
     sel = select(shapes, model.image_shape, selection_cfg)
     keep = sel.keep.copy()
     counts = dict(sel.counts)

@@ -1,5 +1,7 @@
 """The shared core: config, FITS I/O, provenance, flags, schema."""
 
+from dataclasses import dataclass
+
 import fitsio
 import numpy as np
 import pytest
@@ -8,8 +10,6 @@ from hypothesis import strategies as st
 
 from ksb import flags as F
 from ksb import schema
-from dataclasses import dataclass
-
 from ksb.config import Config, Option, from_values, load, nested, param, resolve
 from ksb.errors import ConfigError, InputError, KsbError, KsbValueError
 from ksb.fits import atomic_output, image_meta, read_image, read_table, write_image, write_table

@@ -10,7 +10,7 @@ from scipy import ndimage
 from ksb import flags as F
 from ksb import scalespace as ss
 from ksb.detect import FindConfig, _link, detect, findpeaks, local_maxima, newton_step
-from ksb.errors import InputError
+from ksb.errors import ConfigError, InputError
 
 NOISELESS = FindConfig(sigma_sky=1e-3, sky=0.0)
 
@@ -322,9 +322,13 @@ def test_empty_and_bad_images():
     with pytest.raises(InputError, match="2-D"):
         detect(np.zeros((3, 4, 5)))
     with pytest.raises(InputError, match="noise is zero"):
-        img = np.zeros((64, 64))
-        img[30, 30] = 1.0
-        detect(img, FindConfig(sigma_sky=0.0))
+        img = np.zeros((256, 256))
+        img[100:103, 100:103] = 1.0  # noise-free: every mesh cell has sigma 0
+        detect(img)
+    with pytest.raises(ConfigError, match="sigma_sky: 0 must be above 0"):
+        FindConfig(sigma_sky=0.0)
+    with pytest.raises(ConfigError, match="rf_max: 1 must exceed rf_min"):
+        FindConfig(rf_min=2.0, rf_max=1.0)
     with pytest.raises(InputError, match="mask shape"):
         detect(np.zeros((8, 8)), mask=np.zeros((8, 9), bool))
 

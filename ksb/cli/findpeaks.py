@@ -14,42 +14,12 @@ from ..fits import atomic_output, image_meta, read_mask, read_science_image, wri
 from ..progress import Progress
 from .common import Tool
 
-OPTIONS = (
-    Option("nu_min", float, FindConfig.nu_min, "",
-           "reject objects whose significance nu (at their best "
-           "scale) is below this (IMCAT -n; Erben et al.: 4)", ge=0.0),
-    Option("rf_min", float, FindConfig.rf_min, "pix",
-           "smallest filter radius rf (IMCAT -r)", ge=0.1),
-    Option("rf_max", float, FindConfig.rf_max, "pix",
-           "filter radii run up to (not including) this",
-           ge=0.2),
-    Option("dlnr", float, FindConfig.dlnr, "", "step in ln rf between filter levels (IMCAT -d)",
-           ge=0.01, le=1.0),
-    Option("link", float, FindConfig.link, "rf",
-           "peaks of adjacent levels closer than link * rf belong "
-           "to the same object (IMCAT -l)", ge=0.1),
-    Option("noise", str, FindConfig.noise, "",
-           "sigma_d from sigma_sky and the filter (white pixel "
-           "noise, the paper's eq.) or the robust rms of each smoothed image (measured: "
-           "correlated noise, e.g. resampled or co-added images)",
-           choices=("white", "measured")),
-    Option("sigma_sky", float, None, "ADU", "sky noise sigma per pixel; default: median of "
-           "the background mesh cells' clipped sigma", ge=0.0),
-    Option("sky", float, None, "ADU", "constant sky level to subtract instead of the mesh "
-           "background (0 for a sky-subtracted image)"),
-    Option("back_size", int, FindConfig.back_size, "pix",
-           "background mesh cell size (SExtractor BACK_SIZE)",
-           ge=4),
-    Option("back_filter", int, FindConfig.back_filter, "",
-           "median filter of the background mesh, in cells "
-           "(SExtractor BACK_FILTERSIZE; 1 = none)", ge=1),
-    Option("nu_floor", float, None, "", "peaks below this nu are not followed across "
-           "levels (speed only); default 0.6 * nu_min", ge=0.0),
-    Option("saturate", float, None, "ADU", "saturation level; default: header SATURATE"),
-    Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel"),
-    Option("regions", str, None, "", "also write a DS9 region file: circles of radius rg "
-           "(red: flagged)"),
-)
+#: ksb-findpeaks' own options (files); the detection's are FindConfig's
+MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
+REGIONS = Option("regions", str, None, "", "also write a DS9 region file: circles of radius "
+                 "rg (red: flagged)")
+
+OPTIONS = FindConfig.options() + (MASK, REGIONS)
 
 DESCRIPTION = (
     "Method (Erben et al. 2001, step 1; Kaiser's hfindpeaks): a background "
@@ -81,15 +51,8 @@ def run(r):
     image_path = r.inputs["IMAGE"]
     image, header = read_science_image(image_path)
     mask = read_mask(c["mask"], image.shape) if c["mask"] else None
-    if c["rf_max"] <= c["rf_min"]:
-        raise InputError(f"rf_max ({c['rf_max']:g}) must exceed rf_min ({c['rf_min']:g})",
-                         "--rf-max")
     meta = image_meta(header, {"saturate": c["saturate"]})
-    cfg = FindConfig(nu_min=c["nu_min"], rf_min=c["rf_min"], rf_max=c["rf_max"],
-                     dlnr=c["dlnr"], link=c["link"], noise=c["noise"],
-                     sigma_sky=c["sigma_sky"], sky=c["sky"], back_size=c["back_size"],
-                     back_filter=c["back_filter"], nu_floor=c["nu_floor"],
-                     saturate=meta["saturate"])
+    cfg = r.make(FindConfig, saturate=meta["saturate"])
     nlev = len(ss.levels(cfg.rf_min, cfg.rf_max, cfg.dlnr))
     try:
         with Progress(nlev, "ksb-findpeaks", quiet=r.quiet) as bar:

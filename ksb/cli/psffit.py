@@ -12,9 +12,8 @@ from ..plots import _pyplot
 from ..provenance import config_from_history, wrap
 from ..psffile import write as write_psfmodel
 from ..psfmodel import FitConfig, build
-from ..selection import REQUIRED
+from ..selection import REQUIRED, SelectionConfig
 from ..starsel import StarSelectConfig
-from ..selection import SelectionConfig
 from .common import Tool
 from .measure import MASK as MEASURE_MASK
 from .measure import OPTIONS as MEASURE_OPTIONS

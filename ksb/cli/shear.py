@@ -5,44 +5,14 @@ import math
 
 import numpy as np
 
-from ..config import Option
 from ..errors import InputError
 from ..fits import read_table, write_table
 from ..psffile import read as read_psfmodel
-from ..selection import REQUIRED
+from ..selection import REQUIRED, SelectionConfig
 from ..shear import ShearConfig, estimate
-from ..selection import SelectionConfig
 from .common import Tool
 
-OPTIONS = SelectionConfig.options() + (
-    Option("rh_min", float, None, "pix", "galaxies have r_h above this; default: the upper "
-           "edge of the stellar locus in PSFMODEL (RHMAX)", ge=0.0),
-    Option("mag_min", float, None, "mag", "galaxies are fainter than this; default: the "
-           "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one"),
-    Option("pg_min", float, ShearConfig.pg_min, "",
-           "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
-           "(P^g <= 0 objects carry no shear signal)"),
-    Option("q_scale", str, ShearConfig.q_scale, "", "q* for the anisotropy correction: 'star' = "
-           "measured at the stars' own scale (Erben et al.), 'rg' = the stars remeasured "
-           "with the galaxy's weight scale (Hoekstra et al. 1998; PSFMODEL's QPOLYRG, "
-           "interpolated in rg)", choices=("star", "rg")),
-    Option("pg_smooth", str, ShearConfig.pg_smooth, "",
-           "P^g per galaxy: 'none' = raw (the paper's final "
-           "choice), 'rg' = its median over the pg_knn nearest galaxies in rg (the paper's "
-           "P^g_smooth, sect. 4.1), which removes the noise bias of the tensor inverse",
-           choices=("none", "rg")),
-    Option("pg_knn", int, ShearConfig.pg_knn, "", "neighbours in rg for --pg-smooth rg", ge=1),
-    Option("knn", int, ShearConfig.knn, "",
-           "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
-           "the galaxy itself included (Erben et al.: 20)", ge=1),
-    Option("snr_axis", str, ShearConfig.snr_axis, "",
-           "S/N axis of the weight space: log10(S/N) or S/N, "
-           "divided by its robust spread (rg is divided by its own)",
-           choices=("log", "linear")),
-    Option("nboot", int, ShearConfig.nboot, "",
-           "bootstrap resamplings for the errors of the field means",
-           ge=2),
-)
+OPTIONS = SelectionConfig.options() + ShearConfig.options()
 
 #: header keyword -> (FieldShear attribute, component)
 SUMMARY = (("G1", "g", 0), ("G2", "g", 1), ("G1ERR", "g_err", 0), ("G2ERR", "g_err", 1),
@@ -85,11 +55,8 @@ def run(r):
     if c["q_scale"] == "rg" and (model.q_scales is None
                                  or not np.isfinite(model.q_coef).all(axis=(1, 2)).any()):
         raise InputError("has no per-scale q* fits (HDU QPOLYRG) for --q-scale rg", model_path)
-    cfg = ShearConfig(pg_min=c["pg_min"], q_scale=c["q_scale"], pg_smooth=c["pg_smooth"],
-                      pg_knn=c["pg_knn"], knn=c["knn"],
-                      snr_axis=c["snr_axis"], nboot=c["nboot"], seed=c["seed"])
-    table, fs, counts = estimate(shapes, model, selcfg, cfg, rh_min=c["rh_min"],
-                                 mag_min=c["mag_min"])
+    cfg = r.make(ShearConfig, seed=c["seed"])
+    table, fs, counts = estimate(shapes, model, selcfg, cfg)
     nrgext = int(model.rg_outside(table["rg"]).sum()) if len(table) else 0
     summary = {key.lower(): _num(getattr(fs, attr)[k]) for key, attr, k in SUMMARY}
     summary["ngal"] = int(fs.ngal)
