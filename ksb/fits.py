@@ -17,11 +17,14 @@ import tempfile
 import fitsio
 import numpy as np
 
-from . import schema
+from . import flags, schema
 from .errors import InputError
 
 #: Header keywords read from images, and the option that overrides each.
 IMAGE_KEYS = ("GAIN", "SATURATE", "MAGZP", "PIXSCALE")
+
+#: The pixel convention, stated in every image and every table with positions.
+PIXCONV = ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")
 
 
 def _open(path):
@@ -279,12 +282,26 @@ def _write_table_hdu(fits, table, extname, header, table_name):
     for i, doc in enumerate(schema.docs(table_name, names), start=1):
         if doc:
             hdu.write_key(f"TTYPE{i}", names[i - 1], comment=doc[:47])
-    _write_header(hdu, header)
+    _write_header(hdu, list(header) + _convention_cards(names, header))
+
+
+def _convention_cards(names, header):
+    """The cards every table with positions or flags states: PIXCONV, FLAGnn."""
+    given = {card[0].upper() for card in header}
+    cards = []
+    if "x" in names and "PIXCONV" not in given:
+        cards.append(PIXCONV)
+    if "flags" in names:
+        cards += [card for card in flags.header_cards() if card[0] not in given]
+    return cards
 
 
 def write_image(path, data, header=()):
     """Write a 2-D float32 image to the primary HDU, atomically."""
     data = np.asarray(data, dtype=np.float32)
+    header = list(header)
+    if "PIXCONV" not in {card[0].upper() for card in header}:
+        header.append(PIXCONV)
     with atomic_output(path) as tmp:
         with fitsio.FITS(tmp, "rw", clobber=True) as fits:
             fits.write(data)

@@ -392,7 +392,8 @@ def estimate(shapes, model, selection_cfg=None, cfg=None):
         counts["pg"] += int((~ok).sum())
         rows, gal = rows[ok], gal.take(ok)
     fs = field_shear(rows["rg"], rows["snr"], gal.g, gal.g_s, cfg)
-    return shear_table(rows, gal, fs), fs, counts
+    # the galaxies keep every SHAPES column too (IMCAT's carry-through)
+    return schema.carry(shear_table(rows, gal, fs), rows), fs, counts
 
 
 def shear_table(rows, gal, fs):

@@ -191,7 +191,7 @@ def test_write_table_units_docs_and_history(tmp_path):
     with fitsio.FITS(p) as f:
         h = f[1].read_header()
     names = [h[f"TTYPE{i}"] for i in range(1, h["TFIELDS"] + 1)]
-    assert names == schema.TABLES["peaks"]
+    assert names == schema.names("peaks")
     assert h[f"TUNIT{names.index('x') + 1}"] == "pix"
     assert h["NGAL"] == 2
     _, hd = read_table(p)
@@ -259,3 +259,28 @@ def test_table_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("KSB_CACHE", "off")
     cache.arrays("demo", [1, "x"], build)
     assert len(calls) == 4
+
+
+def test_carry_keeps_input_columns_and_ors_flags():
+    out = schema.empty("shapes", 2, names=["id", "x", "y", "nu", "flags"])
+    out["id"], out["flags"] = [7, 8], [1, 0]
+    inp = np.zeros(2, dtype=[("id", "i8"), ("x", "f8"), ("nu", "f8"), ("flags", "i4"),
+                             ("rf", "f4")])
+    inp["id"], inp["nu"], inp["flags"], inp["rf"] = [1, 2], [5.0, 6.0], [256, 512], [1.5, 2.5]
+    got = schema.carry(out, inp, replace=("id", "nu"))
+    assert got.dtype.names == ("id", "x", "y", "nu", "flags", "rf")
+    assert got["id"].tolist() == [1, 2] and got["nu"].tolist() == [5.0, 6.0]
+    assert got["flags"].tolist() == [257, 512] and got["rf"].dtype == np.float32
+    assert np.isnan(got["x"]).all()  # the input's x is re-measured, not carried
+
+
+def test_write_table_states_conventions_once(tmp_path):
+    p = str(tmp_path / "p.fits")
+    write_table(p, schema.empty("peaks", 1), table_name="peaks")
+    q = str(tmp_path / "q.fits")
+    write_table(q, schema.empty("qpoly", 1), table_name="qpoly")
+    with fitsio.FITS(p) as f, fitsio.FITS(q) as g:
+        h, k = f[1].read_header(), g[1].read_header()
+    assert h["PIXCONV"] == "FITS" and h["FLAG00"] == "EDGE"
+    assert len([r for r in h.records() if r["name"] == "PIXCONV"]) == 1
+    assert "PIXCONV" not in k and "FLAG00" not in k  # no positions, no flags

@@ -188,7 +188,9 @@ def test_shear_seed_reproducible(field, psf, tmp_path):
     assert a["g1"] == c["g1"] and a["g1err"] != c["g1err"]
     ta, _ = read_table(str(tmp_path / "a.fits"))
     tb, _ = read_table(str(tmp_path / "b.fits"))
-    np.testing.assert_array_equal(ta, tb)
+    assert ta.dtype == tb.dtype
+    for name in ta.dtype.names:  # per column: NaN equals NaN
+        np.testing.assert_array_equal(ta[name], tb[name], err_msg=name)
 
 
 def test_shear_no_galaxy_is_a_valid_empty_result(field, psf, tmp_path):

@@ -72,9 +72,7 @@ def run(r):
               ("RGPERRF", float(ss.rg_per_rf(cfg.ratio)), "rg / rf (1.107 a for a Gaussian)"),
               ("SATURATE", meta["saturate"] if meta["saturate"] is not None else "none",
                "saturation level used [ADU]"),
-              ("NBADPIX", det.nbad, "NaN or masked pixels"),
-              ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")]
-    cards += F.header_cards()
+              ("NBADPIX", det.nbad, "NaN or masked pixels")]
     # PEAKS and the region file land together or not at all
     with contextlib.ExitStack() as stack:
         if c["regions"]:

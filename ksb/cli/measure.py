@@ -1,8 +1,7 @@
 """ksb-measure IMAGE PEAKS -o SHAPES: KSB moments (IMCAT getshapes)."""
 
-import numpy as np
-
 from .. import flags as F
+from .. import schema
 from ..config import Option
 from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
@@ -51,40 +50,14 @@ def run(r):
     with Progress(len(peaks), "ksb-measure", quiet=r.quiet) as bar:
         shapes = measure(image, peaks["x"], peaks["y"], rg, cfg, mask=mask,
                          progress=bar.update)
-    table = merge_input(shapes, peaks)
+    table = schema.carry(shapes, peaks, replace=("id", "nu"))
     cards = r.cards(previous=header.get("HISTORY", []))
     cards += [("MAGZP", meta["magzp"], "magnitude zero-point used"),
               ("SIGSKY", float(shapes["sigsky"][0]) if len(shapes) else float("nan"),
-               "sky noise sigma used for snr [ADU]"),
-              ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")]
-    cards += F.header_cards()
+               "sky noise sigma used for snr [ADU]")]
     write_table(r.output, table, header=cards, table_name="shapes")
     nflag = int((table["flags"] != 0).sum()) if len(table) else 0
     r.log(f"{len(table)} objects measured, {nflag} flagged -> {r.output}")
-
-
-def merge_input(shapes, peaks):
-    """Shapes columns first, then PEAKS columns that shapes does not define.
-
-    ``id`` and ``nu`` come from PEAKS when present; PEAKS' flags are ORed in.
-    """
-    names = peaks.dtype.names
-    if "id" in names:
-        shapes["id"] = peaks["id"]
-    if "nu" in names:
-        shapes["nu"] = peaks["nu"]
-    if "flags" in names:
-        shapes["flags"] |= peaks["flags"].astype(np.int32)
-    extra = [n for n in names if n not in shapes.dtype.names and n not in ("x", "y")]
-    if not extra:
-        return shapes
-    dt = shapes.dtype.descr + [(n, peaks.dtype[n]) for n in extra]
-    out = np.empty(len(shapes), dtype=dt)
-    for n in shapes.dtype.names:
-        out[n] = shapes[n]
-    for n in extra:
-        out[n] = peaks[n]
-    return out
 
 
 TOOL = Tool(

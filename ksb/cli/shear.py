@@ -78,7 +78,6 @@ def run(r):
               ("NRGEXT", nrgext, "galaxies with rg outside the PSHPSM scales")]
     for name, count in counts.items():
         cards.append((f"NCUT{name[:4].upper()}", int(count), f"objects removed by '{name}'"))
-    cards.append(("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)"))
     write_table(r.output, table, header=cards, table_name="shear")
     print(json.dumps(summary), flush=True)
     r.log(f"{fs.ngal} galaxies; tensor g = ({fs.g[0]:+.4f} +- {fs.g_err[0]:.4f}, "

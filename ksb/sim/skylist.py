@@ -65,7 +65,7 @@ def parse_skymaker_list(text, source="list", rng=None):
     Returns
     -------
     numpy structured array
-        One row per object, in file order; columns ``schema.TABLES['skylist']``.
+        One row per object, in file order; columns ``schema.names('skylist')``.
 
     Raises
     ------
