@@ -281,6 +281,6 @@ def test_write_table_states_conventions_once(tmp_path):
     write_table(q, schema.empty("qpoly", 1), table_name="qpoly")
     with fitsio.FITS(p) as f, fitsio.FITS(q) as g:
         h, k = f[1].read_header(), g[1].read_header()
-    assert h["PIXCONV"] == "FITS" and h["FLAG00"] == "EDGE"
+    assert h["PIXCONV"].strip() == "FITS" and h["FLAG00"].strip() == "EDGE"
     assert len([r for r in h.records() if r["name"] == "PIXCONV"]) == 1
     assert "PIXCONV" not in k and "FLAG00" not in k  # no positions, no flags
