@@ -44,8 +44,15 @@ FLAGS = (
 _BY_NAME = {f.name: f for f in FLAGS}
 assert len({f.bit for f in FLAGS}) == len(FLAGS), "flag bits must be unique"
 
-# Module-level constants: ``ksb.flags.EDGE`` etc.
-globals().update({f.name: f.bit for f in FLAGS})
+# The bits as module constants (``ksb.flags.EDGE``), in the order of FLAGS
+# (tests/test_core.py checks that the names match).
+(EDGE, MASKED, SATURATED, NEGFLUX, NEGEIG, NOCONVERGE, WANDER, NOSKY,
+ DET_EDGE, DET_MASKED, DET_SATURATED,
+ SEL_BORDER, SEL_DPOS, SEL_NEIGHBOUR,
+ STAR_SATURATED, PSF_CLIPPED, PSF_RESCALE) = (f.bit for f in FLAGS)
+CONSTANTS = ("EDGE", "MASKED", "SATURATED", "NEGFLUX", "NEGEIG", "NOCONVERGE", "WANDER",
+             "NOSKY", "DET_EDGE", "DET_MASKED", "DET_SATURATED", "SEL_BORDER", "SEL_DPOS",
+             "SEL_NEIGHBOUR", "STAR_SATURATED", "PSF_CLIPPED", "PSF_RESCALE")
 
 
 def bit(name):

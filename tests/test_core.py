@@ -284,3 +284,9 @@ def test_write_table_states_conventions_once(tmp_path):
     assert h["PIXCONV"].strip() == "FITS" and h["FLAG00"].strip() == "EDGE"
     assert len([r for r in h.records() if r["name"] == "PIXCONV"]) == 1
     assert "PIXCONV" not in k and "FLAG00" not in k  # no positions, no flags
+
+
+def test_flag_constants_match_the_table():
+    assert F.CONSTANTS == tuple(f.name for f in F.FLAGS)
+    for f in F.FLAGS:
+        assert getattr(F, f.name) == f.bit == F.bit(f.name)
