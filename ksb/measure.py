@@ -24,7 +24,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from . import flags as F
-from . import schema
+from . import schema, tensors
 from .moments import axis_weights, box_fraction, ksb_from_moments, weighted_moments
 from .sky import clipped_stats
 from .stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
@@ -405,9 +405,6 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
         "xc": xc, "yc": yc, "niter": niter, "flags": flag,
         "snr": snr, "flux": flux, "rh": rh,
         "e1": e[:, 0], "e2": e[:, 1],
-        "psm11": psm[:, 0, 0], "psm12": psm[:, 0, 1], "psm21": psm[:, 1, 0],
-        "psm22": psm[:, 1, 1],
-        "psh11": psh[:, 0, 0], "psh12": psh[:, 0, 1], "psh21": psh[:, 1, 0],
-        "psh22": psh[:, 1, 1],
+        **tensors.to_columns(psm, "psm"), **tensors.to_columns(psh, "psh"),
         "a2": a2, "b2": b2,
     }

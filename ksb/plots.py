@@ -47,8 +47,8 @@ def psffit_plots(prefix, shapes, stars, locus, model):
     prefix : str
     shapes : structured ndarray (SHAPES)
     stars : structured ndarray (STARS)
-    locus : ksb.starsel.Locus
-    model : ksb.psfmodel.PSFModel
+    locus : ksb.psf.stars.Locus
+    model : ksb.psf.model.PSFModel
     """
     plt = _pyplot()
     used = stars["used"] == 1

@@ -28,14 +28,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import flags as F
+from . import tensors
 
 #: measurement / detection flags that make an object unusable by default
 DEFAULT_REJECT = F.mask("EDGE", "MASKED", "SATURATED", "NOCONVERGE", "WANDER", "NOSKY",
                         "DET_EDGE", "DET_MASKED", "DET_SATURATED")
 
 #: the columns every cut needs
-REQUIRED = ("x", "y", "rg", "e1", "e2", "psm11", "psm12", "psm21", "psm22",
-            "psh11", "psh12", "psh21", "psh22", "flux", "flags")
+REQUIRED = ("x", "y", "rg", "e1", "e2", *tensors.columns("psm"), *tensors.columns("psh"),
+            "flux", "flags")
 
 
 @dataclass

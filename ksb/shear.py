@@ -3,7 +3,7 @@
 For every galaxy (steps 7 and 8 of sect. selectionsec):
 
 * PSF anisotropy correction with the stellar kernel q*(x, y) of the PSF
-  model (:mod:`ksb.psfmodel` explains the sign)::
+  model (:mod:`ksb.psf.model` explains the sign)::
 
       chi^aniso = chi - P^sm q*(x, y)
 
@@ -35,8 +35,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import schema
-from .psfmodel import anisotropy_correction, psh_matrix, psm_matrix, solve2
+from . import schema, tensors
+from .psf.model import anisotropy_correction
 from .selection import select
 from .sky import robust_sigma
 
@@ -48,12 +48,12 @@ def pre_seeing_polarisability(psh, psm, ratio):
 
 def tensor_estimate(pg, e_aniso):
     """g = (P^g)^-1 chi^aniso (eq. tensorpgamma); NaN where P^g is singular."""
-    return solve2(pg, e_aniso)
+    return tensors.solve(pg, e_aniso)
 
 
 def scalar_pg(pg):
     """P^g_s = tr(P^g) / 2 (eq. scalarpgamma)."""
-    return 0.5 * (pg[:, 0, 0] + pg[:, 1, 1])
+    return 0.5 * tensors.trace(pg)
 
 
 def scalar_estimate(pg, e_aniso):
@@ -273,15 +273,15 @@ def galaxy_shears(table, model, q_scale="star"):
     ----------
     table : structured ndarray
         SHAPES rows (x, y, rg, e1, e2, psm.., psh..).
-    model : ksb.psfmodel.PSFModel
+    model : ksb.psf.model.PSFModel
     q_scale : str
         "star": q* measured at the stars' own scale (Erben et al.); "rg":
         q* of the stars measured with the galaxy's weight scale (Hoekstra
         et al. 1998), interpolated between the filter scales.
     """
     e = np.column_stack([table["e1"], table["e2"]]).astype(float)
-    psm = psm_matrix(table)
-    psh = psh_matrix(table)
+    psm = tensors.from_columns(table, "psm")
+    psh = tensors.from_columns(table, "psh")
     if not len(table):
         q = np.zeros((0, 2))
     elif q_scale == "rg":
@@ -340,7 +340,7 @@ def estimate(shapes, model, selection_cfg=None, cfg=None, rh_min=None, mag_min=N
     ----------
     shapes : structured ndarray
         ksb-measure output.
-    model : ksb.psfmodel.PSFModel
+    model : ksb.psf.model.PSFModel
     selection_cfg : ksb.selection.SelectionConfig
         The paper's step-3/4 cuts.
     cfg : ShearConfig
@@ -409,8 +409,7 @@ def shear_table(rows, gal, fs):
     out["q1"], out["q2"] = gal.q[:, 0], gal.q[:, 1]
     out["e1_aniso"], out["e2_aniso"] = gal.e_aniso[:, 0], gal.e_aniso[:, 1]
     out["pshpsm"] = gal.ratio
-    out["pg11"], out["pg12"] = gal.pg[:, 0, 0], gal.pg[:, 0, 1]
-    out["pg21"], out["pg22"] = gal.pg[:, 1, 0], gal.pg[:, 1, 1]
+    tensors.to_columns(gal.pg, "pg", out)
     out["pg"] = gal.pg_s
     out["g1"], out["g2"] = gal.g[:, 0], gal.g[:, 1]
     out["g1_scalar"], out["g2_scalar"] = gal.g_s[:, 0], gal.g_s[:, 1]

@@ -16,6 +16,7 @@ import pytest
 from gaussians import Mixture, covariance
 from gaussians import shear_matrix as unit_shear
 
+from ksb import tensors
 from ksb.experiments import gauss as G
 from ksb.measure import measure
 from ksb.sim.shear import shape_matrix, shear_ellipse
@@ -128,8 +129,7 @@ def test_anisotropy_correction_removes_the_stars_ellipticity():
     ox, oy = rng.uniform(-0.5, 0.5, (2, 25))
     t, _ = G.measure_stars(psf, [stars.rg_star], cfg, offsets=(ox, oy))
     e = np.column_stack([t["e1"], t["e2"]])
-    psm = np.stack([np.stack([t["psm11"], t["psm12"]], -1),
-                    np.stack([t["psm21"], t["psm22"]], -1)], -2)
+    psm = tensors.from_columns(t, "psm")
     corrected = e - np.einsum("nab,b->na", psm, stars.q)
     assert np.abs(corrected).max() < 0.01 * stars.chi[0]
     # the other sign would double it: the test can tell

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from gaussians import Mixture, covariance
 
+from ksb import tensors
 from ksb.measure import MeasureConfig, measure
 from ksb.moments import ksb_from_moments, reference_ksb, weighted_moments
 
@@ -47,8 +48,8 @@ def test_gaussian_closed_form(sig, q, theta, off):
     assert abs(got["y"] - 1 - centre[1]) < 1e-6
     assert got["e1"] == pytest.approx(want["e"][0], abs=1e-7)
     assert got["e2"] == pytest.approx(want["e"][1], abs=1e-7)
-    psh = np.array([[got["psh11"], got["psh12"]], [got["psh21"], got["psh22"]]])
-    psm = np.array([[got["psm11"], got["psm12"]], [got["psm21"], got["psm22"]]])
+    psh = tensors.from_columns(got, "psh")
+    psm = tensors.from_columns(got, "psm")
     np.testing.assert_allclose(psh, want["psh"], atol=1e-6)
     np.testing.assert_allclose(psm, want["psm"], atol=1e-7)
     qn = want["q"] / want["m00"]
@@ -112,7 +113,7 @@ def test_psh_is_the_shear_response(name, box_factor):
     """
     obj, rg, dg = PROFILES[name], 2.8, 1e-3
     chi0, got = _chi(obj, rg, box_factor)
-    psh = np.array([[got["psh11"], got["psh12"]], [got["psh21"], got["psh22"]]])
+    psh = tensors.from_columns(got, "psh")
     fd = np.zeros((2, 2))
     for b, (g1, g2) in enumerate([(dg, 0.0), (0.0, dg)]):
         plus, _ = _chi(obj.sheared(g1, g2), rg, box_factor)
@@ -127,7 +128,7 @@ def test_psm_is_the_smear_response(name):
     """A small anisotropic kernel K changes chi by P^sm p, p = (K11 - K22, 2 K12)."""
     obj, rg, eps = PROFILES[name], 2.8, 1e-3
     chi0, got = _chi(obj, rg)
-    psm = np.array([[got["psm11"], got["psm12"]], [got["psm21"], got["psm22"]]])
+    psm = tensors.from_columns(got, "psm")
     fd = np.zeros((2, 2))
     for b, k in enumerate([np.diag([eps, -eps]), np.array([[0.0, eps], [eps, 0.0]])]):
         p = np.array([k[0, 0] - k[1, 1], 2 * k[0, 1]])[b]  # = 2 eps
@@ -145,7 +146,7 @@ def test_psm_response_to_a_real_kernel():
     """
     obj, rg = PROFILES["mixture"], 2.8
     _, got = _chi(obj, rg)
-    psm = np.array([[got["psm11"], got["psm12"]], [got["psm21"], got["psm22"]]])
+    psm = tensors.from_columns(got, "psm")
     k0, a = 0.04, 0.01  # kernel sigma 0.2 px, anisotropy 25 %
     for b, aniso in enumerate([np.diag([a, -a]), np.array([[0.0, a], [a, 0.0]])]):
         plus, _ = _chi(obj.smeared(k0 * np.eye(2) + aniso), rg)

@@ -9,16 +9,16 @@ import galsim_shear_fields as gf
 import numpy as np
 import pytest
 
-from ksb import provenance, psffile
+from ksb import provenance, tensors
 from ksb.cli import measure as measure_cli
 from ksb.cli import psffit as psffit_cli
 from ksb.cli import shear as shear_cli
 from ksb.fits import read_image, read_table
 from ksb.measure import MeasureConfig
-from ksb.psfmodel import FitConfig, build
+from ksb.psf import FitConfig, StarSelectConfig, build
+from ksb.psf import file as psffile
 from ksb.selection import SelectionConfig
 from ksb.shear import ShearConfig, estimate
-from ksb.starsel import StarSelectConfig
 
 
 @pytest.fixture(scope="module")
@@ -259,7 +259,7 @@ def test_shear_pg_smooth_rg(field, psf, tmp_path):
     raw, _ = read_table(raw_out)
     sm, _ = read_table(sm_out)
     assert len(sm) == len(raw) and len(sm) > 20
-    pg_raw = np.stack([[raw["pg11"], raw["pg12"]], [raw["pg21"], raw["pg22"]]]).transpose(2, 0, 1)
+    pg_raw = tensors.from_columns(raw, "pg")
     from ksb.shear import smooth_pg
     want = smooth_pg(raw["rg"], pg_raw, 10)
     np.testing.assert_allclose(sm["pg11"], want[:, 0, 0], rtol=1e-12)

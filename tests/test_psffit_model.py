@@ -1,25 +1,23 @@
-"""ksb.psfmodel and ksb.psffile: q*, the polynomial fit with clipping, P*sh/P*sm, the file."""
+"""ksb.psf.model, ksb.psf.fit and ksb.psf.file: q*, the clipped fit, P*sh/P*sm, the file."""
 
 import galsim
 import numpy as np
 import pytest
 
 from ksb import fits as kfits
-from ksb import provenance, psffile
+from ksb import provenance, tensors
 from ksb.errors import InputError
 from ksb.measure import MeasureConfig, measure
-from ksb.psfmodel import (
+from ksb.psf import file as psffile
+from ksb.psf.fit import fit_q, pshpsm_table, remeasure
+from ksb.psf.model import (
     Normalisation,
     PSFModel,
     PshPsmTable,
     anisotropy_correction,
     design_matrix,
-    fit_q,
     poly_terms,
-    pshpsm_table,
     q_star,
-    remeasure,
-    solve2,
 )
 from ksb.selection import SelectionConfig
 
@@ -116,16 +114,6 @@ def test_too_few_stars_is_an_input_error():
         fit_q(u, v, q_nan, order=2)
 
 
-def test_solve2_matches_numpy():
-    rng = np.random.default_rng(8)
-    a = rng.normal(size=(50, 2, 2))
-    b = rng.normal(size=(50, 2))
-    np.testing.assert_allclose(solve2(a, b), np.linalg.solve(a, b[..., None])[..., 0],
-                               rtol=1e-10)
-    sing = np.zeros((1, 2, 2))
-    assert np.isnan(solve2(sing, np.ones((1, 2)))).all()
-
-
 def test_q_star_inverts_the_smear_response():
     rng = np.random.default_rng(9)
     psm = rng.normal(0.1, 0.02, (20, 2, 2))
@@ -153,12 +141,9 @@ def test_sign_of_the_anisotropy_correction(g):
     for rg in (2.5, 3.5):
         ms = measure(star, [33.0], [33.0], rg, cfg)
         mg = measure(gal, [33.0], [33.0], rg, cfg)
-        q = q_star(np.column_stack([ms["e1"], ms["e2"]]),
-                   np.stack([[ms["psm11"], ms["psm12"]], [ms["psm21"], ms["psm22"]]]
-                            ).transpose(2, 0, 1))
+        q = q_star(np.column_stack([ms["e1"], ms["e2"]]), tensors.from_columns(ms, "psm"))
         e_gal = np.column_stack([mg["e1"], mg["e2"]])
-        psm_gal = np.stack([[mg["psm11"], mg["psm12"]], [mg["psm21"], mg["psm22"]]]
-                           ).transpose(2, 0, 1)
+        psm_gal = tensors.from_columns(mg, "psm")
         e_aniso = anisotropy_correction(e_gal, psm_gal, q)
         assert np.abs(e_gal).max() > 0.01
         assert np.abs(e_aniso).max() < 0.01 * np.abs(e_gal).max()

@@ -1,4 +1,6 @@
-"""ksb.starsel and ksb.psfmodel.build on GalSim-rendered fields: the stellar locus."""
+"""ksb.psf.stars and ksb.psf.build on GalSim-rendered fields: the stellar locus."""
+
+import dataclasses
 
 import galsim_shear_fields as gf
 import numpy as np
@@ -7,9 +9,9 @@ import pytest
 from ksb import flags as F
 from ksb.errors import InputError
 from ksb.measure import MeasureConfig, measure
-from ksb.psfmodel import FitConfig, build
-from ksb.selection import SelectionConfig
-from ksb.starsel import StarSelectConfig, faint_end, find_locus, saturated
+from ksb.psf import FitConfig, StarSelectConfig, build
+from ksb.psf.stars import faint_end, find_locus, locus_stars, saturated
+from ksb.selection import SelectionConfig, select
 
 SAT = 60000.0
 
@@ -61,6 +63,23 @@ def test_locus_found_without_bounds(plain):
     assert np.isin(shapes["id"][bright], stars["id"]).mean() >= 0.85
     # no saturation in this field
     assert np.isnan(locus.mag_sat) and info["nsat"] == 0
+
+
+def test_locus_stars_completes_a_copy_of_the_locus(plain):
+    """The bright end and the saturation are set on a new Locus; the one
+    find_locus returned is left as it was (and cannot be changed)."""
+    image, _header, _truth, shapes, _is_star, mcfg = plain
+    cfg, selcfg = StarSelectConfig(), SelectionConfig()
+    sel = select(shapes, image.shape, selcfg)
+    first = find_locus(shapes["rh"], shapes["mag"], sel.keep, cfg)
+    cands = locus_stars(shapes, image, sel, selcfg.reject_flags, cfg)
+    assert "saturation" not in first.how and cands.locus.how["saturation"] == "none"
+    assert cands.locus.rh_min == first.rh_min and cands.locus.mag_faint == first.mag_faint
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        first.mag_sat = 20.0
+    _model, stars, locus, _info = _build(image, shapes, mcfg)
+    assert (locus.mag_bright, locus.how) == (cands.locus.mag_bright, cands.locus.how)
+    np.testing.assert_array_equal(stars["id"], shapes["id"][cands.index])
 
 
 def test_bounds_given_are_used(plain):

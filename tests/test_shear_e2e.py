@@ -24,8 +24,8 @@ import galsim_shear_fields as gf
 import numpy as np
 import pytest
 
-from ksb import psffile
 from ksb.fits import read_table
+from ksb.psf import file as psffile
 
 SHEARS = [(0.05, -0.03), (-0.04, 0.045), (0.0, 0.0), (0.025, 0.05)]
 

@@ -10,10 +10,9 @@ from ..fits import image_meta, read_mask, read_science_image, read_table
 from ..measure import MeasureConfig
 from ..plots import _pyplot
 from ..provenance import config_from_history, wrap
-from ..psffile import write as write_psfmodel
-from ..psfmodel import FitConfig, build
+from ..psf import FitConfig, StarSelectConfig, build
+from ..psf.file import write as write_psfmodel
 from ..selection import REQUIRED
-from ..starsel import StarSelectConfig
 from .common import SELECTION_OPTIONS, Tool, selection_config
 from .measure import OPTIONS as MEASURE_OPTIONS
 

@@ -8,7 +8,7 @@ import numpy as np
 from ..config import Option
 from ..errors import InputError
 from ..fits import read_table, write_table
-from ..psffile import read as read_psfmodel
+from ..psf.file import read as read_psfmodel
 from ..selection import REQUIRED
 from ..shear import ShearConfig, estimate
 from .common import SELECTION_OPTIONS, Tool, selection_config

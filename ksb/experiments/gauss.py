@@ -57,7 +57,7 @@ The steps:
    paper's step 6, sect. selectionsec) interpolated to each galaxy's rg;
    q* = (P*sm)^-1 chi* at the stars' own rg (sect. applicationref).
 6. **Estimators** (:func:`estimate`): chi^aniso = chi - P^sm q*
-   (eq. anisotropycorrection, with the sign of :mod:`ksb.psfmodel`),
+   (eq. anisotropycorrection, with the sign of :mod:`ksb.psf.model`),
    P^g of eq. (correctionformula), the tensor g = (P^g)^-1 chi^aniso
    (eq. tensorpgamma) and the scalar g = chi^aniso / (tr P^g / 2)
    (eq. scalarpgamma) -- the functions of :mod:`ksb.shear`.
@@ -84,8 +84,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .. import flags as F
+from .. import tensors
 from ..measure import MeasureConfig, measure, stamp_half_size
-from ..psfmodel import anisotropy_correction, psh_matrix, psm_matrix, q_star, trace_ratio
+from ..psf.model import anisotropy_correction, q_star, trace_ratio
 from ..shear import (
     bootstrap_error,
     bootstrap_means,
@@ -556,7 +557,7 @@ def star_model(psf, rg_lo, rg_hi, cfg):
     lo, hi = np.log(rg_lo) - step, np.log(rg_hi) + step
     grid = np.exp(np.linspace(lo, hi, max(2, int(np.ceil((hi - lo) / step)) + 1)))
     t, k = measure_stars(psf, grid, cfg)
-    psm, psh = psm_matrix(t), psh_matrix(t)
+    psm, psh = tensors.from_columns(t, "psm"), tensors.from_columns(t, "psh")
     ratio = trace_ratio(t)
     tensor = np.linalg.solve(psm, psh)
     ratio = ratio.reshape(len(grid), k).mean(axis=1)
@@ -564,7 +565,7 @@ def star_model(psf, rg_lo, rg_hi, cfg):
     rg_star = float(weight_scale(*psf, factor=cfg.rg_factor))
     s, _ = measure_stars(psf, [rg_star], cfg)
     e = np.column_stack([s["e1"], s["e2"]])
-    q = q_star(e, psm_matrix(s)).mean(axis=0)
+    q = q_star(e, tensors.from_columns(s, "psm")).mean(axis=0)
     return StarModel(grid, ratio, tensor, rg_star, e.mean(axis=0), q)
 
 
@@ -597,12 +598,12 @@ def estimate(shapes, stars, mag, correction="trace"):
     (eq. scalarpgamma).
     """
     e = np.column_stack([shapes["e1"], shapes["e2"]]).astype(float)
-    psm, psh = psm_matrix(shapes), psh_matrix(shapes)
+    psm, psh = tensors.from_columns(shapes, "psm"), tensors.from_columns(shapes, "psh")
     rg = np.asarray(shapes["rg"], dtype=float)
     q = np.broadcast_to(stars.q, e.shape)
     e_aniso = anisotropy_correction(e, psm, q)
     if correction == "tensor":
-        pg = psh - np.einsum("nab,nbc->nac", psm, stars.tensor_at(rg))
+        pg = psh - tensors.matmul(psm, stars.tensor_at(rg))
     else:
         pg = pre_seeing_polarisability(psh, psm, stars.ratio_at(rg))
     g = tensor_estimate(pg, e_aniso)

@@ -25,10 +25,10 @@ border cut).
 
 import numpy as np
 
-from . import schema
-from .errors import InputError
-from .fits import read_table, write_table
-from .psfmodel import Normalisation, PSFModel, PshPsmTable
+from .. import schema
+from ..errors import InputError
+from ..fits import read_table, write_table
+from .model import Normalisation, PSFModel, PshPsmTable
 
 
 def _f(v):
@@ -123,12 +123,12 @@ def write(path, model, stars, cards=(), locus=None, info=None):
     Parameters
     ----------
     path : str
-    model : ksb.psfmodel.PSFModel
+    model : ksb.psf.model.PSFModel
     stars : structured ndarray, ``stars`` schema
     cards : list of (key, value, comment)
         Provenance (and other) cards for the STARS header.
     locus, info : optional
-        From :func:`ksb.psfmodel.build`, recorded in the header.
+        From :func:`ksb.psf.fit.build`, recorded in the header.
     """
     # the file-level summary (order, stars kept, locus, mean star ellipticities)
     # in the STARS header and in the primary header, where a user looks first
@@ -168,7 +168,7 @@ def read(path):
 
     Returns
     -------
-    model : ksb.psfmodel.PSFModel
+    model : ksb.psf.model.PSFModel
     stars : structured ndarray
     header : dict (STARS header)
 

@@ -34,14 +34,17 @@ without user bounds:
 
 Every bound can be given instead (``rh_min``, ``rh_max``, ``mag_bright``,
 ``mag_faint``); :class:`Locus` records what was chosen and how.
+:func:`locus_stars` runs the three steps on a SHAPES table and returns the
+candidates with the completed locus.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .errors import InputError
-from .sky import MAD_TO_SIGMA
+from .. import flags as F
+from ..errors import InputError
+from ..sky import MAD_TO_SIGMA
 
 
 @dataclass
@@ -105,9 +108,13 @@ class StarSelectConfig:
     snr_min: float = None
 
 
-@dataclass
+@dataclass(frozen=True)
 class Locus:
-    """The stellar locus found (or given), and how each bound was chosen."""
+    """The stellar locus found (or given), and how each bound was chosen.
+
+    :func:`find_locus` gives the r_h band and the magnitude range;
+    :func:`locus_stars` returns a completed copy (bright end, saturation).
+    """
 
     rh_centre: float
     rh_min: float
@@ -397,7 +404,7 @@ def peak_pixels(image, x, y, sky, radius=2, mask=None):
     peak_raw, peak : ndarray
         Highest raw pixel and the same minus the sky (NaN if none usable).
     """
-    from .stamps import BAD, OFF_IMAGE, PaddedImage
+    from ..stamps import BAD, OFF_IMAGE, PaddedImage
 
     n = len(x)
     if n == 0:
@@ -414,3 +421,95 @@ def peak_pixels(image, x, y, sky, radius=2, mask=None):
     raw = vals.max(axis=(1, 2))
     raw = np.where(np.isfinite(raw) & ok, raw, np.nan)
     return raw, raw - np.asarray(sky, dtype=float)
+
+
+@dataclass(frozen=True)
+class StarCandidates:
+    """The objects inside the stellar locus box (:func:`locus_stars`).
+
+    Attributes
+    ----------
+    locus : Locus
+        The completed locus: bright end, ``mag_sat``, ``sat_level`` and
+        ``how["saturation"]`` set.
+    index : ndarray of int
+        Rows of the SHAPES table inside the locus box.
+    peak : ndarray
+        Highest sky-subtracted pixel near each candidate.
+    saturated : ndarray of bool
+        Candidates rejected as saturated (step 3).
+    usable : ndarray of bool
+        Candidates that passed the cuts and are not saturated.
+    """
+
+    locus: Locus
+    index: np.ndarray
+    peak: np.ndarray
+    saturated: np.ndarray
+    usable: np.ndarray
+
+
+def locus_stars(shapes, image, sel, reject_flags, cfg, mask=None, source="SHAPES"):
+    """The stellar locus of a SHAPES table and the stars inside it (steps 1-3).
+
+    Parameters
+    ----------
+    shapes : structured ndarray
+        ksb-measure output (rh, mag, snr, x, y, flux, flags, and sky if
+        measured).
+    image : ndarray (ny, nx)
+        The raw image (sky included), for the stars' peak pixels.
+    sel : ksb.selection.Selection
+        The step-3/4 cuts of ``shapes``.
+    reject_flags : int
+        The measurement flags those cuts reject
+        (``SelectionConfig.reject_flags``).
+    cfg : StarSelectConfig
+    mask : ndarray of bool, optional
+        Bad pixels.
+    source : str
+        Name for error messages.
+
+    Returns
+    -------
+    StarCandidates
+
+    Raises
+    ------
+    InputError
+        No locus, or no usable star in it.
+    """
+    rh = np.asarray(shapes["rh"], dtype=float)
+    mag = np.asarray(shapes["mag"], dtype=float)
+    snr = np.asarray(shapes["snr"], dtype=float)
+    flags = np.asarray(shapes["flags"])
+    clean = sel.keep.copy()
+    if cfg.snr_min is not None:
+        with np.errstate(invalid="ignore"):
+            clean &= snr >= cfg.snr_min
+    locus = find_locus(rh, mag, clean, cfg, source)
+    # saturated stars in the band are clean too when SATURATE is unknown, and
+    # flagged SATURATED by ksb-measure otherwise: both belong to the locus box
+    other = sel.reasons | (flags & reject_flags)
+    only_sat = (~clean) & ((other & ~F.SATURATED) == 0) & ((flags & F.SATURATED) != 0)
+    with np.errstate(invalid="ignore"):
+        band = (rh >= locus.rh_min) & (rh <= locus.rh_max) & (mag <= locus.mag_faint)
+    bright = band & (clean | only_sat)
+    if locus.how.get("mag_bright") == "auto" and bright.any():
+        locus = replace(locus, mag_bright=float(np.min(mag[bright])))
+    cand = np.flatnonzero(in_locus(rh, mag, locus))
+    rows = shapes[cand]
+    sky = rows["sky"] if "sky" in rows.dtype.names else np.zeros(len(cand))
+    peak_raw, peak = peak_pixels(image, rows["x"], rows["y"], sky, mask=mask)
+    known = (rows["flags"] & F.SATURATED) != 0
+    sat, mag_sat, sat_level, sat_how = saturated(peak_raw, peak, rows["flux"], rows["mag"],
+                                                 cfg, known=known)
+    locus = replace(locus, mag_sat=mag_sat, sat_level=sat_level,
+                    how={**locus.how, "saturation": sat_how})
+    usable = clean[cand] & ~sat
+    if usable.sum() == 0:
+        raise InputError(f"no usable star in the stellar locus (r_h {locus.rh_min:.3g}.."
+                         f"{locus.rh_max:.3g} px, mag {locus.mag_bright:.3g}.."
+                         f"{locus.mag_faint:.3g}); give the bounds with --rh-min/--rh-max/"
+                         "--mag-bright/--mag-faint", source)
+    return StarCandidates(locus=locus, index=cand, peak=peak, saturated=sat, usable=usable)
