@@ -36,9 +36,9 @@ import numpy as np
 from ksb import config
 from ksb.cli.skymaker import OPTIONS
 from ksb.cli.stuff import stuff_config
+from ksb.experiments.psfcheck import star_anisotropy
 from ksb.fits import write_table
 from ksb.sim.psf import PSFModel
-from ksb.sim.psfcheck import star_anisotropy
 from ksb.sim.render import Renderer
 from ksb.sim.skymaker import config_from_options, simulate, sources_from_table
 from ksb.sim.stuff import make_catalogue

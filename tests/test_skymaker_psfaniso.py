@@ -2,7 +2,7 @@
 
 Each config is loaded as ksb-skymaker loads it; noise-free stars are
 simulated with it and measured with ksb-measure's kernel at their rg (the
-Mexican-hat scale of ksb-findpeaks, :mod:`ksb.sim.psfcheck`); the mean raw
+Mexican-hat scale of ksb-findpeaks, :mod:`ksb.experiments.psfcheck`); the mean raw
 (chi_1, chi_2) must match the paper's table within 0.02 per component.
 """
 
@@ -12,7 +12,7 @@ import pytest
 
 from ksb import config
 from ksb.cli.skymaker import OPTIONS
-from ksb.sim.psfcheck import star_anisotropy
+from ksb.experiments.psfcheck import star_anisotropy
 from ksb.sim.skymaker import config_from_options
 
 HERE = os.path.dirname(os.path.abspath(__file__))

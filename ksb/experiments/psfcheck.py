@@ -24,7 +24,7 @@ from scipy.optimize import minimize_scalar
 
 from .. import scalespace as ss
 from ..measure import MeasureConfig, measure
-from .skymaker import simulate
+from ..sim.skymaker import simulate
 
 
 def scale_space_rg(stamp, x0, y0):
