@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import flags as F
+from . import tensors
 from .config import Config, param
 
 #: measurement / detection flags that make an object unusable by default
@@ -35,8 +36,8 @@ DEFAULT_REJECT = F.mask("EDGE", "MASKED", "SATURATED", "NOCONVERGE", "WANDER", "
                         "DET_EDGE", "DET_MASKED", "DET_SATURATED")
 
 #: the columns every cut needs
-REQUIRED = ("x", "y", "rg", "e1", "e2", "psm11", "psm12", "psm21", "psm22",
-            "psh11", "psh12", "psh21", "psh22", "flux", "flags")
+REQUIRED = ("x", "y", "rg", "e1", "e2", *tensors.columns("psm"), *tensors.columns("psh"),
+            "flux", "flags")
 
 
 @dataclass(frozen=True)

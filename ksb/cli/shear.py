@@ -7,7 +7,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fits import read_table, write_table
-from ..psffile import read as read_psfmodel
+from ..psf.file import read as read_psfmodel
 from ..selection import REQUIRED, SelectionConfig
 from ..shear import ShearConfig, estimate
 from .common import Tool
