@@ -21,7 +21,7 @@ import numpy as np
 from .. import __version__, provenance
 from .. import config as cfg
 from ..config import Option
-from ..errors import InputError, KsbError
+from ..errors import ConfigError, InputError, KsbError
 
 CONVENTIONS = (
     "Conventions: x, y are 1-based FITS pixel coordinates (x along NAXIS1, the "
@@ -97,10 +97,14 @@ class Tool:
         ``regions``, ...).  With -o they must all differ from each other and
         from the inputs, and their directories must exist: checked before any
         work is done.
+    configs : sequence of Config classes
+        The config dataclasses the options make (``MeasureConfig``): each is
+        built once before the run, so that its checks fail early and name
+        the command-line flag.
     """
 
     def __init__(self, name, section, summary, inputs, options, run, description="",
-                 seed=False, outputs=()):
+                 seed=False, outputs=(), configs=()):
         self.name = name
         self.section = section
         self.summary = summary
@@ -112,6 +116,7 @@ class Tool:
         self.run = run
         self.description = description
         self.outputs = tuple(outputs)
+        self.configs = tuple(configs)
 
     # -- click -----------------------------------------------------------------
     def command(self):
@@ -188,6 +193,12 @@ class Tool:
                 raise InputError("output directory does not exist", path)
             outs.add(full)
 
+    def _check_configs(self, run):
+        """Build every config dataclass the options belong to, so that their
+        checks (finite, bounds, cross-field) run before any file is read."""
+        for cls in self.configs:
+            run.make(cls)
+
     def _main(self, argv):
         cmd = self.command()
         kw = cmd.main(args=argv, prog_name=self.name, standalone_mode=False)
@@ -212,6 +223,11 @@ class Tool:
         config = cfg.resolve(self.options, from_file, from_cli)
         self._check_outputs(output, [config[o] for o in self.outputs if config[o]], inputs)
         run = Run(self, inputs, output, config, quiet, [self.name, *argv])
+        flags = {o.name: o.flag for o in self.options}
+        try:
+            self._check_configs(run)
+        except ConfigError as exc:  # a cross-field check: name the flag the user knows
+            raise ConfigError(exc.problem, flags.get(exc.source, exc.source)) from None
         with np.errstate(all="ignore"):
             self.run(run)
         return 0

@@ -94,7 +94,8 @@ TOOL = Tool(
     "scales rg and significances nu to PEAKS.",
     [("IMAGE", ("FITS image (2-D; sky need not be subtracted; NaN = bad pixel; header "
       "SATURATE used if present)."))],
-    OPTIONS, run, DESCRIPTION, outputs=("regions",))
+    OPTIONS, run, DESCRIPTION, outputs=("regions",),
+    configs=(FindConfig,))
 
 
 def main(argv=None):

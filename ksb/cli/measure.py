@@ -66,7 +66,8 @@ TOOL = Tool(
     "objects in PEAKS on IMAGE (IMCAT getshapes, Erben et al. 2001).",
     [("IMAGE", "FITS image (2-D, sky need not be subtracted; NaN = bad pixel)."),
      ("PEAKS", "FITS table of positions (e.g. from ksb-findpeaks).")],
-    OPTIONS, run, DESCRIPTION)
+    OPTIONS, run, DESCRIPTION,
+    configs=(MeasureConfig,))
 
 
 def main(argv=None):

@@ -4,8 +4,8 @@ import os
 from dataclasses import replace
 
 from .. import flags as F
-from ..config import Option
-from ..errors import ConfigError, InputError
+from ..config import Option, from_values
+from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table
 from ..measure import MeasureConfig
 from ..plots import _pyplot
@@ -15,71 +15,22 @@ from ..psf.file import write as write_psfmodel
 from ..selection import REQUIRED, SelectionConfig
 from .common import Tool
 from .measure import MASK as MEASURE_MASK
-from .measure import OPTIONS as MEASURE_OPTIONS
 
-#: ksb-measure options that matter when the stars are remeasured (all of the
-#: measurement's but the header overrides; psffit has its own --saturate); default:
-#: the value SHAPES' HISTORY records for ksb-measure, else ksb-measure's default.
-_REMEASURE = tuple(o.name for o in MeasureConfig.options(exclude=("saturate", "magzp"))) \
-    + (MEASURE_MASK.name,)
+#: ksb-measure options that matter when the stars are remeasured: all of the
+#: measurement's but the header overrides (ksb-psffit has its own --saturate), and
+#: the mask; default: the value SHAPES' HISTORY records for ksb-measure, else
+#: ksb-measure's default.
+REMEASURE_OPTIONS = tuple(
+    replace(o, default=None, help=o.help + ". For the remeasurement of the stars; "
+            "default: as SHAPES' HISTORY records for ksb-measure")
+    for o in MeasureConfig.options(exclude=("saturate", "magzp")) + (MEASURE_MASK,))
+_REMEASURE = tuple(o.name for o in REMEASURE_OPTIONS)
 
-STAR_OPTIONS = (
-    Option("rh_min", float, None, "pix", "lower r_h edge of the stellar locus; default: "
-           "found automatically", ge=0.0),
-    Option("rh_max", float, None, "pix", "upper r_h edge of the stellar locus; default: "
-           "found automatically", ge=0.0),
-    Option("mag_bright", float, None, "mag", "brightest star magnitude; default: the "
-           "brightest clean locus object (saturated stars are removed separately)"),
-    Option("mag_faint", float, None, "mag", "faintest star magnitude; default: where the "
-           "locus merges with galaxies and noise"),
-    Option("bright_fraction", float, StarSelectConfig.bright_fraction, "",
-           "fraction of the clean objects (brightest first) searched for the locus r_h "
-           "(0.5 let the galaxies drown the stars' peak on 8 of 224 paper fields)",
-           ge=0.01, le=1.0),
-    Option("locus_nsigma", float, StarSelectConfig.nsigma, "",
-           "half-width of the locus band in units of its "
-           "robust scatter in log r_h", ge=0.5),
-    Option("merge_ratio", float, StarSelectConfig.merge_ratio, "",
-           "faint end: side-band / band object density above "
-           "which stars and galaxies have merged", ge=0.0),
-    Option("saturate", float, None, "ADU", "saturation level of IMAGE; default: header "
-           "SATURATE, else found from the flattening of the locus"),
-    Option("sat_drop", float, StarSelectConfig.sat_drop, "",
-           "relative drop of a star's peak/flux ratio that "
-           "marks it saturated (at least 3x the locus's scatter)", ge=0.0, le=1.0),
-    Option("star_snr_min", float, None, "", "minimum S/N of a star (off by default)",
-           ge=0.0),
-)
+PLOT = Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
+              "(needs matplotlib: pip install 'ksb[plot]')")
 
-FIT_OPTIONS = (
-    Option("order", int, FitConfig.order, "",
-           "order of the 2-D polynomials for q*_1(x, y), q*_2(x, y) "
-           "(Erben et al.: 2)", ge=0, le=6),
-    Option("clip_nsigma", float, FitConfig.clip_nsigma, "sigma_q",
-           "reject stars deviating by more than this "
-           "in q*_1 or q*_2 and refit (Erben et al.: 1; 0 = no clipping)", ge=0.0),
-    Option("clip_iter", int, FitConfig.clip_iter, "",
-           "reject-and-refit rounds (Erben et al.: 1)", ge=0),
-    Option("scales", tuple, tuple(float(v) for v in FitConfig.scales), "pix",
-           "filter scales rg at which the kept stars are remeasured for "
-           "<tr P*sh / tr P*sm> (comma-separated)", ge=0.05),
-    Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
-           "(needs matplotlib: pip install 'ksb[plot]')"),
-)
-
-
-def _remeasure_options():
-    out = []
-    for o in MEASURE_OPTIONS:
-        if o.name in _REMEASURE:
-            out.append(replace(o, default=None, help=o.help + ". For the remeasurement of "
-                               "the stars; default: as SHAPES' HISTORY records for "
-                               "ksb-measure"))
-    return tuple(out)
-
-
-OPTIONS = (SelectionConfig.options(exclude=("snr_min",)) + STAR_OPTIONS + FIT_OPTIONS
-           + _remeasure_options())
+OPTIONS = (SelectionConfig.options(exclude=("snr_min",)) + StarSelectConfig.options()
+           + FitConfig.options() + (PLOT,) + REMEASURE_OPTIONS)
 
 DESCRIPTION = (
     "Method (Erben et al. 2001, steps 3-6 of sect. 5): the cuts of step 3-4 "
@@ -104,7 +55,7 @@ DESCRIPTION = (
 )
 
 
-def measure_config(c, history, shapes_path, log):
+def measure_config(c, history, shapes_path, log, saturate):
     """MeasureConfig for the remeasurement: option > SHAPES HISTORY > default."""
     recorded = config_from_history(history, "ksb-measure")
     if not recorded:
@@ -117,7 +68,7 @@ def measure_config(c, history, shapes_path, log):
         elif recorded.get(name) is not None:
             values[name] = recorded[name]
     mask = values.pop("mask", None)
-    return MeasureConfig(**values), mask
+    return from_values(MeasureConfig, values, saturate=saturate), mask
 
 
 def run(r):
@@ -128,28 +79,18 @@ def run(r):
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "sky"),
                                nonempty=True)
     image, ihead = read_science_image(image_path)
-    mcfg, mask_path = measure_config(c, shead.get("HISTORY", []), shapes_path, r.log)
+    saturate = image_meta(ihead, {"saturate": c["saturate"]})["saturate"]
+    mcfg, mask_path = measure_config(c, shead.get("HISTORY", []), shapes_path, r.log,
+                                     saturate)
     mask = None
     if mask_path:
         if not os.path.exists(mask_path):
             raise InputError("mask recorded in SHAPES' HISTORY (or given) does not exist; "
                              "give --mask", mask_path)
         mask = read_mask(mask_path, image.shape)
-    saturate = image_meta(ihead, {"saturate": c["saturate"]})["saturate"]
-    mcfg = replace(mcfg, saturate=saturate)
-    if c["rh_min"] is not None and c["rh_max"] is not None and c["rh_min"] >= c["rh_max"]:
-        raise ConfigError("must be below --rh-max", "--rh-min")
-    if len(set(c["scales"])) != len(c["scales"]):
-        raise ConfigError("filter scales must be distinct", "--scales")
     selcfg = r.make(SelectionConfig)
-    starcfg = StarSelectConfig(rh_min=c["rh_min"], rh_max=c["rh_max"],
-                               mag_bright=c["mag_bright"], mag_faint=c["mag_faint"],
-                               bright_fraction=c["bright_fraction"],
-                               nsigma=c["locus_nsigma"], merge_ratio=c["merge_ratio"],
-                               saturate=saturate, sat_drop=c["sat_drop"],
-                               snr_min=c["star_snr_min"])
-    fitcfg = FitConfig(order=c["order"], clip_nsigma=c["clip_nsigma"],
-                       clip_iter=c["clip_iter"], scales=tuple(sorted(c["scales"])))
+    starcfg = r.make(StarSelectConfig, saturate=saturate)
+    fitcfg = r.make(FitConfig)
     model, stars, locus, info = build(shapes, image, selcfg, starcfg, fitcfg, mcfg,
                                       mask=mask, source=shapes_path)
     if c["plot"]:
@@ -177,7 +118,8 @@ TOOL = Tool(
     [("SHAPES", "FITS table from ksb-measure for the whole image."),
      ("IMAGE", ("The FITS image SHAPES was measured on (the stars are remeasured at "
                 "every filter scale)."))],
-    OPTIONS, run, DESCRIPTION)
+    OPTIONS, run, DESCRIPTION,
+    configs=(SelectionConfig, StarSelectConfig, FitConfig))
 
 
 def main(argv=None):

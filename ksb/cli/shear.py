@@ -92,7 +92,8 @@ TOOL = Tool(
     "galaxy and the weighted field means with bootstrap errors.",
     [("SHAPES", "FITS table from ksb-measure."),
      ("PSFMODEL", "PSF model from ksb-psffit for the same image.")],
-    OPTIONS, run, DESCRIPTION, seed=True)
+    OPTIONS, run, DESCRIPTION, seed=True,
+    configs=(SelectionConfig, ShearConfig))
 
 
 def main(argv=None):

@@ -22,7 +22,8 @@ import numpy as np
 
 from .. import flags as F
 from .. import schema, tensors
-from ..errors import InputError
+from ..config import Config, param
+from ..errors import ConfigError, InputError
 from ..selection import select
 from .model import (
     Normalisation,
@@ -214,28 +215,26 @@ def rescale_flags(good):
     return flag, nscale
 
 
-@dataclass
-class FitConfig:
-    """Parameters of the q* fit and the P*sh/P*sm table (:func:`build`).
+@dataclass(frozen=True)
+class FitConfig(Config):
+    """Parameters of the q* fit and the P*sh/P*sm table (:func:`build`)."""
 
-    Attributes
-    ----------
-    order : int
-        Order of the q* polynomials (the paper: 2).
-    clip_nsigma : float
-        Reject stars deviating by more than this many sigma_q (the paper: 1).
-    clip_iter : int
-        Reject-and-refit rounds (the paper: 1).
-    scales : sequence of float
-        Filter scales rg of the P*sh/P*sm table, pixels (the paper: 1..9).
-    """
+    order: int = param(2, "", "order of the 2-D polynomials for q*_1(x, y), q*_2(x, y) "
+                       "(Erben et al. 2001, sect. 5: 2)", ge=0, le=6)
+    clip_nsigma: float = param(1.0, "sigma_q", "reject stars deviating by more than this in "
+                               "q*_1 or q*_2 and refit (Erben et al. 2001: 1; 0 = no clipping)",
+                               ge=0.0)
+    clip_iter: int = param(1, "", "reject-and-refit rounds (Erben et al. 2001: 1)", ge=0)
+    scales: tuple = param((1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0), "pix",
+                          "filter scales rg at which the kept stars are remeasured for "
+                          "<tr P*sh / tr P*sm> (comma-separated)", ge=0.05)
 
-    order: int = 2
-    clip_nsigma: float = 1.0
-    clip_iter: int = 1
-    scales: tuple = (1, 2, 3, 4, 5, 6, 7, 8, 9)
-
-
+    def check(self):
+        if not self.scales:
+            raise ConfigError("give at least one filter scale", "scales")
+        if len(set(self.scales)) != len(self.scales):
+            raise ConfigError("filter scales must be distinct", "scales")
+        object.__setattr__(self, "scales", tuple(sorted(self.scales)))
 
 
 def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=None,

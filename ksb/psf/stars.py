@@ -43,69 +43,68 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .. import flags as F
-from ..errors import InputError
+from ..config import Config, param
+from ..errors import ConfigError, InputError
 from ..sky import MAD_TO_SIGMA
 
 
-@dataclass
-class StarSelectConfig:
+@dataclass(frozen=True)
+class StarSelectConfig(Config):
     """Parameters of the star selection (``None`` bounds are found automatically).
 
-    Attributes
-    ----------
-    rh_min, rh_max : float or None
-        Half-light radius band of the locus, pixels.
-    mag_bright, mag_faint : float or None
-        Magnitude range of the stars.
-    bright_fraction : float
-        Fraction of the clean objects (brightest first) searched for the
-        locus r_h.
+    The options (ksb-psffit's) are declared here with :func:`ksb.config.param`;
+    the other fields tune the automatic locus finder:
+
     window : float
         Kernel width (dex in r_h) of the density that finds the locus.
     peak_fraction : float
         Density peaks at least this fraction of the highest one are locus
         candidates; the first narrow one from the smallest r_h up wins.
-    nsigma : float
-        Band half-width in units of the locus's robust scatter.
     min_halfwidth, max_halfwidth : float
         Limits of the band half-width, dex in r_h (pixelisation alone
         scatters the r_h of bright stars by a few per cent).
     window_stars : int
         Band objects per window when looking for the faint end.
-    merge_ratio : float
-        Faint end: side-band objects / band objects above which the locus
-        has merged with galaxies and noise.
-    saturate : float or None
-        Saturation level of the raw image, ADU (header SATURATE).
     sat_fraction : float
         A star is saturated if its raw peak >= sat_fraction * saturate.
-    sat_drop : float
-        Relative drop of peak/flux below the locus's median that marks a
-        saturated (flattened) star; at least 3 times the ratio's scatter.
     plateau_tol : float
         Without a saturation level, raw peaks of two or more stars equal to
         this relative tolerance at the top mark a saturation plateau.
-    snr_min : float or None
-        Optional minimum S/N for stars.
     """
 
-    rh_min: float = None
-    rh_max: float = None
-    mag_bright: float = None
-    mag_faint: float = None
-    bright_fraction: float = 0.2
+    rh_min: float = param(None, "pix", "lower r_h edge of the stellar locus; default: found "
+                          "automatically", ge=0.0)
+    rh_max: float = param(None, "pix", "upper r_h edge of the stellar locus; default: found "
+                          "automatically", ge=0.0)
+    mag_bright: float = param(None, "mag", "brightest star magnitude; default: the brightest "
+                              "clean locus object (saturated stars are removed separately)")
+    mag_faint: float = param(None, "mag", "faintest star magnitude; default: where the locus "
+                             "merges with galaxies and noise")
+    bright_fraction: float = param(0.2, "", "fraction of the clean objects (brightest first) "
+                                   "searched for the locus r_h (0.5 let the galaxies drown the "
+                                   "stars' peak on 8 of 224 paper fields)", ge=0.01, le=1.0)
+    nsigma: float = param(3.0, "", "half-width of the locus band in units of its robust "
+                          "scatter in log r_h", ge=0.5, name="locus_nsigma")
+    merge_ratio: float = param(0.5, "", "faint end: side-band / band object density above "
+                               "which stars and galaxies have merged", ge=0.0)
+    saturate: float = param(None, "ADU", "saturation level of IMAGE; default: header "
+                            "SATURATE, else found from the flattening of the locus")
+    sat_drop: float = param(0.1, "", "relative drop of a star's peak/flux ratio that marks it "
+                            "saturated (at least 3x the locus's scatter)", ge=0.0, le=1.0)
+    snr_min: float = param(None, "", "minimum S/N of a star (off by default)", ge=0.0,
+                           name="star_snr_min")
     window: float = 0.02
     peak_fraction: float = 0.2
-    nsigma: float = 3.0
     min_halfwidth: float = 0.015
     max_halfwidth: float = 0.1
     window_stars: int = 8
-    merge_ratio: float = 0.5
-    saturate: float = None
     sat_fraction: float = 1.0
-    sat_drop: float = 0.1
     plateau_tol: float = 1e-3
-    snr_min: float = None
+
+    def check(self):
+        if self.rh_min is not None and self.rh_max is not None and self.rh_min >= self.rh_max:
+            raise ConfigError(f"{self.rh_min:g} must be below rh_max ({self.rh_max:g})",
+                              "rh_min")
 
 
 @dataclass(frozen=True)
