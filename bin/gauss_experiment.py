@@ -33,9 +33,8 @@ TOOL = "gauss_experiment"
 
 def stuff_config(path):
     """The StuffConfig of a ksb-stuff YAML file (its ``stuff:`` section)."""
-    from ksb.cli.stuff import OPTIONS, config_from_options
-    from ksb.config import load, resolve
-    return config_from_options(resolve(OPTIONS, load(path, OPTIONS, "stuff"), {}))
+    from ksb.cli.stuff import stuff_config as load
+    return load(path)
 
 
 def parse(argv):

@@ -4,7 +4,7 @@ import fitsio
 import numpy as np
 import pytest
 
-from ksb.cli.stuff import TOOL, config_from_options, main
+from ksb.cli.stuff import TOOL, main, stuff_config
 from ksb.sim.skylist import read_skymaker_list
 from ksb.sim.stuff import StuffConfig, make_catalogue
 
@@ -23,8 +23,7 @@ def test_writes_catalogue_list_and_header(tmp_path, capsys):
     units = {h[f"TTYPE{i}"]: h.get(f"TUNIT{i}", "") for i in range(1, h["TFIELDS"] + 1)}
     assert units["bulge_re"] == "arcsec" and units["disk_pa0"] == "deg"
     # the same as the library with the same seed
-    cfg = config_from_options({o.name: o.default for o in TOOL.options}
-                              | {"nx": 300, "ny": 200, "mag_limits": [16.0, 26.0]})
+    cfg = StuffConfig(nx=300, ny=200, mag_limits=(16.0, 26.0))
     ref = make_catalogue(cfg, np.random.default_rng(7), g1=0.05, g2=-0.02, rotate=90.0)
     for name in ref.dtype.names:
         np.testing.assert_array_equal(t[name], ref[name], err_msg=name)
@@ -93,8 +92,24 @@ def test_help_documents_units_and_conventions(capsys):
 
 def test_defaults_are_the_library_defaults():
     d = StuffConfig()
-    cfg = config_from_options({o.name: o.default for o in TOOL.options})
-    assert cfg == d
+    assert StuffConfig.from_values({o.name: o.default for o in TOOL.options}) == d
+    assert stuff_config() == d
+
+
+def test_options_are_declared_once_on_the_config():
+    """The model's options are StuffConfig's fields; the CLI adds only its own."""
+    names = [o.name for o in TOOL.options]
+    assert names[:len(StuffConfig.options())] == [o.name for o in StuffConfig.options()]
+    assert names[len(StuffConfig.options()):] == ["g1", "g2", "rotate", "list", "seed"]
+    assert "lf.phistar" in names and "sed_bulge" in names
+
+
+def test_paper_config_loads_as_the_library_config():
+    cfg = stuff_config("configs/stuff.yaml")
+    assert cfg == StuffConfig(h0=65.0, band="ACS_wfc_F814W")
+    # the per-type SEDs are tuples of names, given "E,E,Sbc" on the command line
+    sed = {o.name: o for o in TOOL.options}["sed_disk"]
+    assert sed.convert("E, E,Sbc,Sbc,Scd,Im", "command line") == StuffConfig().sed_disk
 
 
 def test_an_empty_catalogue_is_a_success(tmp_path):

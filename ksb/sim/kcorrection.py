@@ -38,8 +38,10 @@ from functools import cache
 
 import numpy as np
 
-from ksb.errors import ConfigError
+from ksb.errors import ConfigError, KsbValueError
 
+#: magnitude systems of :class:`Band` (either case)
+MAGSYS = ("AB", "vega")
 #: Stuff's galaxy SED names -> GalSim template files
 CWW = {"E": "CWW_E_ext.sed", "Sbc": "CWW_Sbc_ext.sed", "Scd": "CWW_Scd_ext.sed",
        "Im": "CWW_Im_ext.sed"}
@@ -265,7 +267,8 @@ class KTable:
         n_ref = (ref.weights * s_ref) @ np.exp(-0.4 * np.log(10) * np.outer(k_ref, av))
         dim = -2.5 * np.log10(n_ref / n_ref[0])
         if dim[-1] < self.dm.max():
-            raise ValueError("extinction grid too short")
+            raise KsbValueError("more internal extinction than the A_V grid "
+                                f"covers ({dim[-1]:.3g} mag)", "dm")
         self.av = np.interp(self.dm, dim, av)  # dim increases with A_V
         # observed band: rest wavelengths lam / (1 + z) for every z
         rest = band.wave[None, :] / (1.0 + self.z[:, None])

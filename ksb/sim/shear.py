@@ -33,6 +33,8 @@ gamma_2 != 0; this module does not follow it.
 
 import numpy as np
 
+from ksb.errors import KsbValueError
+
 
 def shape_matrix(a, q, pa):
     """Q = R diag(a^2, (q a)^2) R^T as arrays (Q11, Q12, Q22).
@@ -80,7 +82,7 @@ def shear_matrix(g1, g2):
     g1, g2 = float(g1), float(g2)
     gsq = g1 * g1 + g2 * g2
     if gsq >= 1.0:
-        raise ValueError(f"|g| = {np.sqrt(gsq):.3g} must be below 1")
+        raise KsbValueError(f"|g| = {np.sqrt(gsq):.3g} must be below 1", "g1, g2")
     f = 1.0 / np.sqrt(1.0 - gsq)
     return f * np.array([[1.0 + g1, g2], [g2, 1.0 - g1]])
 

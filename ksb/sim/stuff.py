@@ -49,102 +49,141 @@ GalSim's sign and is exact for bulges too.  Stuff's LMC extinction curve is
 replaced by Cardelli et al. (1989), which GalSim-based code can evaluate.
 """
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ksb import cache, schema
+from ksb.config import Config, param
+from ksb.errors import ConfigError
 from ksb.sim import luminosity
 from ksb.sim.cosmology import Cosmology
-from ksb.sim.kcorrection import Band, KTable
-from ksb.sim.shear import shear_ellipse
+from ksb.sim.kcorrection import MAGSYS, Band, KTable
+from ksb.sim.shear import shear_ellipse, shear_matrix
 
 ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
 RE_TO_H = 1.67835  # effective radius / scale length of an exponential disk
 
 
-def _t(*v):
-    return field(default=tuple(v))
-
-
 @dataclass(frozen=True)
-class StuffConfig:
-    """Every parameter of the model; defaults are Stuff's, field and cosmology the paper's.
+class StuffConfig(Config):
+    """Every parameter of the model: the ksb-stuff options (declared once, here).
 
-    Per-type tuples have one entry per Hubble type (``hubble_t``).
-    Magnitudes in the reference band and the LF parameters are, as in
-    Stuff, for h = 1 (M - 5 log10 h, phi* in h^3 Mpc^-3, sizes in h^-1 kpc).
+    Defaults are Stuff's, field and cosmology the paper's.  Per-type tuples
+    have one entry per Hubble type (``hubble_t``).  Magnitudes in the
+    reference band and the LF parameters are, as in Stuff, for h = 1
+    (M - 5 log10 h, phi* in h^3 Mpc^-3, sizes in h^-1 kpc).  Options
+    ``lf.*``, ``disk.*`` and ``bulge.*`` are the fields ``lf_*``, ``disk_*``
+    and ``bulge_*``.
     """
 
     # field
-    nx: int = 2048
-    ny: int = 2048
-    pixscale: float = 0.206          # arcsec / pixel
-    margin: float = 0.05             # extra field on each side, fraction of nx, ny
+    nx: int = param(2048, "pix", "field width (the paper: 2048)", ge=1)
+    ny: int = param(2048, "pix", "field height", ge=1)
+    pixscale: float = param(0.206, "arcsec", "pixel scale (the paper: 0.206)", ge=1e-4)
+    margin: float = param(0.05, "", "galaxies are also placed this fraction of the field "
+                          "beyond each edge (x, y outside 0.5 ... n + 0.5), as Stuff does",
+                          ge=0.0, le=1.0)
     # photometry
-    band: str = "ACS_wfc_F814W"      # observed band (GalSim bandpass)
-    magsys: str = "vega"
-    ref_band: str = "B_J"
-    ref_magsys: str = "vega"
-    mag_limits: tuple = _t(16.0, 28.0)
-    limit_band: str = "observed"     # or "reference" (Stuff)
-    igm: bool = True
-    r_v: float = 3.1
+    band: str = param("ACS_wfc_F814W", "", "observed band: a GalSim bandpass (LSST_u ... "
+                      "LSST_y, ACS_wfc_F435W ... F850LP, WFC3_...) or B_J; the default is the "
+                      "paper's I")
+    magsys: str = param("vega", "", "magnitude system of mag", choices=MAGSYS)
+    ref_band: str = param("B_J", "", "band of the luminosity functions (Stuff: B_J, Couch & "
+                          "Newell, built in)")
+    ref_magsys: str = param("vega", "", "magnitude system of the luminosity functions",
+                            choices=MAGSYS)
+    mag_limits: tuple = param((16.0, 28.0), "mag", "keep galaxies with bright <= mag <= "
+                              "faint", length=2)
+    limit_band: str = param("observed", "", "band of mag_limits: the observed band, or the "
+                            "reference band as Stuff does", choices=("observed", "reference"))
+    igm: bool = param(True, "", "Madau (1995) intergalactic absorption")
+    r_v: float = param(3.1, "", "R_V of the internal extinction law (Cardelli et al. 1989)",
+                       ge=1.0, le=10.0)
     # cosmology
-    h0: float = 65.0
-    omega_m: float = 0.3
-    omega_l: float = 0.7
-    zmax: float = 20.0
-    slice_depth: float = 5.0         # h^-1 Mpc comoving
+    h0: float = param(65.0, "km/s/Mpc", "Hubble constant (the paper: 65)", ge=1.0)
+    omega_m: float = param(0.3, "", "matter density", ge=0.0, le=10.0)
+    omega_l: float = param(0.7, "", "cosmological-constant density", ge=0.0, le=10.0)
+    zmax: float = param(20.0, "", "farthest redshift simulated", ge=0.01, le=20.0)
+    slice_depth: float = param(5.0, "Mpc/h", "comoving depth of a redshift slice", ge=0.01)
     # galaxy types
-    hubble_t: tuple = _t(-6.0, -2.0, 2.0, 4.0, 6.0, 10.0)
-    bt: tuple = _t(1.0, 0.57, 0.32, 0.16, 0.049, 0.0)
-    sed_bulge: tuple = _t("E", "E", "E", "E", "E", "E")
-    sed_disk: tuple = _t("E", "E", "Sbc", "Sbc", "Scd", "Im")
+    hubble_t: tuple = param((-6.0, -2.0, 2.0, 4.0, 6.0, 10.0), "", "de Vaucouleurs stage T "
+                            "of each galaxy type; its length is the number of types, every "
+                            "per-type list must match")
+    bt: tuple = param((1.0, 0.57, 0.32, 0.16, 0.049, 0.0), "", "bulge/total in the reference "
+                      "band, per type", ge=0.0, le=1.0)
+    sed_bulge: tuple = param(("E", "E", "E", "E", "E", "E"), "", "bulge SED per type (E, Sbc, "
+                             "Scd, Im: GalSim's CWW templates), comma-separated", item=str)
+    sed_disk: tuple = param(("E", "E", "Sbc", "Sbc", "Scd", "Im"), "", "disk SED per type, "
+                            "comma-separated", item=str)
     # luminosity functions (reference band)
-    lf_phistar: tuple = _t(4.95e-3, 4.95e-3, 7.2e-3, 5.0e-3, 1.2e-3, 1.2e-3)
-    lf_mstar: tuple = _t(-19.58, -19.58, -19.53, -19.17, -19.15, -19.15)
-    lf_alpha: tuple = _t(-0.54, -0.54, -0.99, -1.24, -1.50, -1.50)
-    lf_phistar_evol: tuple = _t(-1.7, -1.7, -1.2, -1.2, -1.2, 1.9)
-    lf_mstar_evol: tuple = _t(-1.0, -1.0, -1.0, -1.0, -1.0, -1.5)
-    lf_mag_limits: tuple = _t(-27.0, -13.0)
+    lf_phistar: tuple = param((4.95e-3, 4.95e-3, 7.2e-3, 5.0e-3, 1.2e-3, 1.2e-3), "h^3/Mpc^3",
+                              "Schechter phi* per type", ge=0.0, name="lf.phistar")
+    lf_mstar: tuple = param((-19.58, -19.58, -19.53, -19.17, -19.15, -19.15), "mag",
+                            "Schechter M* - 5 log10 h per type", name="lf.mstar")
+    lf_alpha: tuple = param((-0.54, -0.54, -0.99, -1.24, -1.50, -1.50), "",
+                            "Schechter alpha per type", name="lf.alpha")
+    lf_phistar_evol: tuple = param((-1.7, -1.7, -1.2, -1.2, -1.2, 1.9), "",
+                                   "dln(phi*)/dln(1+z) per type", name="lf.phistar_evol")
+    lf_mstar_evol: tuple = param((-1.0, -1.0, -1.0, -1.0, -1.0, -1.5), "mag",
+                                 "dM*/dln(1+z) per type", name="lf.mstar_evol")
+    lf_mag_limits: tuple = param((-27.0, -13.0), "mag", "bright and faint limits of the "
+                                 "luminosity functions (M - 5 log10 h)", length=2,
+                                 name="lf.mag_limits")
     # internal extinction (de Vaucouleurs' alpha per type)
-    disk_extinct: tuple = _t(0.0, 0.75, 1.23, 1.47, 1.47, 1.23)
+    disk_extinct: tuple = param((0.0, 0.75, 1.23, 1.47, 1.47, 1.23), "mag", "internal "
+                                "extinction alpha per type: alpha log10(1/cos i) in the "
+                                "reference band", ge=0.0, name="disk.extinct")
     # disk sizes (de Jong & Lacey 2000)
-    disk_beta: float = -0.214
-    disk_rstar: float = 3.85         # h^-1 kpc, effective radius of an L* disk
-    disk_sigma_lambda: float = 0.36  # sigma of ln(size)
-    disk_revol: float = -0.40        # d ln(size) / d ln(1+z)
-    disk_thickness: float = 0.1      # intrinsic axis ratio of an edge-on disk
+    disk_beta: float = param(-0.214, "", "de Jong & Lacey size-luminosity slope: h ~ L^-beta",
+                             name="disk.beta")
+    disk_rstar: float = param(3.85, "kpc/h", "effective radius of an L* disk", ge=0.0,
+                              name="disk.rstar")
+    disk_sigma_lambda: float = param(0.36, "", "log-normal scatter of disk sizes (sigma of "
+                                     "ln h)", ge=0.0, name="disk.sigma_lambda")
+    disk_revol: float = param(-0.40, "", "disk size evolution dln(h)/dln(1+z)",
+                              name="disk.revol")
+    disk_thickness: float = param(0.1, "", "axis ratio of an edge-on disk (Stuff: 0)",
+                                  ge=0.0, le=1.0, name="disk.thickness")
     # bulge sizes (Binggeli et al. 1984)
-    bulge_mknee: float = -20.0
-    bulge_rknee: float = 1.58        # h^-1 kpc
-    bulge_revol: float = -0.50
-    bulge_q_mean: float = 0.65       # intrinsic flattening distribution
-    bulge_q_sigma: float = 0.18
+    bulge_mknee: float = param(-20.0, "mag", "Binggeli et al. knee magnitude (M - 5 log10 h)",
+                               name="bulge.mknee")
+    bulge_rknee: float = param(1.58, "kpc/h", "bulge effective radius at the knee", ge=0.0,
+                               name="bulge.rknee")
+    bulge_revol: float = param(-0.50, "", "bulge size evolution dln(re)/dln(1+z)",
+                               name="bulge.revol")
+    bulge_q_mean: float = param(0.65, "", "mean intrinsic bulge axis ratio", ge=0.0, le=1.0,
+                                name="bulge.q_mean")
+    bulge_q_sigma: float = param(0.18, "", "its scatter", ge=0.0, name="bulge.q_sigma")
     # inclinations
-    inclination: str = "isotropic"   # or "uniform_angle" (Stuff)
-    max_inclination: float = 85.0    # deg: Stuff's cap; extinction uses cos i >= cos(this)
+    inclination: str = param("isotropic", "", "disk inclinations: isotropic (cos i uniform) "
+                             "or uniform_angle (Stuff: i uniform in 0 ... max_inclination)",
+                             choices=("isotropic", "uniform_angle"))
+    max_inclination: float = param(85.0, "deg", "largest inclination for uniform_angle; the "
+                                   "extinction is capped at this inclination", ge=1.0, le=90.0)
 
-    def __post_init__(self):
+    #: the per-type fields, one entry per Hubble type
+    PER_TYPE = ("bt", "sed_bulge", "sed_disk", "lf_phistar", "lf_mstar", "lf_alpha",
+                "lf_phistar_evol", "lf_mstar_evol", "disk_extinct")
+
+    def check(self):
+        """Per-type tuples as long as ``hubble_t``; magnitude limits increasing."""
+        names = {o.path[-1]: o.name for o in self.options()}
         n = len(self.hubble_t)
-        for f in ("bt", "sed_bulge", "sed_disk", "lf_phistar", "lf_mstar", "lf_alpha",
-                  "lf_phistar_evol", "lf_mstar_evol", "disk_extinct"):
-            if len(getattr(self, f)) != n:
-                raise ValueError(f"{f} has {len(getattr(self, f))} entries for {n} "
-                                 "galaxy types (hubble_t)")
-        if len(self.mag_limits) != 2 or self.mag_limits[0] >= self.mag_limits[1]:
-            raise ValueError("mag_limits must be two increasing magnitudes")
-        if len(self.lf_mag_limits) != 2 or self.lf_mag_limits[0] >= self.lf_mag_limits[1]:
-            raise ValueError("lf_mag_limits must be two increasing magnitudes")
+        for f in self.PER_TYPE:
+            k = len(getattr(self, f))
+            if k != n:
+                raise ConfigError(f"{k} {'entry' if k == 1 else 'entries'} for {n} galaxy "
+                                  "types (hubble_t)", names[f])
+        for f in ("mag_limits", "lf_mag_limits"):
+            bright, faint = getattr(self, f)
+            if bright >= faint:
+                raise ConfigError(f"must be two increasing magnitudes (bright, faint), not "
+                                  f"{bright:g}, {faint:g}", names[f])
 
     def with_(self, **kw):
-        """A copy with some values changed."""
+        """A copy with some values changed (validated)."""
         return replace(self, **kw)
-
-    @classmethod
-    def names(cls):
-        return [f.name for f in fields(cls)]
 
 
 class Model:
@@ -242,7 +281,8 @@ def make_catalogue(cfg, rng, g1=0.0, g2=0.0, rotate=0.0, model=None):
         All random draws come from it, in a fixed order, before the shear
         and the rotation, so ``rotate`` and (g1, g2) change nothing else.
     g1, g2 : float
-        Constant reduced shear (GalSim convention, |g| < 1).
+        Constant reduced shear (GalSim convention, |g| < 1; else
+        :class:`~ksb.errors.KsbValueError`, before any work).
     rotate : float
         Angle [deg] added to every intrinsic position angle.
     model : Model, optional
@@ -256,6 +296,7 @@ def make_catalogue(cfg, rng, g1=0.0, g2=0.0, rotate=0.0, model=None):
         0.5 ... nx + 0.5; the margin lies outside), sizes in arcsec
         (semi-major axes), angles in deg CCW from +x.
     """
+    shear_matrix(g1, g2)  # |g| < 1, checked before the work
     model = Model(cfg) if model is None else model
     cosmo = model.cosmo
     h = cosmo.h
