@@ -33,25 +33,19 @@ import time
 
 import numpy as np
 
-from ksb import config
-from ksb.cli.skymaker import OPTIONS
+from ksb.cli.skymaker import sky_config as load
 from ksb.cli.stuff import stuff_config
 from ksb.fits import write_table
 from ksb.sim.psf import PSFModel
 from ksb.sim.psfcheck import star_anisotropy
 from ksb.sim.render import Renderer
-from ksb.sim.skymaker import config_from_options, simulate, sources_from_table
+from ksb.sim.skymaker import simulate, sources_from_table
 from ksb.sim.stuff import make_catalogue
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, "..")
 TABLE = {1: (0.00, 0.00), 2: (0.00, 0.01), 3: (0.00, 0.00), 4: (0.00, 0.00),
          5: (0.10, 0.07), 6: (0.06, 0.03), 7: (0.04, -0.03), 8: (0.00, 0.00)}
-
-
-def load(path):
-    return config_from_options(config.resolve(OPTIONS, config.load(path, OPTIONS, "skymaker"),
-                                              {}))
 
 
 def standin_catalogue(n, nx, ny, rng, mmin=17.0, mmax=28.0, slope=0.33):

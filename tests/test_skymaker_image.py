@@ -8,7 +8,7 @@ import pytest
 from ksb.sim.aureole import apply_aureole, aureole_kernel
 from ksb.sim.noise import add_noise, noise_sigma, sky_level
 from ksb.sim.psf import PSFConfig
-from ksb.sim.skymaker import SkyConfig, config_from_options, simulate
+from ksb.sim.skymaker import SkyConfig, simulate
 from ksb.sim.stars import star_field
 
 SMALL = SkyConfig(nx=160, ny=140, aureole_radius=30, star_density=0.0,
@@ -123,12 +123,9 @@ def test_gaussian_mode_end_to_end():
     Gaussian; Gaussian noise of sigma 13 on a sky-subtracted image."""
     import os
 
-    from ksb import config
-    from ksb.cli.skymaker import OPTIONS
+    from ksb.cli.skymaker import sky_config
     here = os.path.dirname(os.path.abspath(__file__))
-    path = os.path.join(here, "..", "configs", "gaussian.yaml")
-    cfg = config_from_options(config.resolve(OPTIONS, config.load(path, OPTIONS, "skymaker"),
-                                             {}))
+    cfg = sky_config(os.path.join(here, "..", "configs", "gaussian.yaml"))
     cfg = replace(cfg, nx=201, ny=201, star_density=0.0)
     t = np.zeros(1, dtype=[(c, "f8") for c in ("x", "y", "mag", "bt", "bulge_re", "bulge_q",
                                                "bulge_pa", "disk_h", "disk_q", "disk_pa")])
@@ -157,17 +154,19 @@ def q_cov(a, b, pa_deg):
     return rot @ np.diag([a * a, b * b]) @ rot.T / 2
 
 
-def test_config_from_options():
-    cfg = config_from_options({"psf.coma_x": [0.3], "psf.ast_0": [0.0, 0.5, 0.0],
-                               "psf.arm_width": 30.0, "stars.density": 10.0,
-                               "aureole.radius": 0, "pixscale": 0.2, "psf.seeing": 0.9})
+def test_config_from_option_values():
+    cfg = SkyConfig.from_values({"psf.coma_x": [0.3], "psf.ast_0": [0.0, 0.5, 0.0],
+                                 "psf.defocus": (0.0,), "psf.arm_width": 30.0,
+                                 "stars.density": 10.0, "aureole.radius": 0, "pixscale": 0.2,
+                                 "psf.seeing": 0.9, "truth": "not mine"})
     assert cfg.psf.aberrations == {"coma_x": (0.3,), "ast_0": (0.0, 0.5, 0.0)}
-    assert cfg.psf.pupil.arm_width == pytest.approx(0.03)
+    assert cfg.psf.pupil.arm_width == 30.0          # mm, as on the command line
     assert cfg.star_density == 10.0 and cfg.margin == 0 and cfg.pixscale == 0.2
     assert cfg.psf.seeing == 0.9 and cfg.psf.varies
+    assert SkyConfig.from_values(cfg.values()) == cfg
     from ksb.errors import ConfigError
-    with pytest.raises(ConfigError):
-        config_from_options({"psf.defocus": [0.1, 0.2]})
+    with pytest.raises(ConfigError, match="defocus: needs 1 or 3 values"):
+        SkyConfig.from_values({"psf.defocus": [0.1, 0.2]})
 
 
 def test_psf_fwhm_keyword():

@@ -15,7 +15,7 @@ import pytest
 from scipy.special import erf
 
 from ksb.sim.optics import ARCSEC, D80_CONSTANT, TERMS, OpticalOTF, Pupil, term_polynomials
-from ksb.sim.psf import PSFConfig, PSFModel
+from ksb.sim.psf import Aberrations, PSFConfig, PSFModel
 
 PIX = 0.206
 LAM = 0.8e-6
@@ -145,7 +145,7 @@ def test_otf_normalised_hermitian_and_untilted():
 
 
 def test_psf_image_centred_and_normalised():
-    cfg = PSFConfig(aberrations={"coma_x": (0.4,), "tri_30": (0.3,)})
+    cfg = PSFConfig(d80=Aberrations(coma_x=(0.4,), tri_30=(0.3,)))
     img = PSFModel(cfg, PIX, (512, 512)).image(129)
     assert img.sum() == pytest.approx(1.0, abs=1e-12)
     yy, xx = np.mgrid[:129, :129]
@@ -171,7 +171,7 @@ CASES = [
 @pytest.mark.parametrize("d80,track", CASES)
 def test_psf_matches_galsim(d80, track):
     n = 65
-    cfg = PSFConfig(aberrations={t: (v,) for t, v in d80.items()}, **track)
+    cfg = PSFConfig(d80=Aberrations(**{t: (v,) for t, v in d80.items()}), **track)
     mine = PSFModel(cfg, PIX, (2048, 2048)).image(n)
     fine = PSFModel(replace(cfg, pixel=False), PIX / 4, (2048, 2048)).image(4 * n + 1)
     gs = galsim_psf(d80, **track)
@@ -223,7 +223,7 @@ def test_gaussian_mode_is_the_pixel_integrated_gaussian():
 
 
 def test_varying_psf_interpolates_between_nodes():
-    cfg = PSFConfig(aberrations={"ast_0": (0.0, 0.8, 0.0), "defocus": (0.3,)}, grid=3,
+    cfg = PSFConfig(d80=Aberrations(ast_0=(0.0, 0.8, 0.0), defocus=(0.3,)), grid=3,
                     seeing=0.5, optics_size=128)
     m = PSFModel(cfg, PIX, (1001, 1001))
     assert m.nnodes == 9
@@ -253,7 +253,7 @@ def test_odd_and_fourfold_terms_point_as_in_galsim(d80):
     """Directions: coma (spin 1), triangular (spin 3), quadratic (spin 4)
     patterns agree with GalSim's for the Noll terms they convert to
     (SkyMaker drops QUA00_D80; here quad_0 and quad_22 both act)."""
-    cfg = PSFConfig(aberrations={t: (v,) for t, v in d80.items()})
+    cfg = PSFConfig(d80=Aberrations(**{t: (v,) for t, v in d80.items()}))
     mine = spin_moments(PSFModel(cfg, PIX, (100, 100)).image(65))
     ref = spin_moments(galsim_psf(d80).drawImage(nx=65, ny=65, scale=PIX).array)
     np.testing.assert_allclose(mine, ref, atol=2e-3)

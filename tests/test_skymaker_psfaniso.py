@@ -10,10 +10,8 @@ import os
 
 import pytest
 
-from ksb import config
-from ksb.cli.skymaker import OPTIONS
+from ksb.cli.skymaker import sky_config as load
 from ksb.sim.psfcheck import star_anisotropy
-from ksb.sim.skymaker import config_from_options
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CONFIGS = os.path.join(HERE, "..", "configs")
@@ -21,11 +19,6 @@ CONFIGS = os.path.join(HERE, "..", "configs")
 #: Erben et al. (2001), table psfanisotab
 TABLE = {1: (0.00, 0.00), 2: (0.00, 0.01), 3: (0.00, 0.00), 4: (0.00, 0.00),
          5: (0.10, 0.07), 6: (0.06, 0.03), 7: (0.04, -0.03), 8: (0.00, 0.00)}
-
-
-def load(path):
-    return config_from_options(config.resolve(OPTIONS, config.load(path, OPTIONS, "skymaker"),
-                                              {}))
 
 
 @pytest.mark.parametrize("k", sorted(TABLE))

@@ -12,7 +12,7 @@ import pytest
 from scipy.integrate import quad
 
 from ksb.sim.profiles import sersic_b
-from ksb.sim.psf import PSFConfig, PSFModel
+from ksb.sim.psf import Aberrations, PSFConfig, PSFModel
 from ksb.sim.render import BULGE_DISK, GAUSSIAN, POINT, Renderer, Sources
 
 PIX = 0.206
@@ -135,7 +135,7 @@ def test_galaxy_through_the_optical_psf_matches_galsim():
     from test_skymaker_optics import galsim_psf
     d80 = {"defocus": 0.3, "coma_x": 0.31, "tri_0": 0.62, "tri_30": 0.36}
     track = {"drift": 0.3, "drift_angle": 62.0}
-    cfg = PSFConfig(aberrations={t: (v,) for t, v in d80.items()}, **track)
+    cfg = PSFConfig(d80=Aberrations(**{t: (v,) for t, v in d80.items()}), **track)
     psf = PSFModel(cfg, PIX, (300, 300))
     gal = GALAXIES[2]
     r = Renderer(psf, threshold=0.02)

@@ -4,108 +4,16 @@ import contextlib
 
 import numpy as np
 
+from .. import config
 from ..config import Option
 from ..fits import atomic_output, read_table, write_image, write_table
 from ..progress import Progress
-from ..sim.optics import TERMS
 from ..sim.skylist import read_skymaker_list
-from ..sim.skymaker import SkyConfig, config_from_options, header_cards, simulate
+from ..sim.skymaker import SkyConfig, header_cards, simulate
 from .common import Tool
 
-D = SkyConfig()
-P = D.psf
-U = P.pupil
-
-_TERM_HELP = {
-    "defocus": "defocus (rho^2)", "spherical": "spherical aberration (rho^4)",
-    "coma_x": "coma along x (rho^3 cos t)", "coma_y": "coma along y (rho^3 sin t)",
-    "ast_0": "astigmatism at 0 deg (rho^2 cos 2t)", "ast_45": "astigmatism at 45 deg "
-    "(rho^2 sin 2t)", "tri_0": "triangular aberration at 0 deg (rho^3 cos 3t)",
-    "tri_30": "triangular aberration at 30 deg (rho^3 sin 3t)",
-    "quad_0": "quadratic aberration at 0 deg (rho^4 cos 4t)",
-    "quad_22": "quadratic aberration at 22.5 deg (rho^4 sin 4t)",
-}
-
-OPTIONS = (
-    Option("nx", int, D.nx, "pix", "image width (NAXIS1)", ge=1),
-    Option("ny", int, D.ny, "pix", "image height (NAXIS2)", ge=1),
-    Option("pixscale", float, D.pixscale, "arcsec", "pixel scale (arcsec/pixel)", ge=1e-6),
-    Option("magzp", float, D.magzp, "mag", "magnitude of 1 ADU in the image (the paper: "
-           "32.6 for 12 x 600 s at CFHT)"),
-    Option("gain", float, D.gain, "e-/ADU", "equivalent conversion factor (the paper: 36)",
-           ge=1e-6),
-    Option("ron", float, D.ron, "e-", "read-out noise of the image in equivalent "
-           "electrons (12 reads of 5 e-: 17.3)", ge=0.0),
-    Option("saturate", float, D.saturate, "ADU", "saturation level; pixels above are "
-           "clipped (0 = none)", ge=0.0),
-    Option("exptime", float, D.exptime, "s", "exposure time (header EXPTIME only)",
-           ge=0.0),
-    Option("sky_mag", float, D.sky_mag, "mag/arcsec2", "sky surface brightness (the "
-           "paper: 19.9 in I)"),
-    Option("add_sky", bool, D.add_sky, "", "leave the sky level in the image (--no-add-sky:"
-           " sky-subtracted image, same noise)"),
-    Option("noise", str, D.noise, "", "noise model: poisson (photon noise on sky + objects "
-           "and Gaussian read-out noise), gaussian (constant sigma), none",
-           choices=("poisson", "gaussian", "none")),
-    Option("noise_sigma", float, D.noise_sigma, "ADU", "sigma of the gaussian noise model; "
-           "default: the sky noise sqrt(sky gain + ron^2) / gain", ge=0.0),
-    Option("galaxy_model", str, D.galaxy_model, "", "bulge_disk (de Vaucouleurs or Sersic "
-           "bulge + exponential disk) or gaussian (one exp(-x'^2/a^2 - y'^2/b^2) with the "
-           "scale, axis ratio and angle of the dominant component; paper sect. 4)",
-           choices=("bulge_disk", "gaussian")),
-    Option("trunc", float, D.trunc, "sigma", "cut galaxy wings at the isophote of this "
-           "fraction of the sky noise sigma (keeping between trunc_keep and 99.9 % of each "
-           "component's light); fluxes are renormalised to the catalogue's", ge=0.0),
-    Option("trunc_keep", float, D.trunc_keep, "", "least fraction of each bulge or disk's "
-           "light kept inside its truncation isophote", ge=0.5, le=0.999),
-    Option("stars.density", float, D.star_density, "deg-2", "internal stars per square "
-           "degree brighter than stars.faint (the paper: 42000 to I = 25; 0 = none)",
-           ge=0.0),
-    Option("stars.slope", float, D.star_slope, "dex/mag", "slope of the star counts "
-           "d log N / dm", ge=1e-3),
-    Option("stars.bright", float, D.star_bright, "mag", "bright limit of the star field"),
-    Option("stars.faint", float, D.star_faint, "mag", "faint limit of the star field"),
-    Option("aureole.sb", float, D.aureole_sb, "mag/arcsec2", "aureole (r^-2 halo) surface "
-           "brightness 1' from a 0-mag star"),
-    Option("aureole.radius", int, D.aureole_radius, "pix", "aureole radius, also the margin "
-           "around the frame where objects still shine in (0 = no aureole)", ge=0),
-    Option("psf.model", str, P.model, "", "optical (pupil, aberrations, seeing, tracking) or "
-           "gaussian (psf.gauss_a, _b, _angle; paper sect. 4)",
-           choices=("optical", "gaussian")),
-    Option("psf.seeing", float, P.seeing, "arcsec", "atmospheric FWHM (long-exposure "
-           "Kolmogorov OTF; 0 = none)", ge=0.0),
-    Option("psf.wavelength", float, P.wavelength, "micron", "monochromatic wavelength",
-           ge=1e-3),
-    Option("psf.m1", float, U.m1, "m", "primary mirror diameter", ge=1e-3),
-    Option("psf.m2", float, U.m2, "m", "central obstruction diameter (0 = none)", ge=0.0),
-    Option("psf.arms", int, U.arms, "", "number of spider arms", ge=0),
-    Option("psf.arm_width", float, U.arm_width * 1000, "mm", "spider arm thickness",
-           ge=0.0),
-    Option("psf.arm_angle", float, U.arm_angle, "deg", "position angle of the first arm "
-           "(CCW from +x)"),
-    *(Option(f"psf.{t}", tuple, (0.0,), "arcsec", f"d80 of the {_TERM_HELP[t]}"
-             + (": c0, or c0,cx,cy for d80 = c0 + cx u + cy v with u = (x-1)/(nx-1) - 1/2 "
-                "and v = (y-1)/(ny-1) - 1/2 across the field" if t == TERMS[0] else
-                ", as --psf-defocus"))
-      for t in TERMS),
-    Option("psf.drift", float, P.drift, "arcsec", "tracking drift: full length of a "
-           "uniform drift", ge=0.0),
-    Option("psf.drift_angle", float, P.drift_angle, "deg", "drift direction (CCW from +x)"),
-    Option("psf.jitter", float, P.jitter, "arcsec", "tracking jitter rms (Gaussian)",
-           ge=0.0),
-    Option("psf.jitter_axis", str, P.jitter_axis, "", "jitter in both directions "
-           "(isotropic, as SkyMaker) or only across the drift (orthogonal)",
-           choices=("isotropic", "orthogonal")),
-    Option("psf.grid", int, P.grid, "", "PSFs per axis on the field grid when aberrations "
-           "vary (bilinear interpolation between them)", ge=2),
-    Option("psf.optics_size", int, P.optics_size, "pix", "field of the optical PSF "
-           "computation (sets the pupil sampling lambda / (size * pixscale))", ge=16),
-    Option("psf.gauss_a", float, P.gauss_a, "pix", "Gaussian PSF a* in "
-           "exp(-x'^2/a^2 - y'^2/b^2) (paper: 2.012 for 0.7\" at 0.2\"/pix)", ge=1e-3),
-    Option("psf.gauss_b", float, P.gauss_b, "pix", "Gaussian PSF b*", ge=1e-3),
-    Option("psf.gauss_angle", float, P.gauss_angle, "deg", "Gaussian PSF angle of a* "
-           "(CCW from +x)"),
-    Option("psf.pixel", bool, P.pixel, "", "convolve with the square pixel footprint"),
+#: the image's options are SkyConfig's (psf.* from its PSFConfig); these are the run's own
+OPTIONS = SkyConfig.options() + (
     Option("truth", str, None, "", "also write this FITS table of every rendered object: "
            "id x y (1-based) mag flux is_star"),
     Option("psf_out", str, None, "", "also write the PSF at the field centre to this FITS "
@@ -138,10 +46,15 @@ def read_catalog(path, rng):
     return read_skymaker_list(path, rng=rng)
 
 
+def sky_config(path=None):
+    """The :class:`SkyConfig` a YAML file gives ksb-skymaker (validated, defaults filled)."""
+    return SkyConfig.from_values(config.load(path, TOOL.options, "skymaker") if path else {})
+
+
 def run(r):
     c = r.config
     cat_path = r.inputs["CATALOG"]
-    cfg = config_from_options(c)
+    cfg = r.make(SkyConfig)
     rng = np.random.default_rng(np.random.SeedSequence([c["seed"], 2]))
     table = read_catalog(cat_path, rng)
     with Progress(len(table), "ksb-skymaker", quiet=r.quiet) as bar:

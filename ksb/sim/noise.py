@@ -13,6 +13,11 @@ noise ``ron`` is in electrons.
 
 import numpy as np
 
+from ..errors import KsbValueError
+
+#: the noise models of :func:`add_noise`
+NOISE_MODELS = ("poisson", "gaussian", "none")
+
 
 def sky_level(sky_mag, magzp, pixscale):
     """Sky per pixel (ADU) for a surface brightness in mag/arcsec^2."""
@@ -53,6 +58,9 @@ def add_noise(image, sky, gain, ron, rng, model="poisson", sigma=None):
     ndarray
         ``image`` (modified): sky + objects + noise, in ADU.
     """
+    if model not in NOISE_MODELS:
+        raise KsbValueError(f"unknown noise model {model!r} (one of "
+                            f"{', '.join(NOISE_MODELS)})", "model")
     image += sky
     if model == "poisson":
         electrons = np.clip(image * gain, 0.0, None)
@@ -63,6 +71,4 @@ def add_noise(image, sky, gain, ron, rng, model="poisson", sigma=None):
     elif model == "gaussian":
         s = noise_sigma(sky, gain, ron) if sigma is None else sigma
         image += rng.normal(0.0, s, image.shape)
-    elif model != "none":
-        raise ValueError(f"unknown noise model {model!r}")
     return image

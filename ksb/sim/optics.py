@@ -6,7 +6,7 @@ instrumental optical transfer function (OTF) is the autocorrelation of the
 complex pupil function ``E(u) = P(u) exp(i phi(u))``.  ``P`` is the
 transmission of a primary mirror of diameter ``m1`` with a central
 obstruction of diameter ``m2`` and ``arms`` spider arms (half-lines from the
-centre, width ``arm_width``, the first at ``arm_angle`` from +x); ``phi`` is
+centre, width ``arm_width`` (mm), the first at ``arm_angle`` from +x); ``phi`` is
 a sum of low-order Seidel-like terms, each scaled by its ``d80`` diameter.
 
 Pupil coordinates
@@ -57,6 +57,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft as sfft
 from scipy import ndimage
+
+from ..config import Config, param
 
 ARCSEC = np.pi / (180.0 * 3600.0)
 
@@ -127,29 +129,19 @@ def _overlap(lo, hi, centre, width):
 
 
 @dataclass(frozen=True)
-class Pupil:
+class Pupil(Config):
     """The entrance pupil (the paper's 3.5 m telescope by default).
 
-    Attributes
-    ----------
-    m1 : float
-        Primary mirror diameter (m).
-    m2 : float
-        Diameter of the central obstruction (m).
-    arms : int
-        Number of spider arms (0 = none).
-    arm_width : float
-        Spider arm thickness (m).
-    arm_angle : float
-        Position angle of the first arm (deg, counter-clockwise from +x); the
-        others follow every 360/arms degrees.
+    The fields are the ksb-skymaker options ``psf.m1`` ... ``psf.arm_angle``
+    (:class:`ksb.sim.psf.PSFConfig` nests them flat); the spider arms
+    follow every 360/arms degrees after the first.
     """
 
-    m1: float = 3.5
-    m2: float = 1.0
-    arms: int = 4
-    arm_width: float = 0.02
-    arm_angle: float = 30.0
+    m1: float = param(3.5, "m", "primary mirror diameter", ge=1e-3)
+    m2: float = param(1.0, "m", "central obstruction diameter (0 = none)", ge=0.0)
+    arms: int = param(4, "", "number of spider arms", ge=0)
+    arm_width: float = param(20.0, "mm", "spider arm thickness", ge=0.0)
+    arm_angle: float = param(30.0, "deg", "position angle of the first arm (CCW from +x)")
 
     def transmission(self, u, v, du):
         """Grey-level transmission of pupil cells of side ``du`` centred at (u, v).
@@ -160,6 +152,7 @@ class Pupil:
         true area on coarse grids.
         """
         r = np.hypot(u, v)
+        width = self.arm_width / 1000.0  # mm -> m
         inner = 0.5 * self.m2 if self.m2 > 0 else -np.inf
         t = _overlap(inner, 0.5 * self.m1, r, du)
         for i in range(self.arms):
@@ -167,7 +160,7 @@ class Pupil:
             c, s = np.cos(ang), np.sin(ang)
             along = u * c + v * s
             perp = -u * s + v * c
-            blocked = _overlap(-0.5 * self.arm_width, 0.5 * self.arm_width, perp, du)
+            blocked = _overlap(-0.5 * width, 0.5 * width, perp, du)
             t = t * (1.0 - blocked * (along > 0))
         return t
 

@@ -29,13 +29,15 @@ bilinear interpolation of the PSF image).  All PSFs are centred on their
 light centroid (see :mod:`ksb.sim.optics`).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft as sfft
 from scipy.special import gamma
 
-from .optics import ARCSEC, OpticalOTF, Pupil, PupilGrid
+from ..config import Config, nested, param
+from ..errors import KsbValueError
+from .optics import ARCSEC, TERMS, OpticalOTF, Pupil, PupilGrid
 
 #: Kolmogorov structure-function constant: T(f) = exp(-KOLMO (lambda f / r0)^(5/3))
 KOLMO = (24.0 * gamma(1.2) / 5.0) ** (5.0 / 6.0)  # 3.44194 (Fried 1966)
@@ -46,62 +48,80 @@ KOLMO_FWHM = 0.9758634299
 ALIAS_TOL = 1e-3
 
 
-@dataclass(frozen=True)
-class PSFConfig:
-    """Parameters of the image PSF (the ksb-skymaker ``psf.*`` options).
+def _d80(what, first=False):
+    """The option of one aberration term: its d80 (arcsec), constant or linear
+    across the field."""
+    how = (": c0, or c0,cx,cy for d80 = c0 + cx u + cy v with u = (x-1)/(nx-1) - 1/2 "
+           "and v = (y-1)/(ny-1) - 1/2 across the field" if first else ", as --psf-defocus")
+    return param((0.0,), "arcsec", f"d80 of the {what}{how}", length=(1, 3))
 
-    Attributes
-    ----------
-    model : str
-        ``"optical"`` (pupil + seeing + tracking) or ``"gaussian"``.
-    seeing : float
-        Atmospheric FWHM (arcsec) of the long-exposure Kolmogorov OTF; 0 = none.
-    wavelength : float
-        Wavelength (micron).
-    pupil : ksb.sim.optics.Pupil
-    aberrations : dict
-        term -> (c0, cx, cy): d80 (arcsec) at the field centre and its
-        change across the field, ``d80 = c0 + cx u + cy v`` with
-        ``u = (x - 1) / (nx - 1) - 1/2``, ``v`` likewise (each in [-1/2, 1/2]).
-    drift : float
-        Full length (arcsec) of a uniform tracking drift.
-    drift_angle : float
-        Its direction (deg, counter-clockwise from +x).
-    jitter : float
-        Rms (arcsec) of a Gaussian jitter.
-    jitter_axis : str
-        ``"isotropic"`` (both directions, as SkyMaker's DRIFT mode; this
-        reproduces the paper's table psfanisotab) or ``"orthogonal"`` (across
-        the drift only, as the caption of figure psfsfig words it).
-    grid : int
-        Field positions per axis where the PSF is computed when aberrations
-        vary across the field.
-    optics_size : int
-        Width (pixels) of the field on which the optical PSF is computed
-        (sets the pupil sampling ``lambda / (optics_size * pixscale)``).
-    gauss_a, gauss_b : float
-        Gaussian-mode axes a*, b* (pixels) of ``exp(-x'^2/a^2 - y'^2/b^2)``.
-    gauss_angle : float
-        Gaussian-mode position angle of a* (deg, counter-clockwise from +x).
-    pixel : bool
-        Convolve with the square pixel footprint.
+
+@dataclass(frozen=True)
+class Aberrations(Config):
+    """The d80 diameter (arcsec) of each aberration term of :mod:`ksb.sim.optics`.
+
+    Each is ``(c0,)`` or ``(c0, cx, cy)``: ``d80 = c0 + cx u + cy v`` with
+    ``u = (x - 1) / (nx - 1) - 1/2``, ``v`` likewise (each in [-1/2, 1/2]).
+    The fields are the ksb-skymaker options ``psf.defocus`` ...
+    ``psf.quad_22``, in the order of :data:`ksb.sim.optics.TERMS`.
     """
 
-    model: str = "optical"
-    seeing: float = 0.7
-    wavelength: float = 0.8
-    pupil: Pupil = field(default_factory=Pupil)
-    aberrations: dict = field(default_factory=dict)
-    drift: float = 0.0
-    drift_angle: float = 0.0
-    jitter: float = 0.0
-    jitter_axis: str = "isotropic"
-    grid: int = 5
-    optics_size: int = 256
-    gauss_a: float = 2.012
-    gauss_b: float = 2.012
-    gauss_angle: float = 0.0
-    pixel: bool = True
+    defocus: tuple = _d80("defocus (rho^2)", first=True)
+    spherical: tuple = _d80("spherical aberration (rho^4)")
+    coma_x: tuple = _d80("coma along x (rho^3 cos t)")
+    coma_y: tuple = _d80("coma along y (rho^3 sin t)")
+    ast_0: tuple = _d80("astigmatism at 0 deg (rho^2 cos 2t)")
+    ast_45: tuple = _d80("astigmatism at 45 deg (rho^2 sin 2t)")
+    tri_0: tuple = _d80("triangular aberration at 0 deg (rho^3 cos 3t)")
+    tri_30: tuple = _d80("triangular aberration at 30 deg (rho^3 sin 3t)")
+    quad_0: tuple = _d80("quadratic aberration at 0 deg (rho^4 cos 4t)")
+    quad_22: tuple = _d80("quadratic aberration at 22.5 deg (rho^4 sin 4t)")
+
+    def terms(self):
+        """term -> d80 coefficients, for the terms that are not zero everywhere."""
+        return {t: getattr(self, t) for t in TERMS if any(v != 0 for v in getattr(self, t))}
+
+
+@dataclass(frozen=True)
+class PSFConfig(Config):
+    """Parameters of the image PSF: the ksb-skymaker ``psf.*`` options.
+
+    ``jitter_axis="isotropic"`` (SkyMaker's DRIFT mode) reproduces the
+    paper's table psfanisotab; ``"orthogonal"`` is the wording of the
+    caption of figure psfsfig.  The pupil (:class:`~ksb.sim.optics.Pupil`)
+    and the aberrations (:class:`Aberrations`) are nested flat, so their
+    options are ``psf.m1``, ``psf.defocus``, ...
+    """
+
+    model: str = param("optical", "", "optical (pupil, aberrations, seeing, tracking) or "
+                       "gaussian (psf.gauss_a, _b, _angle; paper sect. 4)",
+                       choices=("optical", "gaussian"))
+    seeing: float = param(0.7, "arcsec", "atmospheric FWHM (long-exposure Kolmogorov OTF; "
+                          "0 = none)", ge=0.0)
+    wavelength: float = param(0.8, "micron", "monochromatic wavelength", ge=1e-3)
+    pupil: Pupil = nested(Pupil, prefix="")
+    d80: Aberrations = nested(Aberrations, prefix="")
+    drift: float = param(0.0, "arcsec", "tracking drift: full length of a uniform drift",
+                         ge=0.0)
+    drift_angle: float = param(0.0, "deg", "drift direction (CCW from +x)")
+    jitter: float = param(0.0, "arcsec", "tracking jitter rms (Gaussian)", ge=0.0)
+    jitter_axis: str = param("isotropic", "", "jitter in both directions (isotropic, as "
+                             "SkyMaker) or only across the drift (orthogonal)",
+                             choices=("isotropic", "orthogonal"))
+    grid: int = param(5, "", "PSFs per axis on the field grid when aberrations vary "
+                      "(bilinear interpolation between them)", ge=2)
+    optics_size: int = param(256, "pix", "field of the optical PSF computation (sets the "
+                             "pupil sampling lambda / (size * pixscale))", ge=16)
+    gauss_a: float = param(2.012, "pix", "Gaussian PSF a* in exp(-x'^2/a^2 - y'^2/b^2) "
+                           "(paper: 2.012 for 0.7\" at 0.2\"/pix)", ge=1e-3)
+    gauss_b: float = param(2.012, "pix", "Gaussian PSF b*", ge=1e-3)
+    gauss_angle: float = param(0.0, "deg", "Gaussian PSF angle of a* (CCW from +x)")
+    pixel: bool = param(True, "", "convolve with the square pixel footprint")
+
+    @property
+    def aberrations(self):
+        """term -> (c0,) or (c0, cx, cy), the non-zero terms (for the optics)."""
+        return self.d80.terms()
 
     def d80_at(self, u, v):
         """The d80 of every term at normalised field position (u, v)."""
@@ -289,7 +309,7 @@ class PSFModel:
         both signs of a PSF that is not symmetric.
         """
         if n % 2 == 0:
-            raise ValueError(f"PSF stamp size must be odd, not {n}")
+            raise KsbValueError(f"a PSF stamp size must be odd, not {n}", "n")
         fy = sfft.fftfreq(n)[:, None]
         fx = sfft.rfftfreq(n)[None, :]
         if node is not None:

@@ -21,14 +21,15 @@ stream for the stars and one for the noise: the same seed gives the same
 image, and changing the noise does not move the stars.
 """
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import schema
+from ..config import Config, nested, param
 from ..errors import ConfigError, InputError
 from .aureole import apply_aureole, aureole_kernel
-from .noise import add_noise, noise_sigma, sky_level
+from .noise import NOISE_MODELS, add_noise, noise_sigma, sky_level
 from .optics import TERMS
 from .psf import PSFConfig, PSFModel
 from .render import BULGE_DISK, GAUSSIAN, POINT, Renderer, Sources
@@ -43,37 +44,67 @@ HEADER_CODE = {"defocus": "DEF", "spherical": "SPH", "coma_x": "COMX", "coma_y":
 
 
 @dataclass(frozen=True)
-class SkyConfig:
-    """Everything :func:`simulate` needs (the ksb-skymaker options).
+class SkyConfig(Config):
+    """Everything :func:`simulate` needs: the ksb-skymaker options.
 
     Defaults are the paper's image (sect. 6.1 and appendix): 2048^2 pixels
     of 0.206", zero-point 32.6, 36 e-/ADU, sky 19.9 mag/arcsec^2, 0.7"
     seeing on a 3.5 m telescope with a 1 m obstruction and four spider arms
-    at 30 degrees.
+    at 30 degrees.  Each option is declared once, here and in the nested
+    :class:`~ksb.sim.psf.PSFConfig` (options ``psf.*``).
     """
 
-    nx: int = 2048
-    ny: int = 2048
-    pixscale: float = 0.206
-    magzp: float = 32.6
-    gain: float = 36.0
-    ron: float = 17.3
-    saturate: float = 65535.0
-    exptime: float = 7200.0
-    sky_mag: float = 19.9
-    add_sky: bool = True
-    noise: str = "poisson"
-    noise_sigma: float = None
-    galaxy_model: str = "bulge_disk"
-    trunc: float = 0.05
-    trunc_keep: float = 0.995
-    star_density: float = 42000.0
-    star_slope: float = 0.3
-    star_bright: float = 15.0
-    star_faint: float = 25.0
-    aureole_sb: float = 16.0
-    aureole_radius: int = 200
-    psf: PSFConfig = field(default_factory=PSFConfig)
+    nx: int = param(2048, "pix", "image width (NAXIS1)", ge=1)
+    ny: int = param(2048, "pix", "image height (NAXIS2)", ge=1)
+    pixscale: float = param(0.206, "arcsec", "pixel scale (arcsec/pixel)", ge=1e-6)
+    magzp: float = param(32.6, "mag", "magnitude of 1 ADU in the image (the paper: 32.6 for "
+                         "12 x 600 s at CFHT)")
+    gain: float = param(36.0, "e-/ADU", "equivalent conversion factor (the paper: 36)",
+                        ge=1e-6)
+    ron: float = param(17.3, "e-", "read-out noise of the image in equivalent electrons "
+                       "(12 reads of 5 e-: 17.3)", ge=0.0)
+    saturate: float = param(65535.0, "ADU", "saturation level; pixels above are clipped "
+                            "(0 = none)", ge=0.0)
+    exptime: float = param(7200.0, "s", "exposure time (header EXPTIME only)", ge=0.0)
+    sky_mag: float = param(19.9, "mag/arcsec2", "sky surface brightness (the paper: 19.9 "
+                           "in I)")
+    add_sky: bool = param(True, "", "leave the sky level in the image (--no-add-sky: "
+                          "sky-subtracted image, same noise)")
+    noise: str = param("poisson", "", "noise model: poisson (photon noise on sky + objects "
+                       "and Gaussian read-out noise), gaussian (constant sigma), none",
+                       choices=NOISE_MODELS)
+    noise_sigma: float = param(None, "ADU", "sigma of the gaussian noise model; default: "
+                               "the sky noise sqrt(sky gain + ron^2) / gain", ge=0.0)
+    galaxy_model: str = param("bulge_disk", "", "bulge_disk (de Vaucouleurs or Sersic bulge "
+                              "+ exponential disk) or gaussian (one exp(-x'^2/a^2 - y'^2/b^2) "
+                              "with the scale, axis ratio and angle of the dominant "
+                              "component; paper sect. 4)", choices=("bulge_disk", "gaussian"))
+    trunc: float = param(0.05, "sigma", "cut galaxy wings at the isophote of this fraction "
+                         "of the sky noise sigma (keeping between trunc_keep and 99.9 % of "
+                         "each component's light); fluxes are renormalised to the "
+                         "catalogue's", ge=0.0)
+    trunc_keep: float = param(0.995, "", "least fraction of each bulge or disk's light kept "
+                              "inside its truncation isophote", ge=0.5, le=0.999)
+    star_density: float = param(42000.0, "deg-2", "internal stars per square degree brighter "
+                                "than stars.faint (the paper: 42000 to I = 25; 0 = none)",
+                                ge=0.0, name="stars.density")
+    star_slope: float = param(0.3, "dex/mag", "slope of the star counts d log N / dm",
+                              ge=1e-3, name="stars.slope")
+    star_bright: float = param(15.0, "mag", "bright limit of the star field",
+                               name="stars.bright")
+    star_faint: float = param(25.0, "mag", "faint limit of the star field",
+                              name="stars.faint")
+    aureole_sb: float = param(16.0, "mag/arcsec2", "aureole (r^-2 halo) surface brightness "
+                              "1' from a 0-mag star", name="aureole.sb")
+    aureole_radius: int = param(200, "pix", "aureole radius, also the margin around the frame "
+                                "where objects still shine in (0 = no aureole)", ge=0,
+                                name="aureole.radius")
+    psf: PSFConfig = nested(PSFConfig)
+
+    def check(self):
+        if self.star_density > 0 and self.star_faint <= self.star_bright:
+            raise ConfigError(f"must be fainter than stars.bright ({self.star_bright:g}) "
+                              "when stars.density > 0", "stars.faint")
 
     @property
     def sky(self):
@@ -90,45 +121,6 @@ class SkyConfig:
     @property
     def margin(self):
         return max(int(self.aureole_radius), 0)
-
-
-def config_from_options(opts):
-    """A :class:`SkyConfig` from the flat option dict of ksb-skymaker.
-
-    Keys are the option names (``pixscale``, ``psf.seeing``, ``psf.coma_x``,
-    ``stars.density``, ...); missing keys keep the defaults.
-    """
-    psf_kw, pupil_kw, ab = {}, {}, {}
-    top = {}
-    pupil_names = {"psf.m1": "m1", "psf.m2": "m2", "psf.arms": "arms",
-                   "psf.arm_angle": "arm_angle"}
-    star_names = {"stars.density": "star_density", "stars.slope": "star_slope",
-                  "stars.bright": "star_bright", "stars.faint": "star_faint"}
-    psf_fields = {f.name for f in fields(PSFConfig)}
-    top_fields = {f.name for f in fields(SkyConfig)}
-    for key, value in opts.items():
-        if value is None:
-            continue
-        if key in pupil_names:
-            pupil_kw[pupil_names[key]] = value
-        elif key == "psf.arm_width":
-            pupil_kw["arm_width"] = value / 1000.0  # mm -> m
-        elif key.startswith("psf.") and key[4:] in TERMS:
-            if len(value) not in (1, 3):
-                raise ConfigError("give a d80 as [c0] or [c0, cx, cy] (arcsec)", key)
-            if any(v != 0 for v in value):
-                ab[key[4:]] = tuple(value)
-        elif key.startswith("psf.") and key[4:] in psf_fields:
-            psf_kw[key[4:]] = value
-        elif key in star_names:
-            top[star_names[key]] = value
-        elif key.startswith("aureole."):
-            top["aureole_" + key[8:]] = value
-        elif key in top_fields:
-            top[key] = value
-    base = SkyConfig()
-    psf = replace(base.psf, pupil=replace(base.psf.pupil, **pupil_kw), aberrations=ab, **psf_kw)
-    return replace(base, psf=psf, **top)
 
 
 # -- the catalogue -----------------------------------------------------------------
@@ -403,7 +395,7 @@ def header_cards(cfg, sim):
                   ("M1DIAM", p.pupil.m1, "primary mirror diameter [m]"),
                   ("M2DIAM", p.pupil.m2, "central obstruction diameter [m]"),
                   ("NARMS", p.pupil.arms, "spider arms"),
-                  ("ARMWIDTH", p.pupil.arm_width * 1000, "spider arm width [mm]"),
+                  ("ARMWIDTH", p.pupil.arm_width, "spider arm width [mm]"),
                   ("ARMANGLE", p.pupil.arm_angle, "first arm angle [deg, CCW from +x]"),
                   ("DRIFT", p.drift, "tracking drift, full length [arcsec]"),
                   ("DRIFTANG", p.drift_angle, "drift direction [deg, CCW from +x]"),
