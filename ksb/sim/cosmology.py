@@ -14,6 +14,7 @@ from functools import cached_property
 import numpy as np
 
 from ksb import cache
+from ksb.errors import KsbValueError
 
 C_KMS = 299792.458  # speed of light [km/s]
 
@@ -82,7 +83,7 @@ class Cosmology:
     def _check(self, z):
         z = np.asarray(z, dtype=float)
         if np.any(z > self.zmax * (1 + 1e-12)) or np.any(z < 0):
-            raise ValueError(f"redshift outside the tabulated range [0, {self.zmax}]")
+            raise KsbValueError(f"outside the tabulated range [0, {self.zmax}]", "z")
         return z
 
     def comoving_distance(self, z):

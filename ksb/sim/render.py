@@ -40,6 +40,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import scipy.fft as sfft
 
+from ..errors import KsbValueError
 from .profiles import (
     TruncatedProfileFT,
     ellipse_kappa2,
@@ -334,7 +335,7 @@ class Renderer:
             The plan used.
         """
         if not out.flags.c_contiguous:
-            raise ValueError("render needs a C-contiguous output array")
+            raise KsbValueError("the output array must be C-contiguous", "out")
         if plan is None:
             plan = self.plan(src)
         H, W = out.shape

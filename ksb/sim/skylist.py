@@ -30,7 +30,7 @@ import io
 import numpy as np
 
 from ksb import schema
-from ksb.errors import InputError
+from ksb.errors import InputError, KsbValueError
 from ksb.fits import atomic_output
 
 STAR, GALAXY, GALAXY_SERSIC = 100, 200, 210
@@ -157,7 +157,8 @@ def format_skymaker_list(table, comments=()):
     codes = table["code"] if "code" in names else np.full(n, GALAXY)
     bad = ~np.isin(codes, list(FIELDS))
     if bad.any():
-        raise ValueError(f"cannot write object code {codes[bad][0]} to a SkyMaker list")
+        raise KsbValueError(f"cannot write object code {codes[bad][0]} to a SkyMaker "
+                            f"list (codes {', '.join(map(str, FIELDS))})", "code")
     buf = io.StringIO()
     for c in comments:
         buf.write(f"# {c}\n")
