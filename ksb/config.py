@@ -155,38 +155,38 @@ class Option:
         return str(self.default)
 
 
+_TRUE, _FALSE = ("true", "yes", "1"), ("false", "no", "0")
+
+
 def _scalar(kind, value, where):
     """``value`` as a ``kind`` (float, int, str, bool), or ConfigError."""
-    try:
-        if kind is bool:
-            if isinstance(value, str):
-                low = value.lower()
-                if low not in ("true", "false", "yes", "no", "1", "0"):
-                    raise ValueError(value)
-                return low in ("true", "yes", "1")
-            if not isinstance(value, (bool, int)) or value not in (0, 1):
-                raise ValueError(value)
+    bad = ConfigError(f"{value!r} is not a valid {kind.__name__}", where)
+    if kind is bool:
+        if isinstance(value, str) and value.lower() in _TRUE + _FALSE:
+            return value.lower() in _TRUE
+        if isinstance(value, (bool, int)) and value in (0, 1):
             return bool(value)
-        if isinstance(value, (bool, list, tuple, dict)):
-            raise ValueError(value)
-        if kind is int:
-            if isinstance(value, str):
-                try:
-                    return int(value.strip())
-                except ValueError:
-                    value = float(value)  # "1e3"
-            if isinstance(value, float) and not value.is_integer():
-                raise ValueError(value)
-            return int(value)
-        if kind is float:
-            return float(value)
-        if kind is str:
-            if not isinstance(value, str):
-                raise ValueError(value)
-            return value
-        return kind(value)
+        raise bad
+    if kind is str:
+        if not isinstance(value, str):
+            raise bad
+        return value
+    if isinstance(value, (bool, list, tuple, dict)) or value is None:
+        raise bad
+    try:
+        number = float(value)
     except (TypeError, ValueError, OverflowError):
-        raise ConfigError(f"{value!r} is not a valid {kind.__name__}", where) from None
+        raise bad from None
+    if kind is float:
+        return number
+    if isinstance(value, str):  # "12" or "1e3"
+        try:
+            return int(value.strip())
+        except ValueError:
+            pass
+    if not number.is_integer():
+        raise bad
+    return int(number)
 
 
 # -- declaring options on dataclasses -------------------------------------------------

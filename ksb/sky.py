@@ -17,6 +17,8 @@ truncation of the clipping.
 import numpy as np
 from scipy.special import erf
 
+from .errors import KsbValueError
+
 MAD_TO_SIGMA = 1.482602218505602
 _P_LO, _P_HI = 0.15865525393145707, 0.8413447460685429
 
@@ -85,7 +87,7 @@ def clipped_stats(values, nsig=3.0, iters=5, min_pixels=8):
     """
     a = np.asarray(values, dtype=float)
     if a.ndim != 2:
-        raise ValueError("values must be 2-D (objects, pixels)")
+        raise KsbValueError(f"must be 2-D (objects, pixels), not {a.ndim}-D", "values")
     n_obj, m = a.shape
     if m == 0 or n_obj == 0:
         nan = np.full(n_obj, np.nan)

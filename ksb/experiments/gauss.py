@@ -85,6 +85,7 @@ import numpy as np
 
 from .. import flags as F
 from .. import tensors
+from ..errors import KsbValueError
 from ..measure import MeasureConfig, measure, stamp_half_size
 from ..psf.model import anisotropy_correction, q_star, trace_ratio
 from ..shear import (
@@ -196,9 +197,10 @@ class GaussConfig:
 
     def __post_init__(self):
         if self.star_correction not in ("trace", "tensor"):
-            raise ValueError("star_correction must be 'trace' or 'tensor'")
+            raise KsbValueError(f"must be 'trace' or 'tensor', not {self.star_correction!r}",
+                                "star_correction")
         if self.n < 1 or self.oversample < 1 or self.star_offsets < 1:
-            raise ValueError("n, oversample and star_offsets must be >= 1")
+            raise KsbValueError("must all be >= 1", "n, oversample, star_offsets")
         for g in tuple(self.shears) + (self.round_shear, self.aniso_shear):
             shear_matrix(*g)  # |g| < 1
 
@@ -236,7 +238,8 @@ def stuff_catalogue(stuff_cfg, n, rng, mag_limits=(15.0, 28.0)):
             return cat[keep]
         # 10 % more area than the count suggests
         scale *= np.sqrt(1.1 * n / max(len(cat), 1))
-    raise ValueError(f"could not make {n} galaxies with {mag_limits[0]} < m < {mag_limits[1]}")
+    raise KsbValueError(f"could not make {n} galaxies with {mag_limits[0]} < m < "
+                        f"{mag_limits[1]}", "n, mag_limits")
 
 
 def gaussian_scales(cat, pixscale):
@@ -628,7 +631,8 @@ def weight_points(space, est, sel):
         return weight_space(rg, mag, "linear")
     if space == "rg-snr":
         return weight_space(rg, snr, "linear")
-    raise ValueError(f"unknown weight space {space!r}; known: {', '.join(WEIGHT_SPACES)}")
+    raise KsbValueError(f"unknown weight space {space!r}; known: {', '.join(WEIGHT_SPACES)}",
+                        "space")
 
 
 def galaxy_weights(est, sel, space="rg-snr", k=20):

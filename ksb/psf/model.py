@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import tensors
+from ..errors import KsbValueError
 
 
 def poly_terms(order):
@@ -140,10 +141,10 @@ class PSFModel:
         paper's q* at the stars' own scale (:meth:`q`).
         """
         if self.q_scales is None:
-            raise ValueError("this PSF model has no per-scale q* fits")
+            raise KsbValueError("this PSF model has no per-scale q* fits (HDU QPOLYRG)", "q_scale")
         ok = np.isfinite(self.q_coef).all(axis=(1, 2))
         if not ok.any():
-            raise ValueError("no filter scale had enough stars for a q* fit")
+            raise KsbValueError("no filter scale had enough stars for a q* fit", "q_scale")
         scales = self.q_scales[ok]
         u, v = self.norm(np.atleast_1d(x), np.atleast_1d(y))
         a = design_matrix(u, v, self.terms)                     # (N, nterm)
