@@ -95,8 +95,8 @@ TABLES["catalogue"] = (
         "3 = Sbc, 4 = Scd, 5 = Sdm/Irr by default)")),
     Column("hubble_t", F8, "", "de Vaucouleurs Hubble stage T of the type (E -6 ... Irr 10)"),
     Column("z", F8, "", "redshift"),
-    Column("absmag", F8, "mag", ("absolute magnitude in the reference band as seen at the galaxy's "
-        "inclination (Stuff's LF variable), for the configured H0")),
+    Column("absmag", F8, "mag", ("absolute magnitude in the reference band as seen at the "
+        "galaxy's inclination (Stuff's LF variable), for the configured H0")),
     Column("bt", F8, "", "bulge-to-total flux ratio in the observed band"),
     Column("incl", F8, "deg", "disk inclination (0 = face-on)"),
     Column("bulge_re", F8, "arcsec", ("bulge effective radius, semi-major axis, as rendered "
@@ -305,6 +305,11 @@ def carry(out, inp, replace=(), skip=("x", "y")):
     for name in extra:
         merged[name] = inp[name]
     return merged
+
+
+def help_columns(table):
+    """The columns of ``table`` for --help: ``name [unit]``, in order."""
+    return ", ".join(f"{c.name} [{c.unit}]" if c.unit else c.name for c in TABLES[table])
 
 
 def units(table, names):

@@ -5,7 +5,7 @@ import contextlib
 import numpy as np
 
 from .. import flags as F
-from .. import regions
+from .. import regions, schema
 from .. import scalespace as ss
 from ..config import Option
 from ..detect import FindConfig, detect
@@ -31,13 +31,13 @@ DESCRIPTION = (
     "W_d^2); local maxima of every level are linked into trajectories across "
     "levels and each trajectory gives one object at its maximum of nu in scale "
     "(not at either end of the trajectory). "
-    "Output columns: id; x, y (1-based FITS pixels: the peak refined by the "
-    "Newton-Raphson step -I'/I'' on the smoothed image); xpeak, ypeak (the "
-    "integer peak pixel); rg (pix): the Gaussian weight sigma for ksb-measure, "
+    "Output columns: " + schema.help_columns("peaks") + ". x, y: the peak refined by the "
+    "Newton-Raphson step -I'/I'' on the smoothed image; xpeak, ypeak: the "
+    "integer peak pixel; rg: the Gaussian weight sigma for ksb-measure, "
     f"rg = {ss.rg_per_rf():.4f} rf, chosen so that a circular Gaussian "
     "exp(-r^2/a^2) gets rg = 1.107 a = 1.566 sigma, the KSB r_g of the paper "
-    "(sect. 4); IMCAT's own 'rg' column would be 0.66 rf; nu; rf (pix): the "
-    "filter radius at the nu maximum, interpolated between levels; flux (ADU): "
+    "(sect. 4); IMCAT's own 'rg' column would be 0.66 rf; rf: the "
+    "filter radius at the nu maximum, interpolated between levels; flux: "
     f"{ss.flux_per_fs():.2f} * smoothed peak * rf^2, exact for a Gaussian, rough "
     "otherwise; flags: " + ", ".join(f"{f.name}={f.bit} ({f.doc})" for f in F.FLAGS
                                      if f.tool == "ksb-findpeaks") + "; 2 rf is "

@@ -27,9 +27,8 @@ DESCRIPTION = (
     "PEAKS: any FITS table with x, y (1-based) and rg (or give --rg); its other "
     "columns are carried through, its x, y become xin, yin and its flags are "
     "ORed in. "
-    "Output columns: id x y xin yin rg nu snr flux mag rh e1 e2 psm11 psm12 "
-    "psm21 psm22 (pix^-2) psh11 psh12 psh21 psh22 a2 b2 (pix^2) dpos sky sigsky "
-    "niter flags; x, y are the weighted centroid. Rows are never dropped: "
+    "Output columns: " + schema.help_columns("shapes") + ", then PEAKS' other columns; "
+    "x, y are the weighted centroid. Rows are never dropped: "
     "failures are NaN plus flag bits " + ", ".join(f"{f.name}={f.bit}" for f in F.FLAGS[:8])
     + "."
 )

@@ -4,6 +4,7 @@ import os
 from dataclasses import replace
 
 from .. import flags as F
+from .. import schema
 from ..config import Option, from_values
 from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table
@@ -45,11 +46,12 @@ DESCRIPTION = (
     "and the fit repeated; the kept stars remeasured on IMAGE at every filter scale "
     "(the stars with problems at a scale dropped) and the mean, scatter and count of "
     "tr[P*sh]/tr[P*sm] stored per scale. "
-    "Output: HDU STARS (every object in the locus box: q1 q2 q1fit q2fit dq1 dq2 "
-    "e1cor e2cor, used = 1 for the final fit, flags with the reasons for the others: "
+    "Output: HDU STARS (every object in the locus box: " + schema.help_columns("stars")
+    + "; used = 1 for the final fit, flags with the reasons for the others: "
     + ", ".join(f"{f.name}={f.bit}" for f in F.FLAGS if f.bit >= F.SEL_BORDER)
-    + "), HDU QPOLY (xpow ypow q1 q2), HDU PSHPSM (rg pshpsm pshpsm_sig pshpsm_err "
-    "nstar). The STARS header records ORDER, NSTARS, the locus bounds (RHMIN RHMAX "
+    + "), HDU QPOLY (" + schema.help_columns("qpoly") + "), HDU PSHPSM ("
+    + schema.help_columns("pshpsm") + "), HDU QPOLYRG (" + schema.help_columns("qpolyrg")
+    + "). The STARS header records ORDER, NSTARS, the locus bounds (RHMIN RHMAX "
     "MAGBRI MAGFNT MAGSAT) and how each was chosen, and the counts of every cut. "
     "Too few stars for the polynomial: one-line error, exit status 2."
 )

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 
+from .. import schema
 from ..errors import InputError
 from ..fits import read_table, write_table
 from ..psf.file import read as read_psfmodel
@@ -31,9 +32,8 @@ DESCRIPTION = (
     "(3-sigma clipped) spread of each axis over the galaxies, separately for tensor "
     "and scalar; field means sum(g U)/sum(U), errors the standard deviation of "
     "nboot bootstrap resamplings of the galaxies (weights fixed; --seed). "
-    "Output: one row per galaxy: id x y rg snr mag rh e1 e2 q1 q2 e1_aniso e2_aniso "
-    "pshpsm pg11 pg12 pg21 pg22 pg g1 g2 g1_scalar g2_scalar weight weight_scalar flags; "
-    "header G1 G2 G1ERR G2ERR (tensor), G1S G2S G1SERR G2SERR (scalar), NGAL and the "
+    "Output: one row per galaxy: " + schema.help_columns("shear") + ", then SHAPES' other "
+    "columns; header G1 G2 G1ERR G2ERR (tensor), G1S G2S G1SERR G2SERR (scalar), NGAL and the "
     "counts removed by each cut (NCUT...). stdout: the same summary as one JSON line "
     "(keys in lower case: g1 g2 g1err ... ngal, and cuts)."
 )

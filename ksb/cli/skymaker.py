@@ -62,17 +62,15 @@ def run(r):
             bar.total = total
             bar.update(done)
         sim = simulate(table, cfg, seed=c["seed"], source=cat_path, progress=progress)
-    pixconv = ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")
     # all outputs appear together, or none (each is renamed into place at the end)
     with contextlib.ExitStack() as stack:
         tmp_image = stack.enter_context(atomic_output(r.output))
         tmp_truth = stack.enter_context(atomic_output(c["truth"])) if c["truth"] else None
         tmp_psf = stack.enter_context(atomic_output(c["psf_out"])) if c["psf_out"] else None
-        write_image(tmp_image, sim.image, header=r.cards() + header_cards(cfg, sim)
-                    + [pixconv])
+        write_image(tmp_image, sim.image, header=r.cards() + header_cards(cfg, sim))
         if tmp_truth:
             write_table(tmp_truth, sim.truth, header=r.cards() + [
-                ("MAGZP", cfg.magzp, "magnitude zero-point"), pixconv], table_name="truth")
+                ("MAGZP", cfg.magzp, "magnitude zero-point")], table_name="truth")
         if tmp_psf:
             write_image(tmp_psf, sim.psf_image, header=r.cards() + header_cards(cfg, sim)
                         + [("PSFCEN", 25, "PSF centroid pixel (1-based, both axes)")])

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .. import config
+from .. import config, schema
 from ..config import Option
 from ..fits import atomic_output, write_table
 from ..sim.skylist import format_skymaker_list
@@ -30,12 +30,10 @@ DESCRIPTION = (
     "internal extinction by inclination; de Jong & Lacey disks, Binggeli et "
     "al. bulges; a constant reduced shear applied exactly to bulge and disk "
     "separately. "
-    "Output columns: id x y (1-based pixels; the field is 0.5 ... nx + 0.5) mag "
-    "type (0-based index into hubble_t; default 0=E 1=S0 2=Sab 3=Sbc 4=Scd 5=Irr) "
-    "hubble_t z absmag bt (observed band) incl (deg) bulge_re (arcsec, "
-    "semi-major) bulge_q bulge_pa (deg) disk_h (arcsec, semi-major scale length) "
-    "disk_q disk_pa: as rendered (sheared); bulge_re0 bulge_q0 bulge_pa0 disk_h0 "
-    "disk_q0 disk_pa0: intrinsic. Header: G1 G2 SEED ROTATE, NX NY PIXSCALE "
+    "Output columns: " + schema.help_columns("catalogue") + " (the field is 0.5 ... "
+    "nx + 0.5; type is the 0-based index into hubble_t, default 0=E 1=S0 2=Sab 3=Sbc "
+    "4=Scd 5=Irr; sizes along the semi-major axis; bulge_* and disk_* as rendered "
+    "(sheared), the *0 columns intrinsic). Header: G1 G2 SEED ROTATE, NX NY PIXSCALE "
     "BAND MAGSYS, and the effective configuration."
 )
 
@@ -59,8 +57,7 @@ def run(r):
               ("NX", cfg.nx, "[pix] field width"), ("NY", cfg.ny, "[pix] field height"),
               ("PIXSCALE", cfg.pixscale, "[arcsec/pix] pixel scale"),
               ("BAND", cfg.band, "observed band of mag"),
-              ("MAGSYS", cfg.magsys, "magnitude system of mag"),
-              ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")]
+              ("MAGSYS", cfg.magsys, "magnitude system of mag")]
     if c["list"]:
         text = format_skymaker_list(cat, comments=[
             (f"ksb-stuff catalogue, seed {c['seed']}, g = ({c['g1']:g}, {c['g2']:g}), "

@@ -27,7 +27,7 @@ import numpy as np
 
 from .. import schema
 from ..errors import InputError
-from ..fits import read_table, write_table
+from ..fits import PIXCONV, read_table, write_table
 from .model import Normalisation, PSFModel, PshPsmTable
 
 
@@ -82,7 +82,7 @@ def model_cards(model, locus=None, info=None):
         for name, count in info["counts"].items():
             cards.append((f"NCUT{name[:4].upper()}", int(count),
                           f"objects removed by the '{name}' cut"))
-    cards.append(("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)"))
+    cards.append(PIXCONV)  # also in the primary header: XOFF, YOFF are 1-based pixels
     return cards
 
 
