@@ -8,12 +8,12 @@ import sys
 import fitsio
 import numpy as np
 import pytest
-from gaussians import Mixture, covariance
 
 from ksb.cli.measure import main
 from ksb.fits import read_table
 from ksb.measure import MeasureConfig, measure
 from ksb.provenance import unwrap
+from ksb.testing.gaussians import Mixture, covariance
 
 
 @pytest.fixture

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-from galsim_fields import gaussian_grid, random_field
 
 from ksb import flags as F
 from ksb.cli.findpeaks import main
 from ksb.cli.measure import main as measure_main
 from ksb.detect import FindConfig, findpeaks
 from ksb.fits import read_table, write_image
+from ksb.testing.galsim_fields import gaussian_grid, random_field
 
 
 @pytest.fixture(scope="module")

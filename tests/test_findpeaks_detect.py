@@ -4,13 +4,13 @@ import itertools
 
 import numpy as np
 import pytest
-from galsim_fields import FWHM, draw, gaussian_grid, match, psf, random_field
 from scipy import ndimage
 
 from ksb import flags as F
 from ksb import scalespace as ss
 from ksb.detect import FindConfig, _link, detect, findpeaks, local_maxima, newton_step
 from ksb.errors import InputError
+from ksb.testing.galsim_fields import FWHM, draw, gaussian_grid, match, psf, random_field
 
 NOISELESS = FindConfig(sigma_sky=1e-3, sky=0.0)
 

@@ -8,21 +8,16 @@ noise-free round galaxies give back a small shear to 1 %, the centroid
 noise follows linear theory; finally the script writes its outputs.
 """
 
-import os
-import sys
-
 import numpy as np
 import pytest
-from gaussians import Mixture, covariance
-from gaussians import shear_matrix as unit_shear
 
+from ksb.cli import gauss as gauss_cli
 from ksb.experiments import gauss as G
 from ksb.measure import measure
 from ksb.sim.shear import shape_matrix, shear_ellipse
 from ksb.sim.stuff import RE_TO_H, StuffConfig
-
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "bin"))
+from ksb.testing.gaussians import Mixture, covariance
+from ksb.testing.gaussians import shear_matrix as unit_shear
 
 
 def test_rg_formula_reduces_to_1107_a_for_round_objects():
@@ -237,9 +232,8 @@ def test_config_is_checked():
 
 
 def test_make_gauss_script_writes_its_outputs(tmp_path, capsys):
-    import gauss_experiment
     out = tmp_path / "gauss"
-    rc = gauss_experiment.main(["--n", "400", "--nboot", "10", "--outdir", str(out), "-q"])
+    rc = gauss_cli.main(["--n", "400", "--nboot", "10", "--outdir", str(out), "-q"])
     assert rc == 0
     for name in ("truevalues", "measuredvalues", "noisevalues", "weightbestfig",
                  "rganisofig", "fits", "centroid"):
@@ -264,8 +258,7 @@ def test_make_gauss_script_writes_its_outputs(tmp_path, capsys):
 
 
 def test_make_gauss_script_bad_config_is_one_line(tmp_path, capsys):
-    import gauss_experiment
-    rc = gauss_experiment.main(["--n", "10", "--outdir", str(tmp_path / "x"), "--stuff-config",
+    rc = gauss_cli.main(["--n", "10", "--outdir", str(tmp_path / "x"), "--stuff-config",
                                 str(tmp_path / "missing.yaml")])
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
-from gaussians import Mixture, covariance
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ksb import flags as F
 from ksb.measure import MeasureConfig, measure
+from ksb.testing.gaussians import Mixture, covariance
 
 TENSORS = ["psm11", "psm12", "psm21", "psm22", "psh11", "psh12", "psh21", "psh22"]
 

@@ -4,10 +4,10 @@ import itertools
 
 import numpy as np
 import pytest
-from gaussians import Mixture, covariance
 
 from ksb.measure import MeasureConfig, measure
 from ksb.moments import ksb_from_moments, reference_ksb, weighted_moments
+from ksb.testing.gaussians import Mixture, covariance
 
 N = 128  # stamp side
 

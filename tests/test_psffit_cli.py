@@ -3,9 +3,7 @@
 import json
 import os
 
-import chain
 import fitsio
-import galsim_shear_fields as gf
 import numpy as np
 import pytest
 
@@ -19,6 +17,8 @@ from ksb.psfmodel import FitConfig, build
 from ksb.selection import SelectionConfig
 from ksb.shear import ShearConfig, estimate
 from ksb.starsel import StarSelectConfig
+from ksb.testing import chain
+from ksb.testing import galsim_shear_fields as gf
 
 
 @pytest.fixture(scope="module")

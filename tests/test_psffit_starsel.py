@@ -1,6 +1,5 @@
 """ksb.starsel and ksb.psfmodel.build on GalSim-rendered fields: the stellar locus."""
 
-import galsim_shear_fields as gf
 import numpy as np
 import pytest
 
@@ -10,6 +9,7 @@ from ksb.measure import MeasureConfig, measure
 from ksb.psfmodel import FitConfig, build
 from ksb.selection import SelectionConfig
 from ksb.starsel import StarSelectConfig, faint_end, find_locus, saturated
+from ksb.testing import galsim_shear_fields as gf
 
 SAT = 60000.0
 

@@ -1,9 +1,9 @@
 """End to end on GalSim fields: ksb-findpeaks -> ksb-measure -> ksb-psffit -> ksb-shear.
 
-The fields (tests/galsim_shear_fields.py) have a Kolmogorov PSF (FWHM 0.7", 0.2"/px)
+The fields (ksb.testing.galsim_shear_fields) have a Kolmogorov PSF (FWHM 0.7", 0.2"/px)
 made anisotropic by a shear, sky not subtracted, Gaussian noise, stars on a
 locus and galaxies (exponential discs) in 90-degree ring pairs.  Positions and
-rg come from ksb-findpeaks (tests/chain.py: only the ids are matched to the
+rg come from ksb-findpeaks (ksb.testing.chain: only the ids are matched to the
 truth, to find ring partners).  The bounds were measured with truth positions
 and adaptive-moment rg, and hold with ksb-findpeaks (one set of seeds: tensor
 m = +0.01 / +0.08, scalar m = -0.08 / +0.02).
@@ -19,13 +19,13 @@ chi* = (0.063, -0.031): q* measured at the stars' own scale (the paper's
 procedure) under-corrects galaxies measured with larger weights by ~15 %.
 """
 
-import chain
-import galsim_shear_fields as gf
 import numpy as np
 import pytest
 
 from ksb import psffile
 from ksb.fits import read_table
+from ksb.testing import chain
+from ksb.testing import galsim_shear_fields as gf
 
 SHEARS = [(0.05, -0.03), (-0.04, 0.045), (0.0, 0.0), (0.025, 0.05)]
 

@@ -12,15 +12,15 @@ import pytest
 
 from ksb import config
 from ksb.cli.skymaker import OPTIONS
+from ksb.paper import PSF_ANISOTROPY
 from ksb.sim.psfcheck import star_anisotropy
 from ksb.sim.skymaker import config_from_options
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CONFIGS = os.path.join(HERE, "..", "configs")
 
-#: Erben et al. (2001), table psfanisotab
-TABLE = {1: (0.00, 0.00), 2: (0.00, 0.01), 3: (0.00, 0.00), 4: (0.00, 0.00),
-         5: (0.10, 0.07), 6: (0.06, 0.03), 7: (0.04, -0.03), 8: (0.00, 0.00)}
+#: Erben et al. (2001), table 2 (psfanisotab)
+TABLE = PSF_ANISOTROPY
 
 
 def load(path):

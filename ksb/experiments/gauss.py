@@ -85,6 +85,7 @@ import numpy as np
 
 from .. import flags as F
 from ..measure import MeasureConfig, measure, stamp_half_size
+from ..paper import SHEARS_GAUSSIAN
 from ..psfmodel import anisotropy_correction, psh_matrix, psm_matrix, q_star, trace_ratio
 from ..shear import (
     bootstrap_error,
@@ -100,9 +101,8 @@ from ..shear import (
 from ..sim.shear import ellipse_from_matrix, shape_matrix, shear_matrix, sheared_matrix
 from ..sim.stuff import RE_TO_H, make_catalogue
 
-#: the shears (g1, g2) of table summarytable
-PAPER_SHEARS = ((0.01, 0.007), (0.03, 0.05), (0.15, 0.1), (0.25, 0.2), (0.08, 0.27),
-                (0.2, 0.14), (0.14, 0.2))
+#: the shears (g1, g2) of table summarytable (Erben et al. 2001, table 1)
+PAPER_SHEARS = SHEARS_GAUSSIAN
 
 #: parameter spaces pi_U of figure weightbestfig
 WEIGHT_SPACES = ("none", "rg", "rg-m", "rg-snr")

@@ -1,11 +1,13 @@
 """Test fields rendered with GalSim (an independent renderer), known positions.
 
-Used by tests/test_findpeaks*.py and bin/bench_findpeaks.py.  Units are
+Used by tests/test_findpeaks*.py and :mod:`ksb.bench.findpeaks`.  Units are
 pixels and ADU; magnitudes are MAGZP - 2.5 log10(flux).
 """
 
 import galsim
 import numpy as np
+
+from ..errors import ConfigError
 
 MAGZP = 30.0
 #: FWHM of 0.7" at 0.206"/px, the paper's simulations
@@ -22,7 +24,7 @@ def psf(kind="moffat", fwhm=FWHM):
         return galsim.Kolmogorov(fwhm=fwhm)
     if kind == "gaussian":
         return galsim.Gaussian(fwhm=fwhm)
-    raise ValueError(kind)
+    raise ConfigError(f"unknown PSF kind {kind!r} (moffat, kolmogorov, gaussian)")
 
 
 def draw(image, obj, x, y, method="auto"):

@@ -1,4 +1,4 @@
-"""End-to-end driver (tests, bin/bench_shear.py): image -> peaks -> shapes -> PSF -> shear.
+"""End-to-end driver (tests, ksb.bench.shear): image -> peaks -> shapes -> PSF -> shear.
 
 Every step runs the console tool's ``main(argv)`` on files, as a user's
 Makefile would.  Where the positions and scales come from is one function,
@@ -13,13 +13,13 @@ import json
 import os
 
 import fitsio
-import galsim_shear_fields as gf
 import numpy as np
 
-from ksb.cli import findpeaks as findpeaks_cli
-from ksb.cli import measure as measure_cli
-from ksb.cli import psffit as psffit_cli
-from ksb.cli import shear as shear_cli
+from ..cli import findpeaks as findpeaks_cli
+from ..cli import measure as measure_cli
+from ..cli import psffit as psffit_cli
+from ..cli import shear as shear_cli
+from . import galsim_shear_fields as gf
 
 
 def truth_peaks(image_path, image, header, truth, spec):

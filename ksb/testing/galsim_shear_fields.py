@@ -1,7 +1,7 @@
-"""GalSim-rendered test fields (test-only): stars on a locus, galaxies in ring pairs.
+"""GalSim-rendered test fields: stars on a locus, galaxies in ring pairs.
 
 The fields stand in for real data in the ksb-psffit / ksb-shear tests and
-in ``bin/bench_shear.py``: sky *not* subtracted, Gaussian pixel noise, an
+in :mod:`ksb.bench.shear`: sky *not* subtracted, Gaussian pixel noise, an
 anisotropic (optionally spatially varying) ground-based PSF, stars over a
 range of magnitudes (optionally saturated), and galaxies in 90-degree ring
 pairs (the same intrinsic galaxy twice, the second rotated by 90 degrees,
@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import galsim
 import numpy as np
+
+from ..errors import ConfigError
 
 RG_PER_SIGMA = 1.107 * np.sqrt(2.0)  # rg = 1.107 a, a = sqrt(2) sigma
 
@@ -85,7 +87,8 @@ def render(spec):
     nstar_all = spec.nstars + spec.nsat_stars
     need = 2 * spec.npairs + nstar_all
     if need > len(cells):
-        raise ValueError(f"{need} objects do not fit in {len(cells)} cells")
+        raise ConfigError(f"{need} objects do not fit in {len(cells)} cells: raise n or "
+                          "lower cell")
     order = rng.permutation(len(cells))[:need]
     jit = spec.cell / 2 - 6
     xy = np.array([cells[k] for k in order], dtype=float) * spec.cell + spec.cell / 2 + 0.5
