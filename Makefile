@@ -32,8 +32,8 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q tests
 
-# one field of the SkyMaker experiment (PSF_1, the shear (0.03, 0.05) of
-# table summary2table) through the whole chain, then a short report
+# one field of the SkyMaker experiment (PSF_1, shear 2 = (0.03, 0.05) of
+# Erben et al. 2001, table 3) through the whole chain, then a short report
 DEMO := $(WORK)/demo
 demo: $(STAMP)
 	$(MAKE) --no-print-directory grid GRID=$(DEMO) PSFS=1 SHEARS=2 N=1 RING=0
@@ -72,25 +72,19 @@ bench-shear: $(STAMP)
 # peaks.fits, shapes.fits, psf.fits, shear.fits and shear.json, made from the
 # catalogue $(GRID)/cat/s<K>/<I>/cat.fits, which all PSFs share (the same
 # galaxies under every PSF).  P = 1..8 (configs/psf/psfP.yaml), K = 1..7 (the
-# shears of table summary2table), I = 1..N; with RING=1 also <I>r, the same
-# catalogue with every galaxy turned by 90 degrees (a ring pair: shape noise
-# cancels).  Every file depends on its inputs and its config, so `make -j2
-# grid` runs fields in parallel, and an interrupted run resumes where it
-# stopped with identical results (every step is seeded).
+# shears of Erben et al. 2001, table 3, from ksb/paper.py: ksb-stuff writes
+# the shear into the catalogue's header, where make table reads it back),
+# I = 1..N; with RING=1 also <I>r, the same catalogue with every galaxy turned
+# by 90 degrees (a ring pair: shape noise cancels).  Every file depends on its
+# inputs and its config, so `make -j2 grid` runs fields in parallel, and an
+# interrupted run resumes where it stopped with identical results (every step
+# is seeded).
 N ?= 10
 PSFS ?= 1 2 3 4 5 6 7 8
 SHEARS ?= 1 2 3 4 5 6 7
 RING ?= 0
 NPIX ?= 2048
 GRID ?= $(WORK)/grid$(if $(filter-out 2048,$(NPIX)),$(NPIX))
-# table summary2table: g1 g2 of shear K
-G_1 := 0.01 0.007
-G_2 := 0.03 0.05
-G_3 := 0.25 0.2
-G_4 := 0.08 0.14
-G_5 := 0.2 0.27
-G_6 := 0.2 0.14
-G_7 := 0.14 0.2
 CHAIN := configs/chain.yaml
 KSB = $(VENV)/bin/ksb
 _first = $(word 1,$(subst /, ,$(1)))
@@ -104,35 +98,33 @@ GRID_JSON := $(addsuffix /shear.json,$(FIELDS))
 GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shapes.fits \
 	psf.fits shear.json))
 
+# ksb-shear variants: make table-TAG runs ksb-shear with SHEAR_ARGS_TAG on
+# every field's shapes and PSF model (shear_TAG.fits and .json beside shear.*)
+# and makes table_TAG.md, table_TAG.csv, cells_TAG.csv and the figures from
+# them.  make table is the chain's own shear.json (no tag, no extra options).
+TAGS := pgsmooth
+# the paper's P^g_smooth (Erben et al. 2001, sect. 4.1)
+SHEAR_ARGS_pgsmooth := --pg-smooth rg
+TABLES := $(GRID)/table.md $(foreach t,$(TAGS),$(GRID)/table_$(t).md)
+VARIANT_JSON := $(foreach t,$(TAGS),$(addsuffix /shear_$(t).json,$(FIELDS)))
+# the tag of a field's shear[_TAG].json, given without .json: "" or TAG
+_tag = $(patsubst shear_%,%,$(filter shear_%,$(notdir $(1))))
+SKYTABLE := bin/skytable.py ksb/cli/skytable.py ksb/experiments/skytable.py
+
 grid: $(GRID_FILES)
 
 table: $(GRID)/table.md
-
-$(GRID)/table.md: $(GRID_FILES) bin/skytable.py
-	$(PY) bin/skytable.py $(GRID) --psfs "$(PSFS)" --shears "$(SHEARS)" --reals "$(_reals)" \
-	    $(foreach k,$(SHEARS),--g$(k) "$(G_$(k))")
-
-# the same grid with ksb-shear --pg-smooth rg (the paper's P^g_smooth): reuses
-# every field's shapes and PSF model, writes shear_pgsmooth.* and table_pgsmooth.md
-GRID_PGS := $(addsuffix /shear_pgsmooth.json,$(FIELDS))
-table-pgsmooth: $(GRID)/table_pgsmooth.md
-
-$(GRID)/table_pgsmooth.md: $(GRID_FILES) $(GRID_PGS) bin/skytable.py
-	$(PY) bin/skytable.py $(GRID) --tag pgsmooth --psfs "$(PSFS)" --shears "$(SHEARS)" \
-	    --reals "$(_reals)" $(foreach k,$(SHEARS),--g$(k) "$(G_$(k))")
-
-$(GRID)/psf%/shear_pgsmooth.json: $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(CHAIN)
-	$(KSB)-shear $(word 1,$^) $(word 2,$^) -o $(@D)/shear_pgsmooth.fits -c $(CHAIN) -q \
-	    --seed 1 --pg-smooth rg > $@.tmp && mv $@.tmp $@
+$(addprefix table-,$(TAGS)): table-%: $(GRID)/table_%.md
 
 $(GRID)/.started:
 	@mkdir -p $(@D) && date +%s > $@
 
-# catalogue K/I: seed I (the ring twin Ir has the same seed, turned by 90 deg)
+# catalogue K/I: shear K from ksb/paper.py, seed I (the ring twin Ir has the
+# same seed, turned by 90 deg)
 $(GRID)/cat/s%/cat.fits: configs/stuff.yaml | $(STAMP) $(GRID)/.started
 	@mkdir -p $(@D)
-	@k=$(call _first,$*); i=$(word 2,$(subst /, ,$*)); set -- $(G_$(call _first,$*)); \
-	rot=0; case $$i in *r) rot=90; i=$${i%r};; esac; \
+	@k=$(call _first,$*); i=$(word 2,$(subst /, ,$*)); g=$$($(PY) -m ksb.paper shear $$k); \
+	set -- $$g; rot=0; case $$i in *r) rot=90; i=$${i%r};; esac; \
 	$(KSB)-stuff -c $< -o $@ -q --seed $$i --g1 $$1 --g2 $$2 --rotate $$rot --nx $(NPIX) --ny $(NPIX)
 
 .SECONDEXPANSION:
@@ -155,16 +147,22 @@ $(GRID)/psf%/shapes.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits $(CHAI
 $(GRID)/psf%/psf.fits: $(GRID)/psf%/shapes.fits $(GRID)/psf%/image.fits $(CHAIN)
 	$(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) -q
 
-# the JSON summary is written to a temporary file and renamed, like the FITS
-$(GRID)/psf%/shear.json: $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(CHAIN)
-	$(KSB)-shear $(word 1,$^) $(word 2,$^) -o $(@D)/shear.fits -c $(CHAIN) -q \
-	    --seed 1 > $@.tmp && mv $@.tmp $@
-	@$(PY) bin/gridprogress.py $(GRID) $(words $(GRID_JSON))
+# shear.json, or shear_TAG.json of a variant; the JSON summary is written to a
+# temporary file and renamed, like the FITS
+$(GRID_JSON) $(VARIANT_JSON): %.json: $$(@D)/shapes.fits $$(@D)/psf.fits $(CHAIN)
+	$(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits -c $(CHAIN) -q \
+	    --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > $@.tmp && mv $@.tmp $@
+	$(if $(call _tag,$*),,@$(PY) bin/gridprogress.py $(GRID) $(words $(GRID_JSON)))
+
+# table.md, or table_TAG.md (stem _TAG) from the fields' shear_TAG.json
+$(TABLES): $(GRID)/table%.md: $(GRID_FILES) $$(addsuffix /shear$$*.json,$$(FIELDS)) $(SKYTABLE)
+	$(PY) bin/skytable.py $(GRID) -o $@ $(if $*,--tag $(*:_%=%)) --psfs "$(PSFS)" \
+	    --shears "$(SHEARS)" --reals "$(_reals)"
 
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
 	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits
 
-.PHONY: grid table table-pgsmooth
+.PHONY: grid table $(addprefix table-,$(TAGS))
 
 # ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]

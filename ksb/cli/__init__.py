@@ -3,4 +3,9 @@
 Each module is thin: parse options (``ksb.config``), read FITS
 (``ksb.fits``), call the numerical function, write FITS with provenance.
 Only this package imports click.
+
+Besides the six console scripts of the chain, the experiments' command
+lines (run by ``bin/``): :mod:`.skytable` and :mod:`.report` on the same
+:class:`~.common.Tool` frame, and :mod:`.gauss` (argparse: it writes a
+directory of tables).
 """

@@ -124,10 +124,13 @@ class Tool:
         ``regions``, ...).  With -o they must all differ from each other and
         from the inputs, and their directories must exist: checked before any
         work is done.
+    stdout : bool
+        Whether -o may be left out: the run then writes its text to stdout
+        (``Run.output`` is None).
     """
 
     def __init__(self, name, section, summary, inputs, options, run, description="",
-                 seed=False, outputs=()):
+                 seed=False, outputs=(), stdout=False):
         self.name = name
         self.section = section
         self.summary = summary
@@ -139,6 +142,7 @@ class Tool:
         self.run = run
         self.description = description
         self.outputs = tuple(outputs)
+        self.stdout = stdout
 
     # -- click -----------------------------------------------------------------
     def command(self):
@@ -155,8 +159,10 @@ class Tool:
         params = []
         for role, _ in self.inputs:
             params.append(click.argument(role.lower(), metavar=role, type=str))
-        params.append(click.option("-o", "--output", "output", required=True, type=str,
-                                   metavar="FILE", help="output file (written atomically)"))
+        params.append(click.option("-o", "--output", "output", required=not self.stdout,
+                                   type=str, metavar="FILE",
+                                   help="output file (written atomically)"
+                                   + ("; default: stdout" if self.stdout else "")))
         params.append(click.option("-c", "--config", "config", type=str, metavar="FILE.yaml",
                                    multiple=True, help=f"YAML config: keys are the options "
                                    f"below (or a '{self.section}:' section holding them); "
@@ -204,7 +210,7 @@ class Tool:
         """Outputs differ from each other and from the inputs; their directories exist."""
         ins = {os.path.abspath(p): role for role, p in inputs.items()}
         outs = set()
-        for path in [output, *extra]:
+        for path in [p for p in (output, *extra) if p is not None]:
             full = os.path.abspath(path)
             if full in ins:
                 raise InputError(f"the output would overwrite an input file ({ins[full]})",

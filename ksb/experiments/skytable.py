@@ -1,0 +1,308 @@
+"""The paper's table 4 (skysummarytable) and its figures from a SkyMaker grid (``make table``).
+
+Erben et al. 2001, sect. 6: for every PSF P and shear K the galaxies of all
+the cell's images are pasted together ("the objects from the ten images ...
+were pasted together and the means and errorbars ... obtained from this
+pasted catalog"): the weighted means of the per-galaxy tensor and scalar
+estimates with the weights ksb-shear assigned, errors from 200 bootstrap
+resamplings of the pasted catalogue.  The true shear of each cell is the
+one its catalogues carry in their header (:func:`ksb.experiments.grid.true_shear`).
+
+:func:`build` reads the grid and computes; :func:`write` writes, in one
+directory (``TAG`` the ksb-shear variant read, ``shear_TAG.{json,fits}``):
+
+* table_TAG.md, table_TAG.csv: relative error (g - g_true) / g_true in per
+  cent of g1 and g2, scalar and tensor, per PSF and shear; objects per
+  arcmin^2 and the stellar r_h from the fields of the first shear (the
+  paper's choice);
+* cells_TAG.csv: every cell's g, error and count;
+* shear_psf_TAG.png: recovered vs input shear per PSF (figures
+  skymakerres1fig, skymakerres2fig);
+* angles_TAG.png: theta_true - theta vs theta_true of the shear position
+  angle (figure anglesfig), without the weakest shear.
+
+Without a tag the names have no suffix (table.md, ...).
+"""
+
+import csv
+import json
+import os
+from dataclasses import dataclass
+
+import fitsio
+import numpy as np
+
+from ..errors import ConfigError, InputError
+from ..fits import atomic_output
+from ..plots import _pyplot, _save
+from ..shear import bootstrap_error, bootstrap_means, weighted_mean
+from .grid import field_dir, true_shear
+
+ESTIMATORS = (("scalar", "g1_scalar", "g2_scalar", "weight_scalar"),
+              ("tensor", "g1", "g2", "weight"))
+
+
+def _need(path):
+    if not os.path.exists(path):
+        raise InputError("no such file (is the grid complete? make grid)", path)
+    return path
+
+
+def read_cell(grid, p, k, reals, base="shear"):
+    """One cell: {real: per-galaxy table}, the per-field summaries, the stars' r_h."""
+    tables, summaries, rh = {}, [], []
+    for i in reals:
+        d = field_dir(grid, p, k, i)
+        with open(_need(os.path.join(d, f"{base}.json"))) as fh:
+            summaries.append(json.loads(fh.read().strip().splitlines()[-1]))
+        tables[i] = fitsio.read(_need(os.path.join(d, f"{base}.fits")))
+        rh.append(fitsio.read_header(_need(os.path.join(d, "psf.fits")), 0)
+                  .get("RHLOCUS", np.nan))
+    return tables, summaries, float(np.nanmedian(rh))
+
+
+def estimator_arrays(table):
+    """[(name, g (N, 2), w (N,))] of both estimators; unusable rows get weight 0."""
+    out = []
+    for name, c1, c2, cw in ESTIMATORS:
+        w = table[cw].astype(float)
+        g = np.stack([table[c1], table[c2]], axis=1).astype(float)
+        ok = np.isfinite(w) & np.isfinite(g).all(axis=1) & (w > 0)
+        out.append((name, np.where(ok[:, None], g, 0.0), np.where(ok, w, 0.0)))
+    return out
+
+
+def cell_estimates(table, rng, nboot):
+    """{estimator: (g1, g2, err1, err2)} for a pasted catalogue."""
+    est = estimator_arrays(table)
+    boots = bootstrap_means([(g, w) for _, g, w in est], nboot=nboot, rng=rng)
+    out = {}
+    for (name, g, w), boot in zip(est, boots):
+        mean = weighted_mean(g, w)
+        err = bootstrap_error(boot)
+        out[name] = (mean[0], mean[1], err[0], err[1])
+    return out
+
+
+def _pasted_mean(tables, reals):
+    """{estimator: (g1, g2)} of the images ``reals`` of a cell pasted."""
+    est = estimator_arrays(np.concatenate([tables[i] for i in reals]))
+    return {name: weighted_mean(g, w) for name, g, w in est}
+
+
+def ring_gain(cell_tables, reals):
+    """How much ring pairs save, from the grid's own images.
+
+    With images 1, 2 and their twins 1r, 2r in every cell: the variance of
+    g(1) - g(2) is twice that of one image, the variance of the difference
+    of the pair means g(1+1r) - g(2+2r) twice that of one pair.  For the
+    same error, plain images need var_image / var_pair / 2 times as many
+    images as ring pairs do (a pair is two images).
+
+    Parameters
+    ----------
+    cell_tables : dict (psf, shear) -> {real: table}
+    """
+    if not {"1", "2", "1r", "2r"} <= set(reals):
+        return None
+    d_img, d_pair = {}, {}
+    for tables in cell_tables.values():
+        one, two = _pasted_mean(tables, ["1"]), _pasted_mean(tables, ["2"])
+        p1, p2 = _pasted_mean(tables, ["1", "1r"]), _pasted_mean(tables, ["2", "2r"])
+        for name, *_ in ESTIMATORS:
+            d_img.setdefault(name, []).append(one[name] - two[name])
+            d_pair.setdefault(name, []).append(p1[name] - p2[name])
+    out = {}
+    for name in d_img:
+        v_img = np.mean(np.square(d_img[name])) / 2
+        v_pair = np.mean(np.square(d_pair[name])) / 2
+        out[name] = (np.sqrt(v_img), np.sqrt(v_pair), v_img / v_pair / 2)
+    return out
+
+
+@dataclass
+class SkyTable:
+    """The numbers of one table: what :func:`write` writes.
+
+    Attributes
+    ----------
+    psfs, shears, reals : list of str
+        The grid's PSFs P, shears K and realisations I (as in its paths).
+    gtrue : dict K -> (g1, g2)
+        The true shear of each K, from the catalogue headers.
+    cells : dict (P, K) -> {estimator: (g1, g2, err1, err2), "ngal": int}
+    density, rh_star : dict P -> float
+        Galaxies used per arcmin^2 and the stars' r_h (pix), first shear.
+    gain : dict or None
+        :func:`ring_gain`.
+    """
+
+    psfs: list
+    shears: list
+    reals: list
+    gtrue: dict
+    cells: dict
+    density: dict
+    rh_star: dict
+    gain: dict
+
+
+def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
+    """Read the grid's fields and catalogues; return the :class:`SkyTable`.
+
+    Parameters
+    ----------
+    grid : str
+    psfs, shears, reals : sequence of str
+    nboot : int
+        Bootstrap resamplings per cell.
+    seed : int
+        Seed of the bootstrap (one generator, cells in order).
+    tag : str
+        Read ``shear_TAG.{json,fits}`` (a ksb-shear variant); "" reads shear.*.
+    log : callable(str), optional
+        Progress messages.
+    """
+    psfs, shears, reals = list(psfs), list(shears), list(reals)
+    gtrue = {k: true_shear(grid, k, reals) for k in shears}
+    rng = np.random.default_rng(seed)
+    base = f"shear_{tag}" if tag else "shear"
+    cells, cell_tables, density, rh_star = {}, {}, {}, {}
+    for p in psfs:
+        for k in shears:
+            tables, summ, rh = read_cell(grid, p, k, reals, base)
+            cell_tables[p, k] = tables
+            table = np.concatenate(list(tables.values()))
+            cells[p, k] = cell_estimates(table, rng, nboot) | {"ngal": len(table)}
+            if k == shears[0]:
+                hdr = fitsio.read_header(os.path.join(field_dir(grid, p, k, reals[0]),
+                                                      "image.fits"))
+                area = hdr["NAXIS1"] * hdr["NAXIS2"] * hdr["PIXSCALE"] ** 2 / 3600.0
+                density[p] = np.mean([s["ngal"] for s in summ]) / area
+                rh_star[p] = rh
+        if log:
+            log(f"PSF_{p} done")
+    return SkyTable(psfs, shears, reals, gtrue, cells, density, rh_star,
+                    ring_gain(cell_tables, reals))
+
+
+def markdown(t):
+    """(header, rows, note) of the paper's table: relative errors in per cent."""
+    head = ["", *[f"g{j} {t.gtrue[k][j - 1]:g}" for k in t.shears for j in (1, 2)],
+            "objects/arcmin^2", "r_h (stars)"]
+    rows = []
+    for p in t.psfs:
+        for name, *_ in ESTIMATORS:
+            rel = []
+            for k in t.shears:
+                g1, g2 = t.cells[p, k][name][:2]
+                g1t, g2t = t.gtrue[k]
+                rel += [100 * (g1 - g1t) / g1t, 100 * (g2 - g2t) / g2t]
+            rows.append([f"PSF_{p} {name}", *(f"{v:.2f}" for v in rel),
+                         f"{t.density[p]:.0f}", f"{t.rh_star[p]:.2f}"])
+    note = (f"\nRelative error (g - g_true)/g_true in per cent; {len(t.reals)} images per "
+            f"cell pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
+            f"shear's images.\n")
+    if t.gain:
+        note += ("\nRing pairs (from this grid: images 1, 2 and their 90-degree twins): "
+                 + "; ".join(f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a "
+                             f"plain grid needs {v[2]:.1f} x the images for the same error"
+                             for name, v in t.gain.items()) + ".\n")
+    return head, rows, note
+
+
+def write(t, md_path, tag="", log=None):
+    """Write the table at ``md_path``, the CSVs and the figures beside it.
+
+    Every file is written to a temporary name and renamed; the Markdown
+    table (make's target) last, after the figures.  Figures are skipped,
+    with a message to ``log``, when matplotlib is missing.
+
+    Returns
+    -------
+    list of str
+        The Markdown table's lines (header, rule, rows).
+    """
+    sfx = f"_{tag}" if tag else ""
+    outdir = os.path.dirname(os.path.abspath(md_path))
+    with atomic_output(os.path.join(outdir, f"cells{sfx}.csv")) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["psf", "shear", "g1_true", "g2_true", "estimator", "g1", "g2",
+                        "g1err", "g2err", "ngal"])
+            for (p, k), c in t.cells.items():
+                for name, *_ in ESTIMATORS:
+                    w.writerow([p, k, *t.gtrue[k], name, *(f"{v:.6f}" for v in c[name]),
+                                c["ngal"]])
+    head, rows, note = markdown(t)
+    with atomic_output(os.path.join(outdir, f"table{sfx}.csv")) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            csv.writer(fh).writerows([head, *rows])
+    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    md += ["| " + " | ".join(r) + " |" for r in rows]
+    with atomic_output(md_path) as tmp:
+        with open(tmp, "w") as fh:
+            fh.write("\n".join(md) + "\n" + note)
+        try:
+            figures(t, outdir, sfx)
+        except ConfigError:
+            if log:
+                log("matplotlib not installed, no figures")
+    return md
+
+
+def figures(t, outdir, sfx=""):
+    """shear_psf{sfx}.png and angles{sfx}.png (figures skymakerres1fig, anglesfig) in ``outdir``.
+
+    Raises
+    ------
+    ConfigError
+        Without matplotlib.
+    """
+    plt = _pyplot()
+    psfs, shears, gtrue, cells = t.psfs, t.shears, t.gtrue, t.cells
+    ncol = min(4, len(psfs))
+    nrow = int(np.ceil(len(psfs) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 3.0 * nrow), squeeze=False)
+    for ax, p in zip(axes.ravel(), psfs):
+        for name, marker in (("tensor", "o"), ("scalar", "s")):
+            for j, col in ((0, "C0"), (1, "C3")):
+                gt = [gtrue[k][j] for k in shears]
+                gm = [cells[p, k][name][j] for k in shears]
+                ge = [cells[p, k][name][2 + j] for k in shears]
+                ax.errorbar(gt, np.subtract(gm, gt), ge, fmt=marker, color=col, ms=3,
+                            mfc="none" if name == "scalar" else col,
+                            label=f"g{j + 1} {name}")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_title(f"PSF_{p}")
+        ax.set_xlabel("input g")
+        ax.set_ylabel("recovered - input")
+    axes.ravel()[0].legend(fontsize=6)
+    for ax in axes.ravel()[len(psfs):]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    _save(fig, os.path.join(outdir, f"shear_psf{sfx}.png"))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for p in psfs:
+        for name, marker in (("tensor", "D"), ("scalar", "+")):
+            tt, dt = [], []
+            for k in shears:
+                g1, g2 = gtrue[k]
+                if np.hypot(g1, g2) < 0.02:  # the paper omits the weakest shear
+                    continue
+                th_true = 0.5 * np.degrees(np.arctan2(g2, g1))
+                m1, m2 = cells[p, k][name][:2]
+                th = 0.5 * np.degrees(np.arctan2(m2, m1))
+                tt.append(th_true)
+                dt.append(th_true - th)
+            ax.plot(tt, dt, marker, ms=4, label=f"PSF_{p} {name}" if p == psfs[0] else None,
+                    color=f"C{int(p) % 10}")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("position angle of the input shear [deg]")
+    ax.set_ylabel("theta_true - theta [deg]")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    _save(fig, os.path.join(outdir, f"angles{sfx}.png"))
+    plt.close(fig)
