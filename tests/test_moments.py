@@ -4,11 +4,11 @@ import itertools
 
 import numpy as np
 import pytest
-from gaussians import Mixture, covariance
 
 from ksb import tensors
 from ksb.measure import MeasureConfig, measure
 from ksb.moments import ksb_from_moments, reference_ksb, weighted_moments
+from ksb.testing.gaussians import Mixture, covariance
 
 N = 128  # stamp side
 

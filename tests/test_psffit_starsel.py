@@ -2,7 +2,6 @@
 
 import dataclasses
 
-import galsim_shear_fields as gf
 import numpy as np
 import pytest
 
@@ -12,6 +11,7 @@ from ksb.measure import MeasureConfig, measure
 from ksb.psf import FitConfig, StarSelectConfig, build
 from ksb.psf.stars import faint_end, find_locus, locus_stars, saturated
 from ksb.selection import SelectionConfig, select
+from ksb.testing import galsim_shear_fields as gf
 
 SAT = 60000.0
 

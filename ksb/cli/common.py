@@ -101,10 +101,13 @@ class Tool:
         The config dataclasses the options make (``MeasureConfig``): each is
         built once before the run, so that its checks fail early and name
         the command-line flag.
+    stdout : bool
+        Whether -o may be left out: the run then writes its text to stdout
+        (``Run.output`` is None).
     """
 
     def __init__(self, name, section, summary, inputs, options, run, description="",
-                 seed=False, outputs=(), configs=()):
+                 seed=False, outputs=(), configs=(), stdout=False):
         self.name = name
         self.section = section
         self.summary = summary
@@ -117,6 +120,7 @@ class Tool:
         self.description = description
         self.outputs = tuple(outputs)
         self.configs = tuple(configs)
+        self.stdout = stdout
 
     # -- click -----------------------------------------------------------------
     def command(self):
@@ -133,8 +137,10 @@ class Tool:
         params = []
         for role, _ in self.inputs:
             params.append(click.argument(role.lower(), metavar=role, type=str))
-        params.append(click.option("-o", "--output", "output", required=True, type=str,
-                                   metavar="FILE", help="output file (written atomically)"))
+        params.append(click.option("-o", "--output", "output", required=not self.stdout,
+                                   type=str, metavar="FILE",
+                                   help="output file (written atomically)"
+                                   + ("; default: stdout" if self.stdout else "")))
         params.append(click.option("-c", "--config", "config", type=str, metavar="FILE.yaml",
                                    multiple=True, help=f"YAML config: keys are the options "
                                    f"below (or a '{self.section}:' section holding them); "
@@ -182,7 +188,7 @@ class Tool:
         """Outputs differ from each other and from the inputs; their directories exist."""
         ins = {os.path.abspath(p): role for role, p in inputs.items()}
         outs = set()
-        for path in [output, *extra]:
+        for path in [p for p in (output, *extra) if p is not None]:
             full = os.path.abspath(path)
             if full in ins:
                 raise InputError(f"the output would overwrite an input file ({ins[full]})",
