@@ -253,7 +253,7 @@ def newton_step(s, j, i):
     return dy, dx, value
 
 
-def _link(prev_xy, new_xy, dmax):
+def link_peaks(prev_xy, new_xy, dmax):
     """Index into prev of the trajectory each new peak joins (-1: none).
 
     Each previous peak is taken by at most one new peak, the nearest.
@@ -394,7 +394,7 @@ def detect(image, cfg=None, mask=None, progress=None):
         x = (i + dx) * hx
         y = (j + dy) * hy
         xy = np.column_stack([x, y])
-        link = _link(prev_xy, xy, cfg.link * r)
+        link = link_peaks(prev_xy, xy, cfg.link * r)
         line = np.full(len(j), -1, dtype=np.int64)
         line[link >= 0] = prev_line[link[link >= 0]]
         new = line < 0

@@ -14,7 +14,8 @@ from .errors import ConfigError
 from .fits import atomic_output
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend, or a one-line error naming the extra."""
     try:
         import matplotlib
     except ImportError:
@@ -24,7 +25,8 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path):
+def save_figure(fig, path):
+    """Write ``fig`` as a PNG, atomically (temporary file + rename)."""
     with atomic_output(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
 
@@ -50,7 +52,7 @@ def psffit_plots(prefix, shapes, stars, locus, model):
     locus : ksb.psf.stars.Locus
     model : ksb.psf.model.PSFModel
     """
-    plt = _pyplot()
+    plt = pyplot()
     used = stars["used"] == 1
     clipped = (stars["flags"] & F.PSF_CLIPPED) != 0
     sat = (stars["flags"] & F.STAR_SATURATED) != 0
@@ -73,7 +75,7 @@ def psffit_plots(prefix, shapes, stars, locus, model):
     ax.set_title(f"stellar locus: r_h {locus.rh_min:.2f}-{locus.rh_max:.2f} px, "
                  f"mag {locus.mag_bright:.1f}-{locus.mag_faint:.1f}")
     ax.legend(fontsize=8, loc="upper left")
-    _save(fig, f"{prefix}_rhmag.png")
+    save_figure(fig, f"{prefix}_rhmag.png")
     plt.close(fig)
 
     ny, nx = model.image_shape
@@ -94,5 +96,5 @@ def psffit_plots(prefix, shapes, stars, locus, model):
         ax.set_title(title)
         ax.set_xlabel("x [pix]")
     axes[0].set_ylabel("y [pix]")
-    _save(fig, f"{prefix}_whiskers.png")
+    save_figure(fig, f"{prefix}_whiskers.png")
     plt.close(fig)

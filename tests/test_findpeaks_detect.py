@@ -8,7 +8,7 @@ from scipy import ndimage
 
 from ksb import flags as F
 from ksb import scalespace as ss
-from ksb.detect import FindConfig, _link, detect, findpeaks, local_maxima, newton_step
+from ksb.detect import FindConfig, detect, findpeaks, link_peaks, local_maxima, newton_step
 from ksb.errors import ConfigError, InputError
 from ksb.testing.galsim_fields import FWHM, draw, gaussian_grid, match, psf, random_field
 
@@ -68,11 +68,11 @@ def test_newton_step_finds_a_gaussian_peak(e, beta):
 def test_link_takes_the_nearest_and_each_trajectory_once():
     prev = np.array([[10.0, 10.0], [20.0, 10.0]])
     new = np.array([[10.4, 10.0], [10.1, 10.0], [20.0, 11.5], [50.0, 50.0]])
-    out = _link(prev, new, dmax=1.0)
+    out = link_peaks(prev, new, dmax=1.0)
     # new[1] is nearer prev[0] than new[0]; new[2] is too far from prev[1]
     assert out.tolist() == [-1, 0, -1, -1]
-    assert _link(prev, new, dmax=2.0).tolist() == [-1, 0, 1, -1]
-    assert _link(np.zeros((0, 2)), new, 1.0).tolist() == [-1] * 4
+    assert link_peaks(prev, new, dmax=2.0).tolist() == [-1, 0, 1, -1]
+    assert link_peaks(np.zeros((0, 2)), new, 1.0).tolist() == [-1] * 4
 
 
 # -- scale and position -------------------------------------------------------

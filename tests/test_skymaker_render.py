@@ -72,10 +72,10 @@ def test_exact_flux_centroid_and_second_moments(gal):
     assert cx == pytest.approx(x, abs=1e-5) and cy == pytest.approx(y, abs=1e-5)
     want = np.eye(2) * (A_PSF ** 2 / 2 + 1 / 12)      # Gaussian PSF + pixel
     if bt > 0:
-        c = r._tables[round(n, 3)].c[plan["bulge_rung"][0]]
+        c = r.tables[round(n, 3)].c[plan["bulge_rung"][0]]
         want = want + bt * q_component(re, qb, pab, radial_r2(n, sersic_b(n), c))
     if bt < 1:
-        c = r._tables[1.0].c[plan["disk_rung"][0]]
+        c = r.tables[1.0].c[plan["disk_rung"][0]]
         want = want + (1 - bt) * q_component(h, qd, pad, radial_r2(1, 1.0, c))
     np.testing.assert_allclose(q, [want[0, 0], want[1, 1], want[0, 1]], rtol=1e-4,
                                atol=1e-4 * want[0, 0])
@@ -112,8 +112,8 @@ def test_galaxy_matches_galsim(gal):
     """
     r = Renderer(GAUSS, threshold=0.02)
     img, plan = draw(r, one(*gal))
-    cb = r._tables[round(gal[1], 3)].c[plan["bulge_rung"][0]] if gal[0] > 0 else 0
-    cd = r._tables[1.0].c[plan["disk_rung"][0]] if gal[0] < 1 else 0
+    cb = r.tables[round(gal[1], 3)].c[plan["bulge_rung"][0]] if gal[0] > 0 else 0
+    cd = r.tables[1.0].c[plan["disk_rung"][0]] if gal[0] < 1 else 0
     g = galsim.Convolve(galsim_galaxy(gal, cb, cd), galsim.Gaussian(sigma=A_PSF / np.sqrt(2) * PIX))
     x, y = gal[8], gal[9]
     ref = g.drawImage(nx=300, ny=300, scale=PIX, offset=(x - 149.5, y - 149.5)).array
@@ -140,8 +140,8 @@ def test_galaxy_through_the_optical_psf_matches_galsim():
     gal = GALAXIES[2]
     r = Renderer(psf, threshold=0.02)
     img, plan = draw(r, one(*gal))
-    cb = r._tables[4.0].c[plan["bulge_rung"][0]]
-    cd = r._tables[1.0].c[plan["disk_rung"][0]]
+    cb = r.tables[4.0].c[plan["bulge_rung"][0]]
+    cd = r.tables[1.0].c[plan["disk_rung"][0]]
     # GalSim's PSF as an image (its OpticalPSF would size its pupil plane for
     # the galaxy's extent)
     fine = galsim_psf(d80, **track).drawImage(nx=513, ny=513, scale=PIX / 4, method="no_pixel")

@@ -134,14 +134,14 @@ def galsim_peer(table, cfg, nsub, rng):
         bt = one.bt[0]
         if bt > 0:
             n = one.bulge_n[0]
-            c = r._tables[round(float(n), 3)].c[plan["bulge_rung"][i]]
+            c = r.tables[round(float(n), 3)].c[plan["bulge_rung"][i]]
             s = np.sqrt(one.bulge_q[0]) * p
             parts.append(galsim.Sersic(n, scale_radius=one.bulge_a[0] * s / sersic_b(n) ** n,
                                        trunc=c * one.bulge_a[0] * s, flux=one.flux[0] * bt,
                                        gsparams=gsp)
                          .shear(q=one.bulge_q[0], beta=one.bulge_pa[0] * galsim.radians))
         if bt < 1:
-            c = r._tables[1.0].c[plan["disk_rung"][i]]
+            c = r.tables[1.0].c[plan["disk_rung"][i]]
             s = np.sqrt(one.disk_q[0]) * p
             parts.append(galsim.Sersic(1, scale_radius=one.disk_a[0] * s,
                                        trunc=c * one.disk_a[0] * s,

@@ -9,7 +9,7 @@ from ..config import Option, from_values
 from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table
 from ..measure import MeasureConfig
-from ..plots import _pyplot
+from ..plots import pyplot
 from ..provenance import config_from_history, wrap
 from ..psf import FitConfig, StarSelectConfig, build
 from ..psf.file import write as write_psfmodel
@@ -76,7 +76,7 @@ def measure_config(c, history, shapes_path, log, saturate):
 def run(r):
     c = r.config
     if c["plot"]:
-        _pyplot()  # fail now, not after the fit, when matplotlib is missing
+        pyplot()  # fail now, not after the fit, when matplotlib is missing
     shapes_path, image_path = r.inputs["SHAPES"], r.inputs["IMAGE"]
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "sky"),
                                nonempty=True)

@@ -32,7 +32,7 @@ import os
 import numpy as np
 
 from ..fits import atomic_output
-from ..plots import _pyplot, _save
+from ..plots import pyplot, save_figure
 from .gauss import WEIGHT_SPACES, sample_name
 
 # -- derived tables -----------------------------------------------------------------
@@ -431,7 +431,7 @@ def _finish(fig, plt, outdir, name, paths):
     """Lay out, save (atomically) and close a figure; append its path."""
     fig.tight_layout()
     paths.append(os.path.join(outdir, name))
-    _save(fig, paths[-1])
+    save_figure(fig, paths[-1])
     plt.close(fig)
 
 
@@ -451,7 +451,7 @@ def _shear_panels(ax_pair, rows, value, ylabel, errors=True):
 
 def figures(res, outdir):
     """Write the five PNG figures; returns their paths."""
-    plt = _pyplot()
+    plt = pyplot()
     cfg = res.config
     paths = []
 

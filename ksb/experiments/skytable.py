@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import ConfigError, InputError
 from ..fits import atomic_output
-from ..plots import _pyplot, _save
+from ..plots import pyplot, save_figure
 from ..shear import bootstrap_error, bootstrap_means, weighted_mean
 from .grid import field_dir, true_shear
 
@@ -259,7 +259,7 @@ def figures(t, outdir, sfx=""):
     ConfigError
         Without matplotlib.
     """
-    plt = _pyplot()
+    plt = pyplot()
     psfs, shears, gtrue, cells = t.psfs, t.shears, t.gtrue, t.cells
     ncol = min(4, len(psfs))
     nrow = int(np.ceil(len(psfs) / ncol))
@@ -281,7 +281,7 @@ def figures(t, outdir, sfx=""):
     for ax in axes.ravel()[len(psfs):]:
         ax.set_visible(False)
     fig.tight_layout()
-    _save(fig, os.path.join(outdir, f"shear_psf{sfx}.png"))
+    save_figure(fig, os.path.join(outdir, f"shear_psf{sfx}.png"))
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5, 4))
@@ -304,5 +304,5 @@ def figures(t, outdir, sfx=""):
     ax.set_ylabel("theta_true - theta [deg]")
     ax.legend(fontsize=6)
     fig.tight_layout()
-    _save(fig, os.path.join(outdir, f"angles{sfx}.png"))
+    save_figure(fig, os.path.join(outdir, f"angles{sfx}.png"))
     plt.close(fig)

@@ -222,7 +222,9 @@ class PSFModel:
         return w
 
     # -- transfer functions ----------------------------------------------------
-    def _frequency_max(self):
+    def frequency_max(self):
+        """Highest spatial frequency (cycles per pixel) the transfer function is
+        tabulated to: the aliased band plus a margin."""
         return (self.alias + 0.5) * np.sqrt(2.0) + 0.01
 
     def _optical_tables(self):
@@ -232,7 +234,7 @@ class PSFModel:
             lam = c.wavelength * 1e-6
             prad = self.pixscale * ARCSEC
             du = lam / (c.optics_size * prad)
-            bmax = lam * self._frequency_max() / prad
+            bmax = lam * self.frequency_max() / prad
             grid = PupilGrid(c.pupil, du, bmax)
             self._optics = []
             for v in self._vy:

@@ -139,7 +139,8 @@ class Renderer:
         self.keep = min(float(keep), 1 - LOST_MAX)
         self.sizes = np.array([s for s in SIZES if s <= max_size] or [SIZES[0]])
         self._env = None
-        self._tables = {}
+        #: Hankel-transform tables of the profiles, by Sersic n (built when needed)
+        self.tables = {}
 
     # -- sizes -----------------------------------------------------------------
     def _envelope(self):
@@ -179,12 +180,12 @@ class Renderer:
 
     def _table(self, n, beta, kappa_max):
         key = round(float(n), 3)
-        t = self._tables.get(key)
+        t = self.tables.get(key)
         if t is None or t.kappa_max < kappa_max:
             c0 = radius_enclosing(n, beta, self.keep)
             c1 = radius_enclosing(n, beta, 1 - LOST_MAX)
             t = TruncatedProfileFT(n, beta, c0, c1, kappa_max * 1.02)
-            self._tables[key] = t
+            self.tables[key] = t
         return t
 
     def _truncation(self, flux, a, q, n, beta, lo, hi):
@@ -206,7 +207,7 @@ class Renderer:
         radius ``radius`` (n,) the stamp must hold.
         """
         n = len(src)
-        kmax = 2 * np.pi * self.psf._frequency_max()
+        kmax = 2 * np.pi * self.psf.frequency_max()
         radius = np.zeros(n)
         bulge_rung = np.zeros(n, np.intp)
         disk_rung = np.zeros(n, np.intp)
@@ -264,14 +265,14 @@ class Renderer:
             j = idx[s]
             kap = ellipse_kappa2(kx, ky, f4(src.bulge_a[j, None, None]),
                                  f4(src.bulge_q[j, None, None]), f4(src.bulge_pa[j, None, None]))
-            t = self._tables[round(float(nn), 3)]
+            t = self.tables[round(float(nn), 3)]
             out[s] += f4(bt[s, None, None]) * t(kap, plan["bulge_rung"][j, None, None])
         s = np.flatnonzero(gal & (bt < 1))
         if len(s):
             j = idx[s]
             kap = ellipse_kappa2(kx, ky, f4(src.disk_a[j, None, None]),
                                  f4(src.disk_q[j, None, None]), f4(src.disk_pa[j, None, None]))
-            t = self._tables[1.0]
+            t = self.tables[1.0]
             out[s] += f4(1 - bt[s, None, None]) * t(kap, plan["disk_rung"][j, None, None])
         s = np.flatnonzero(kind == GAUSSIAN)
         if len(s):
