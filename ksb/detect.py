@@ -114,6 +114,16 @@ class FindConfig(Config):
                             "floor of 1, to one object in 600)", ge=0.0)
     saturate: float = param(None, "ADU", "saturation level (before sky subtraction); "
                             "default: header SATURATE")
+    rg_scale: str = param("ksb", "", "the weight scale rg written for ksb-measure: 'imcat' = "
+                          f"{ss.IMCAT_RG_PER_RF:g} rf (IMCAT hfindpeaks' rg, which getshapes "
+                          "weights with), 'ksb' = 1.107 a = 1.2032 rf for a circular "
+                          "Gaussian exp(-r^2/a^2) (Erben et al. 2001, sect. 4)",
+                          choices=("imcat", "ksb"))
+    newton: str = param("hessian", "", "sub-pixel peak position: 'imcat' = the paper's "
+                        "per-axis Newton-Raphson step -I_x/I_xx, -I_y/I_yy on the smoothed "
+                        "image (IMCAT getpeaks), 'hessian' = the full 2-D step on ln I "
+                        "(unbiased for tilted elongated peaks and on coarse grids)",
+                        choices=("imcat", "hessian"))
     ratio: float = ss.RATIO
     footprint: float = 2.0
     zmax: float = ss.ZMAX
@@ -218,7 +228,7 @@ def _quadratic_peak(c, xm, xp, ym, yp, pp, pm, mp, mm):
     return dy, dx, np.maximum(value, c)
 
 
-def newton_step(s, j, i):
+def newton_step(s, j, i, method="hessian"):
     """Sub-grid position of the peak at grid point (j, i), and its value.
 
     The paper's Newton-Raphson step delta = -I'/I'' on the smoothed image
@@ -231,6 +241,11 @@ def newton_step(s, j, i):
     the quadratic, or exp of it) is a smooth function of scale even when
     the grid point is half a step from the peak, which keeps nu(rf), and so
     rf at its maximum, accurate.
+
+    With ``method="imcat"`` the offsets are instead the paper's per-axis
+    step delta_x = -I_x/I_xx, delta_y = -I_y/I_yy on ``s`` itself (IMCAT's
+    getpeaks; no step where |I_xx| is zero), while the value is the one
+    above (it serves the choice of scale, not the position).
 
     Returns
     -------
@@ -250,7 +265,17 @@ def newton_step(s, j, i):
         dy = np.where(positive, ly, dy)
         dx = np.where(positive, lx, dx)
         value = np.where(positive, np.exp(lval), value)
+    if method == "imcat":
+        c, xm, xp, ym, yp = v[:5]
+        dx, dy = _axis_step(xm, c, xp), _axis_step(ym, c, yp)
     return dy, dx, value
+
+
+def _axis_step(m, c, p):
+    """The paper's Newton-Raphson step -f'/f'' along one axis (0 where f'' = 0)."""
+    fpp = p - 2 * c + m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.abs(fpp) > 1e-20, -0.5 * (p - m) / fpp, 0.0)
 
 
 def link_peaks(prev_xy, new_xy, dmax):
@@ -390,7 +415,7 @@ def detect(image, cfg=None, mask=None, progress=None):
                 progress(1)
             continue
         j, i = local_maxima(s, floor * sigma_d[lev], jv, iv)
-        dy, dx, fs = newton_step(s, j, i)
+        dy, dx, fs = newton_step(s, j, i, cfg.newton)
         x = (i + dx) * hx
         y = (j + dy) * hy
         xy = np.column_stack([x, y])
@@ -466,10 +491,15 @@ def _objects(p, rf, cfg):
     out["ypeak"] = p["ypk"][best]
     out["nu"] = nu
     out["rf"] = rf_best
-    out["rg"] = ss.rg_per_rf(cfg.ratio) * rf_best
+    out["rg"] = rg_per_rf(cfg) * rf_best
     out["flux"] = ss.flux_per_fs(cfg.ratio) * fs * rf_best**2
     out["flags"] = 0
     return out
+
+
+def rg_per_rf(cfg):
+    """rg / rf of the ``rg_scale`` of ``cfg`` (a :class:`FindConfig`)."""
+    return ss.IMCAT_RG_PER_RF if cfg.rg_scale == "imcat" else ss.rg_per_rf(cfg.ratio)
 
 
 def _set_flags(peaks, bad, saturated, cfg):

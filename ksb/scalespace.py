@@ -54,6 +54,9 @@ ZMAX = 12.0
 #: r_g = KSB_RG_PER_A * a for a circular Gaussian I ~ exp(-r^2 / a^2)
 #: (Erben et al. 2001, sect. 4: "r_g = 1.107 sqrt(2) a b / sqrt(a^2 + b^2)").
 KSB_RG_PER_A = 1.107
+#: IMCAT hfindpeaks' 'rg' column: RFACTOR * rf (its empirical rf -> r_h factor),
+#: the weight scale getshapes then uses by default (``getshapes -r rg -m 1``).
+IMCAT_RG_PER_RF = 0.66
 
 
 def levels(rf_min=0.5, rf_max=20.0, dlnr=0.2):
@@ -143,7 +146,8 @@ def rg_per_rf(ratio=RATIO):
 
     With a = sqrt(2) s and rf* = sqrt(u*) s: 1.107 sqrt(2 / u*) = 1.2032
     for ratio 2 (IMCAT's hfindpeaks writes 0.66 rf* into its 'rg' column
-    instead, an empirical half-light radius).
+    instead, :data:`IMCAT_RG_PER_RF`, an empirical half-light radius, and
+    getshapes weights with that).
     """
     return KSB_RG_PER_A * np.sqrt(2.0 / gaussian_optimum(ratio))
 

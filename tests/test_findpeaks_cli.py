@@ -109,7 +109,8 @@ def test_bad_input_one_line_exit_2_no_output(case, tmp_path, capsys):
 def test_help_documents_the_conventions(capsys):
     assert main(["--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
-    for needle in ("1.107 a", "1-based", "rg = 1.2032 rf", "--nu-min", "default: 4.0",
+    for needle in ("1.107 a", "1-based", "1.2032 rf", "0.66 rf", "--rg-scale", "--newton",
+                   "--nu-min", "default: 4.0",
                    "DET_SATURATED", "--regions", "sigma_d"):
         assert needle in text, needle
 

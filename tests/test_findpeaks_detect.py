@@ -92,6 +92,47 @@ def test_rg_is_ksb_rg_of_a_circular_gaussian(sigma):
     assert np.median(p["flux"]) == pytest.approx(1000.0, rel=0.02)
 
 
+def test_rg_scale_imcat_and_the_papers_newton_step():
+    """--rg-scale imcat writes IMCAT's rg = 0.66 rf; --newton imcat moves only x, y.
+
+    On isolated round Gaussians (sigma 2 px) the paper's per-axis step on the
+    smoothed values is off by ~0.02 px (a parabola through a Gaussian peak),
+    the 2-D step on ln I by ~0.004 px; the objects, rf and nu do not depend
+    on the step.
+    """
+    img, pos = gaussian_grid(384, 2.0, 1000.0, 40, seed=2)
+    ksb = findpeaks(img, NOISELESS)
+    imcat = findpeaks(img, FindConfig(sigma_sky=1e-3, sky=0.0, rg_scale="imcat",
+                                      newton="imcat"))
+    np.testing.assert_allclose(imcat["rg"], ss.IMCAT_RG_PER_RF * imcat["rf"])
+    np.testing.assert_allclose(imcat["rf"], ksb["rf"], rtol=1e-12)
+    np.testing.assert_allclose(imcat["nu"], ksb["nu"], rtol=1e-12)
+    err = {}
+    for name, p in (("ksb", ksb), ("imcat", imcat)):
+        det, found = match(p["x"], p["y"], pos[:, 0], pos[:, 1], 0.5)
+        assert found.all() and len(p) == len(pos)
+        err[name] = np.hypot(p["x"] - pos[det, 0], p["y"] - pos[det, 1])
+    assert err["ksb"].max() < 0.015 and np.median(err["ksb"]) < 0.006
+    assert err["imcat"].max() < 0.035 and np.median(err["imcat"]) > np.median(err["ksb"])
+
+
+def test_newton_step_imcat_is_the_per_axis_step():
+    """method='imcat': delta_x = -I_x/I_xx, delta_y = -I_y/I_yy from 3x3 differences.
+
+    Exact for a separable parabola; the cross term of a tilted peak is
+    ignored (the reason for the default 2-D step).
+    """
+    yy, xx = np.mgrid[0:7, 0:7].astype(float)
+    para = 100 - 2.0 * (xx - 3.3) ** 2 - 0.5 * (yy - 2.8) ** 2
+    dy, dx, _ = newton_step(para, np.array([3]), np.array([3]), method="imcat")
+    assert (dx[0], dy[0]) == (pytest.approx(0.3), pytest.approx(-0.2))
+    tilted = para - 0.8 * (xx - 3.3) * (yy - 2.8)
+    dy, dx, _ = newton_step(tilted, np.array([3]), np.array([3]), method="imcat")
+    assert abs(dx[0] - 0.3) > 0.01
+    dy, dx, _ = newton_step(tilted, np.array([3]), np.array([3]))
+    assert (dx[0], dy[0]) == (pytest.approx(0.3, abs=0.01), pytest.approx(-0.2, abs=0.01))
+
+
 def test_rg_with_pixel_response_uses_the_pixelised_size():
     sigma = 1.5
     img, _pos = gaussian_grid(256, sigma, 1000.0, 40, seed=3, method="auto")

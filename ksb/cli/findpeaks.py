@@ -8,7 +8,7 @@ from .. import flags as F
 from .. import regions, schema
 from .. import scalespace as ss
 from ..config import Option
-from ..detect import FindConfig, detect
+from ..detect import FindConfig, detect, rg_per_rf
 from ..errors import InputError
 from ..fits import atomic_output, image_meta, read_mask, read_science_image, write_table
 from ..progress import Progress
@@ -32,11 +32,11 @@ DESCRIPTION = (
     "levels and each trajectory gives one object at its maximum of nu in scale "
     "(not at either end of the trajectory). "
     "Output columns: " + schema.help_columns("peaks") + ". x, y: the peak refined by the "
-    "Newton-Raphson step -I'/I'' on the smoothed image; xpeak, ypeak: the "
-    "integer peak pixel; rg: the Gaussian weight sigma for ksb-measure, "
-    f"rg = {ss.rg_per_rf():.4f} rf, chosen so that a circular Gaussian "
-    "exp(-r^2/a^2) gets rg = 1.107 a = 1.566 sigma, the KSB r_g of the paper "
-    "(sect. 4); IMCAT's own 'rg' column would be 0.66 rf; rf: the "
+    "Newton-Raphson step -I'/I'' on the smoothed image (--newton); xpeak, ypeak: the "
+    "integer peak pixel; rg: the Gaussian weight sigma for ksb-measure (--rg-scale): "
+    f"IMCAT's {ss.IMCAT_RG_PER_RF:g} rf, or {ss.rg_per_rf():.4f} rf, which gives a circular "
+    "Gaussian exp(-r^2/a^2) rg = 1.107 a = 1.566 sigma, the KSB r_g of the paper "
+    "(sect. 4); rf: the "
     "filter radius at the nu maximum, interpolated between levels; flux: "
     f"{ss.flux_per_fs():.2f} * smoothed peak * rf^2, exact for a Gaussian, rough "
     "otherwise; flags: " + ", ".join(f"{f.name}={f.bit} ({f.doc})" for f in F.FLAGS
@@ -69,7 +69,7 @@ def run(r):
               ("NLEVELS", len(det.rf), "filter levels"),
               ("RFMIN", float(det.rf[0]), "smallest filter radius [pix]"),
               ("RFMAXLEV", float(det.rf[-1]), "largest filter radius [pix]"),
-              ("RGPERRF", float(ss.rg_per_rf(cfg.ratio)), "rg / rf (1.107 a for a Gaussian)"),
+              ("RGPERRF", float(rg_per_rf(cfg)), f"rg / rf (rg_scale {cfg.rg_scale})"),
               ("SATURATE", meta["saturate"] if meta["saturate"] is not None else "none",
                "saturation level used [ADU]"),
               ("NBADPIX", det.nbad, "NaN or masked pixels")]
