@@ -47,6 +47,12 @@ class MeasureConfig(Config):
     box_factor: float = param(3.0, "rg", "integration box |dx|, |dy| <= box_factor * rg "
                               "(Erben et al. 2001, sect. 5: 3); also the aperture radius for "
                               "flux and rh", ge=0.5)
+    centroid: str = param("imcat", "", "'iterate' = the weighted centroid of eq. goodposeq, "
+                          "iterated from the PEAKS position, is the centre of the moments and "
+                          "dpos its distance from that position; 'imcat' = IMCAT getshapes: "
+                          "no iteration, the moments about the PEAKS position and dpos = "
+                          "|sum W I (x - x0)| / flux with the aperture flux",
+                          choices=("iterate", "imcat"))
     max_iter: int = param(30, "", "centroid iterations cap (flag NOCONVERGE)", ge=1)
     tol: float = param(1e-4, "pix", "centroid converged when a step is below this", ge=0.0)
     max_shift: float = param(2.0, "pix", "flag WANDER and stop when the centroid moves "
@@ -314,7 +320,8 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
 
     out["x"] = xc_all + 1.0
     out["y"] = yc_all + 1.0
-    out["dpos"] = np.hypot(xc_all - x0, yc_all - y0)
+    if cfg.centroid != "imcat":  # imcat: IMCAT's d, set per chunk
+        out["dpos"] = np.hypot(xc_all - x0, yc_all - y0)
     with np.errstate(divide="ignore", invalid="ignore"):
         magzp = DEFAULT_MAGZP if cfg.magzp is None else cfg.magzp
         out["mag"] = np.where(out["flux"] > 0, magzp - 2.5 * np.log10(out["flux"]), np.nan)
@@ -348,7 +355,12 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     oy = (iy0[idx] - h).astype(float)
     r = rg[idx]
     hb = cfg.box_factor * r
-    xc, yc, niter, flag = _centroid(stamps, ox, oy, x0[idx], y0[idx], r, hb, cfg)
+    if cfg.centroid == "imcat":
+        xc, yc = x0[idx].astype(float), y0[idx].astype(float)
+        niter = np.zeros(len(idx), dtype=np.int32)
+        flag = np.zeros(len(idx), dtype=np.int32)
+    else:
+        xc, yc, niter, flag = _centroid(stamps, ox, oy, x0[idx], y0[idx], r, hb, cfg)
 
     # Everything else needs only the box around the final centroid: crop to
     # it (the centroid search needed the margin), which saves ~half the work.
@@ -390,7 +402,14 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     flag |= np.where(~(flux > 0) | ~(m00 > 0), F.NEGFLUX, 0)
 
     e, psm, psh = k["e"], k["psm"], k["psh"]
-    return {
+    extra = {}
+    if cfg.centroid == "imcat":
+        # IMCAT getshape's d: the first moments about the PEAKS position over
+        # the (unweighted) aperture flux -- not the centroid offset, which
+        # divides by sum W I instead
+        with np.errstate(divide="ignore", invalid="ignore"):
+            extra["dpos"] = np.where(flux > 0, np.hypot(m[:, 1, 0], m[:, 0, 1]) / flux, np.nan)
+    return extra | {
         "xc": xc, "yc": yc, "niter": niter, "flags": flag,
         "snr": snr, "flux": flux, "rh": rh,
         "e1": e[:, 0], "e2": e[:, 1],

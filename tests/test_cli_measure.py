@@ -166,9 +166,9 @@ def test_output_cannot_overwrite_input_and_dir_must_exist(field, capsys):
 def test_help_documents_units_and_the_console_script_works():
     exe = os.path.join(os.path.dirname(sys.executable), "ksb-measure")
     res = subprocess.run([exe, "--help"], capture_output=True, text=True, check=True)
-    text = res.stdout
+    text = " ".join(res.stdout.split())
     for needle in ["--box-factor", "[rg; default: 3.0]", "1-based FITS", "psm11", "--sky",
-                   "exit status 2", "NOCONVERGE"]:
+                   "exit status 2", "NOCONVERGE", "--centroid", "default: imcat"]:
         assert needle in text, needle
 
 

@@ -143,7 +143,7 @@ def test_centroid_noise_matches_the_prediction():
         mosaic = np.concatenate(list(imgs), axis=1)  # 300 copies measured in one call
         xs = 24.3 + n * np.arange(300)
         out = measure(mosaic, xs, np.full(300, 24.6), rg,
-                      MeasureConfig(sky=0.0, sigma_sky=1.0))
+                      MeasureConfig(sky=0.0, sigma_sky=1.0, centroid="iterate"))
         snr = np.median(out["snr"])
         predicted = rg / (np.sqrt(2) * snr * (1 - se2 / rg**2))
         assert np.std(out["x"] - xs) == pytest.approx(predicted, rel=0.15)
@@ -175,11 +175,11 @@ def test_flags_edge_nan_saturated_negative_nonconverged():
     assert np.isfinite(out["e1"][list(objs).index("nan")])  # NaN pixels skipped, not fatal
     # an iteration cap of 1 from a displaced start: NOCONVERGE, row kept
     nc = measure(img, [xs[4] + 1.5], [ys[4]], 2.0,
-                 MeasureConfig(sky=0.0, sigma_sky=1.0, max_iter=1))[0]
+                 MeasureConfig(sky=0.0, sigma_sky=1.0, max_iter=1, centroid="iterate"))[0]
     assert nc["flags"] & F.NOCONVERGE
     # a start far from any light wanders or fails, never crashes
     w = measure(img, [48.0], [48.0], 1.0, MeasureConfig(sky=0.0, sigma_sky=1.0,
-                                                        max_shift=1.0))[0]
+                                                        max_shift=1.0, centroid="iterate"))[0]
     assert w["flags"] != 0
 
 
@@ -212,3 +212,29 @@ def test_half_light_radius_and_flux_of_a_gaussian():
     assert out["rh"] == pytest.approx(sig * np.sqrt(2 * np.log(2)), rel=0.02)
     assert out["flux"] == pytest.approx(1e4 * (1 - np.exp(-0.5 * (6.0) ** 2)), rel=1e-3)
     assert out["mag"] == pytest.approx(30.0 - 2.5 * np.log10(out["flux"]))
+
+
+@pytest.mark.parametrize("dx, dy", [(0.3, -0.2), (-0.05, 0.08), (0.0, 0.0)])
+def test_imcat_offset_is_the_first_moment_over_the_aperture_flux(dx, dy):
+    """centroid='imcat': moments about the PEAKS position, dpos = IMCAT getshapes' |d|.
+
+    A Gaussian of variance s^2 displaced by delta from the input position x0,
+    weight exp(-r^2 / 2 rg^2) about x0: sum W I (x - x0) = sum W I * delta k with
+    k = rg^2 / (s^2 + rg^2) and sum W I = F k exp(-delta^2 / 2 (s^2 + rg^2)), so
+    d = delta k^2 exp(-delta^2 / 2 (s^2 + rg^2)) over the aperture flux F; the
+    iterated centroid finds delta itself.
+    """
+    n, s2, rg, flux = 64, 4.0, 3.0, 5e4
+    x0, y0 = 32.4, 31.7  # FITS
+    img = Mixture([flux], [np.eye(2) * s2], [x0 - 1 + dx, y0 - 1 + dy]).image((n, n))
+    out = _one(img, x0, y0, rg)
+    k = rg**2 / (s2 + rg**2)
+    delta = np.hypot(dx, dy)
+    expected = delta * k**2 * np.exp(-0.5 * delta**2 / (s2 + rg**2))
+    assert out["dpos"] == pytest.approx(expected, rel=1e-3, abs=1e-6)
+    assert (out["x"], out["y"], out["niter"]) == (x0, y0, 0)
+    assert out["flux"] == pytest.approx(flux, rel=1e-4)
+    it = _one(img, x0, y0, rg, centroid="iterate")
+    assert it["dpos"] == pytest.approx(delta, abs=1e-5)
+    assert (it["x"], it["y"]) == (pytest.approx(x0 + dx, abs=1e-5),
+                                  pytest.approx(y0 + dy, abs=1e-5))

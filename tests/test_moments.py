@@ -16,7 +16,8 @@ N = 128  # stamp side
 def _measure_stamp(obj, rg, box_factor=6.0, **kw):
     """Measure one noise-free stamp with a fixed zero sky; start off-centre."""
     img = obj.image((N, N))
-    cfg = MeasureConfig(sky=0.0, sigma_sky=1.0, box_factor=box_factor, tol=1e-9, **kw)
+    cfg = MeasureConfig(sky=0.0, sigma_sky=1.0, box_factor=box_factor, tol=1e-9,
+                        **{"centroid": "iterate", **kw})
     x0, y0 = obj.centre + 1.0 + np.array([0.4, -0.3])  # FITS, deliberately off
     return measure(img, [x0], [y0], rg, cfg)[0]
 

@@ -137,7 +137,7 @@ def test_sign_of_the_anisotropy_correction(g):
     psf = galsim.Gaussian(sigma=1.6).shear(g1=g[0], g2=g[1])
     star = _stamp(psf)
     gal = _stamp(galsim.Convolve(galsim.Gaussian(sigma=2.0), psf))
-    cfg = MeasureConfig(sky=0.0, sigma_sky=1.0)
+    cfg = MeasureConfig(sky=0.0, sigma_sky=1.0, centroid="iterate")  # 33 is not the centre
     for rg in (2.5, 3.5):
         ms = measure(star, [33.0], [33.0], rg, cfg)
         mg = measure(gal, [33.0], [33.0], rg, cfg)

@@ -52,7 +52,7 @@ def field(n_obj, rng, spacing=24):
 
 
 def bench_ksb(img, x, y, rg, repeat=3):
-    cfg = MeasureConfig()
+    cfg = MeasureConfig(centroid="iterate")  # hsm iterates its centroid too
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()

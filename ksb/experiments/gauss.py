@@ -206,8 +206,9 @@ class GaussConfig:
 
     def measure_config(self):
         """The :class:`ksb.measure.MeasureConfig` of the experiment (sky 0, sigma_sky)."""
+        # the centroid iterated from the true position (sect. 4, eq. goodposeq)
         return MeasureConfig(box_factor=self.box_factor, max_shift=self.max_shift, sky=0.0,
-                             sigma_sky=self.sigma_sky, magzp=self.magzp)
+                             sigma_sky=self.sigma_sky, magzp=self.magzp, centroid="iterate")
 
 
 # -- galaxies -----------------------------------------------------------------------

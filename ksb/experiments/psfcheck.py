@@ -106,7 +106,7 @@ def star_anisotropy(cfg, method="scalespace", nside=3, seed=0):
         rgs.append(scale_space_rg(stamp, x0, y0) if method == "scalespace"
                    else _sigma_rg(stamp, x0, y0))
     rgs = np.array(rgs)
-    res = measure(img, xs, ys, rgs, MeasureConfig(sky=0.0))
+    res = measure(img, xs, ys, rgs, MeasureConfig(sky=0.0, centroid="iterate"))
     return {"e1": float(res["e1"].mean()), "e2": float(res["e2"].mean()),
             "rg": float(rgs.mean()), "e1s": res["e1"], "e2s": res["e2"], "rgs": rgs,
             "flags": res["flags"]}
