@@ -18,13 +18,17 @@ For every galaxy (steps 7 and 8 of sect. selectionsec):
   (eq. scalarpgamma);
 * weights U = 1 / sigma_g^2, sigma_g^2 = (1/N) sum |g|^2 over the galaxy's
   N (20) nearest neighbours in the parameter space pi_U = (rg, S/N), with
-  the distance of the paper's eq. (Sect. applicationref), separately for
-  the tensor and the scalar estimate.  The axes are made comparable
-  before distances are taken: rg is divided by its robust spread, and
-  S/N -- spread over decades -- is used as log10(S/N) divided by *its*
-  robust spread (``snr_axis="linear"`` uses S/N itself).  The galaxy
+  the distance of the paper's eq. (Sect. applicationref),
+  d = sqrt(sum_i (pi_i^k - pi_i^l)^2) on rg in pixels and S/N as they are
+  (the paper notes that rebinning would change the neighbours and leaves
+  it there), separately for the tensor and the scalar estimate.  With
+  ``knn_scale="spread"`` the axes are made comparable first: each is
+  divided by its robust spread, S/N taken as log10(S/N) with
+  ``snr_axis="log"`` (the chain's choice before issue 16).  The galaxy
   itself is one of its N neighbours, which bounds the weight of a wild
-  estimate by N / |g|^2;
+  estimate by N / |g|^2 (without it, one galaxy with a small |g| among
+  wild neighbours takes a weight that moves the field mean by tens of per
+  cent: measured on the SkyMaker grid);
 * field means with the weighted mean of eq. (weightmean), and errors from
   bootstrap resampling of the galaxies (sect. numericsection, 200
   resamplings), weights kept fixed.
@@ -101,11 +105,14 @@ def _spread(v):
     return s if s > 0 else 1.0
 
 
-def weight_space(rg, snr, snr_axis="log"):
-    """The scaled parameter space pi_U = (rg, S/N) for the neighbour search.
+def weight_space(rg, snr, snr_axis="log", scale="spread"):
+    """The parameter space pi_U = (rg, S/N) for the neighbour search.
 
-    Each axis is divided by its robust spread (3-sigma-clipped standard
-    deviation); S/N enters as log10(S/N) for ``snr_axis="log"``.
+    S/N enters as log10(S/N) for ``snr_axis="log"``.  With
+    ``scale="spread"`` each axis is divided by its robust spread
+    (3-sigma-clipped standard deviation); with ``"none"`` the axes are
+    taken as they are (rg in pixels), as in the paper's distance
+    (sect. applicationref).
 
     Returns
     -------
@@ -120,6 +127,10 @@ def weight_space(rg, snr, snr_axis="log"):
         s = snr
     else:
         raise KsbValueError(f"must be 'log' or 'linear', not {snr_axis!r}", "snr_axis")
+    if scale == "none":
+        return np.column_stack([rg, s])
+    if scale != "spread":
+        raise KsbValueError(f"must be 'spread' or 'none', not {scale!r}", "knn_scale")
     return np.column_stack([rg / _spread(rg), s / _spread(s)])
 
 
@@ -215,8 +226,10 @@ class ShearConfig(Config):
                           "edge of the stellar locus in PSFMODEL (RHMAX)", ge=0.0)
     mag_min: float = param(None, "mag", "galaxies are fainter than this; default: the "
                            "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one")
-    pg_min: float = param(0.0, "", "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
-                          "(P^g <= 0 objects carry no shear signal)")
+    pg_min: float = param(None, "", "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
+                          "(0: the P^g <= 0 objects, which carry no shear signal, Erben et al. "
+                          "2001, sect. 4.1); default: no cut, the paper's SkyMaker analysis "
+                          "estimates the shear of every galaxy (sect. 5, step 7)")
     q_scale: str = param("star", "", "q* for the anisotropy correction: 'star' = measured at "
                          "the stars' own scale (Erben et al. 2001), 'rg' = the stars "
                          "remeasured with the galaxy's weight scale (Hoekstra et al. 1998; "
@@ -228,9 +241,11 @@ class ShearConfig(Config):
     pg_knn: int = param(20, "", "neighbours in rg for --pg-smooth rg", ge=1)
     knn: int = param(20, "", "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
                      "the galaxy itself included (Erben et al. 2001, sect. 5: 20)", ge=1)
-    snr_axis: str = param("log", "", "S/N axis of the weight space: log10(S/N) or S/N, "
-                          "divided by its robust spread (rg is divided by its own)",
-                          choices=("log", "linear"))
+    knn_scale: str = param("none", "", "axes of the weight space: 'none' = rg (pix) and "
+                           "S/N as they are, the paper's distance (sect. 2.1); 'spread' = "
+                           "each divided by its robust spread", choices=("none", "spread"))
+    snr_axis: str = param("linear", "", "S/N axis of the weight space: S/N (the paper's) "
+                          "or log10(S/N)", choices=("log", "linear"))
     nboot: int = param(200, "", "bootstrap resamplings for the errors of the field means",
                        ge=2)
     seed: int = 0
@@ -319,7 +334,7 @@ def field_shear(rg, snr, g, g_s, cfg=None):
     if n == 0:
         nan = np.full(2, np.nan)
         return FieldShear(nan, nan, nan, nan, np.zeros(0), np.zeros(0), 0)
-    pts = weight_space(rg, snr, cfg.snr_axis)
+    pts = weight_space(rg, snr, cfg.snr_axis, cfg.knn_scale)
     w = knn_weights(pts, g, cfg.knn)
     w_s = knn_weights(pts, g_s, cfg.knn)
     mean = weighted_mean(g, w)

@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ksb.shear import (
+    ShearConfig,
     bootstrap_error,
     bootstrap_means,
     field_shear,
@@ -97,6 +98,31 @@ def test_linear_snr_axis_and_bad_axis():
     assert p.shape == (3, 2)
     with pytest.raises(ValueError):
         weight_space(np.ones(3), np.ones(3), "cubic")
+    with pytest.raises(ValueError):
+        weight_space(np.ones(3), np.ones(3), "linear", "minmax")
+
+
+def test_the_papers_weight_space_is_rg_and_snr_as_they_are():
+    """knn_scale 'none' (the default): the paper's distance on rg (pix) and S/N.
+
+    Rescaling rg then changes the neighbours, as the paper notes for
+    rebinned data; the spread-scaled space does not (test above).
+    """
+    rg = np.array([1.5, 2.0, 3.5])
+    snr = np.array([8.0, 20.0, 150.0])
+    np.testing.assert_array_equal(weight_space(rg, snr, "linear", "none"),
+                                  np.column_stack([rg, snr]))
+    np.testing.assert_allclose(weight_space(rg, snr, "log", "none")[:, 1], np.log10(snr))
+    cfg = ShearConfig()
+    assert (cfg.knn_scale, cfg.snr_axis, cfg.pg_min, cfg.pg_smooth) == \
+        ("none", "linear", None, "none")
+    rng = np.random.default_rng(4)
+    rg = rng.uniform(2, 6, 300)
+    snr = rng.uniform(3, 30, 300)
+    g = rng.normal(0, 0.3, (300, 2))
+    w0 = knn_weights(weight_space(rg, snr, "linear", "none"), g, 20)
+    w1 = knn_weights(weight_space(5 * rg, snr, "linear", "none"), g, 20)
+    assert not np.allclose(w0, w1)
 
 
 def test_weighted_mean_is_eq_weightmean():
