@@ -19,6 +19,9 @@ help:
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
+	@echo "make table [N=10 RING=0 PSFS=... SHEARS=...] - the paper's table 4 from a SkyMaker grid"
+	@echo "make posdiff - the paper's figure posdifffig (dpos per magnitude) from the grid"
+	@echo "make validation - docs/validation-table.md: the table beside the paper's, checks"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -102,9 +105,11 @@ GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shap
 # every field's shapes and PSF model (shear_TAG.fits and .json beside shear.*)
 # and makes table_TAG.md, table_TAG.csv, cells_TAG.csv and the figures from
 # them.  make table is the chain's own shear.json (no tag, no extra options).
-TAGS := pgsmooth
+TAGS := pgsmooth scaled
 # the paper's P^g_smooth (Erben et al. 2001, sect. 4.1)
 SHEAR_ARGS_pgsmooth := --pg-smooth rg
+# the weights and P^g cut of the chain before make posdiff (configs/chain-iterate.yaml)
+SHEAR_ARGS_scaled := --knn-scale spread --snr-axis log --pg-min 0
 TABLES := $(GRID)/table.md $(foreach t,$(TAGS),$(GRID)/table_$(t).md)
 VARIANT_JSON := $(foreach t,$(TAGS),$(addsuffix /shear_$(t).json,$(FIELDS)))
 # the tag of a field's shear[_TAG].json, given without .json: "" or TAG
@@ -159,10 +164,33 @@ $(TABLES): $(GRID)/table%.md: $(GRID_FILES) $$(addsuffix /shear$$*.json,$$(FIELD
 	$(PY) bin/skytable.py $(GRID) -o $@ $(if $*,--tag $(*:_%=%)) --psfs "$(PSFS)" \
 	    --shears "$(SHEARS)" --reals "$(_reals)"
 
+# make posdiff: the paper's figure posdifffig (the peak-to-centroid offset dpos of
+# step 3 (4), measured several ways on the same peaks) from the fields
+# POSDIFF_PSFS x POSDIFF_SHEARS x the grid's images -> $(GRID)/posdiff.{md,csv,png}
+POSDIFF_PSFS ?= 1
+POSDIFF_SHEARS ?= 1
+POSDIFF_FIELDS := $(foreach p,$(POSDIFF_PSFS),$(foreach k,$(POSDIFF_SHEARS),$(foreach \
+	i,$(_reals),$(GRID)/psf$(p)/s$(k)/$(i))))
+posdiff: $(GRID)/posdiff.md
+$(GRID)/posdiff.md: $(addsuffix /peaks.fits,$(POSDIFF_FIELDS)) bin/posdiff.py \
+		ksb/experiments/posdiff.py
+	$(PY) bin/posdiff.py $(GRID) -o $@ --psfs "$(POSDIFF_PSFS)" --shears "$(POSDIFF_SHEARS)" \
+	    --reals "$(_reals)" -q
+
+# make validation: docs/validation-table.md, the table beside the paper's with a
+# bootstrap error on every cell and the acceptance checks, and its figures in
+# docs/validation/ (the lead's N = 10 run: make -j2 validation N=10 RING=1)
+VALIDATION ?= docs/validation-table.md
+validation: $(GRID)/table.md $(GRID)/posdiff.md bin/validation.py ksb/experiments/validation.py
+	@mkdir -p $(dir $(VALIDATION))
+	$(PY) bin/validation.py $(GRID) -o $(VALIDATION) --psfs "$(PSFS)" --shears "$(SHEARS)" \
+	    --reals "$(_reals)" --commit "$$(git describe --always --dirty)" \
+	    --command "make validation N=$(N) RING=$(RING) PSFS='$(PSFS)' SHEARS='$(SHEARS)'"
+
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
 	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits
 
-.PHONY: grid table $(addprefix table-,$(TAGS))
+.PHONY: grid table $(addprefix table-,$(TAGS)) posdiff validation
 
 # ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]

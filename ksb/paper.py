@@ -7,13 +7,20 @@ One place for the paper's tables (the LaTeX label of each in brackets):
 * :data:`PSF_ANISOTROPY` -- table 2 (``psfanisotab``), the raw KSB
   anisotropy of the eight SkyMaker PSFs (``configs/psf/psfN.yaml``);
 * :data:`SHEARS_SKYMAKER` -- table 3 (``summary2table``), the shears of the
-  SkyMaker experiment (sect. 6, ``make grid`` / ``make table``).
+  SkyMaker experiment (sect. 6, ``make grid`` / ``make table``);
+* :data:`SKY_RELERR`, :data:`SKY_DENSITY`, :data:`SKY_RH_STAR` -- table 4
+  (``skysummarytable``), the results of the SkyMaker experiment: relative
+  errors of the scalar and tensor estimates, galaxies used per arcmin^2 and
+  the stars' r_h;
+* :data:`SKY_PIXSCALE`, :data:`SKY_NPIX` -- sect. 6.1: the images' pixel
+  scale and size.
 
 ``python -m ksb.paper shear K`` prints "g1 g2" of shear K (1-7) of table 3:
 the Makefile passes it to ksb-stuff, which writes it into the catalogue's
 header (G1, G2), where the table and the report read it back.
 """
 
+import math
 import sys
 
 #: Erben et al. 2001, table 1 (summarytable): (g1, g2) of the Gaussian experiment
@@ -29,6 +36,70 @@ PSF_ANISOTROPY = {1: (0.00, 0.00), 2: (0.00, 0.01), 3: (0.00, 0.00), 4: (0.00, 0
 #: shear K = 1..7 at index K - 1
 SHEARS_SKYMAKER = ((0.01, 0.007), (0.03, 0.05), (0.25, 0.2), (0.08, 0.14), (0.2, 0.27),
                    (0.2, 0.14), (0.14, 0.2))
+
+
+#: Erben et al. 2001, sect. 6.1: arcsec per pixel and pixels per side of the images
+SKY_PIXSCALE = 0.206
+SKY_NPIX = 2048
+
+#: Erben et al. 2001, table 4 (skysummarytable): relative error (g - g_true) / g_true in
+#: per cent, (psf, estimator) -> (g1, g2 of shear 1, g1, g2 of shear 2, ... shear 7) of
+#: table 3's shears
+SKY_RELERR = {
+    (1, "scalar"): (-52.93, 7.41, -26.20, -20.56, -13.79, -17.44, -12.03, -15.82, -14.31,
+                    -15.92, -15.66, -13.41, -13.78, -16.01),
+    (1, "tensor"): (-68.73, 47.70, -13.98, -16.13, -0.67, 0.70, -0.97, -9.03, 5.72, -1.69,
+                    -5.75, -0.51, -2.61, -6.56),
+    (2, "scalar"): (11.39, -46.60, -18.62, -14.96, -14.01, -14.08, -13.10, -16.95, -13.77,
+                    -15.09, -12.50, -14.68, -15.36, -16.98),
+    (2, "tensor"): (33.70, 8.63, -26.04, -9.70, 4.09, 5.94, -2.51, -2.47, 7.09, 7.23, 1.36,
+                    1.08, -4.08, 0.65),
+    (3, "scalar"): (-20.31, -18.57, -16.40, -10.96, -20.50, -24.39, -22.80, -24.55, -22.43,
+                    -23.62, -19.42, -22.81, -18.19, -23.21),
+    (3, "tensor"): (-21.30, -10.27, -18.62, 2.43, -10.20, -12.95, -15.13, -13.14, -11.52,
+                    -9.69, -11.01, -11.09, -9.80, -10.78),
+    (4, "scalar"): (-16.54, 3.09, -32.02, -25.30, -22.12, -23.36, -18.46, -22.62, -20.34,
+                    -23.12, -22.56, -22.94, -22.48, -23.59),
+    (4, "tensor"): (-18.59, -18.81, -22.81, -18.60, -9.97, -10.03, -14.99, -13.55, -8.63,
+                    -10.18, -15.84, -11.43, -17.88, -14.02),
+    (5, "scalar"): (-121.00, -55.93, -13.59, -20.69, -20.11, -24.76, -23.08, -21.41, -17.98,
+                    -21.92, -17.73, -23.75, -21.24, -22.06),
+    (5, "tensor"): (21.60, 25.20, 14.79, -5.56, 1.54, -1.89, 1.95, -10.15, 11.45, 2.29, 6.21,
+                    6.18, 3.36, -5.98),
+    (6, "scalar"): (0.20, -35.93, -1.00, -16.40, -27.17, -25.75, -27.62, -24.74, -27.76,
+                    -23.07, -23.80, -29.63, -21.22, -28.54),
+    (6, "tensor"): (68.21, -37.49, 19.49, -15.74, -9.36, -9.60, -0.57, -10.46, -7.10, -14.53,
+                    -8.41, -14.44, -3.47, -13.71),
+    (7, "scalar"): (-31.28, -20.51, -11.07, -19.00, -24.77, -23.41, -20.16, -25.42, -25.79,
+                    -26.21, -23.81, -24.70, -22.89, -22.43),
+    (7, "tensor"): (-2.78, -47.23, 2.29, -15.14, -12.80, -13.94, -6.62, -20.22, -12.74,
+                    -17.98, -14.60, -18.66, -10.03, -15.06),
+    (8, "scalar"): (-17.09, -33.79, -19.97, -30.31, -23.48, -26.78, -27.67, -27.56, -24.14,
+                    -27.00, -23.77, -25.73, -26.45, -27.02),
+    (8, "tensor"): (-24.40, -33.53, -14.92, -25.71, -10.36, -16.04, -20.36, -22.62, -13.71,
+                    -17.06, -13.57, -14.93, -16.15, -19.44),
+}
+
+#: Erben et al. 2001, table 4: galaxies used per arcmin^2 (shear 1's images), per PSF
+SKY_DENSITY = {1: 40, 2: 28, 3: 35, 4: 33, 5: 21, 6: 20, 7: 32, 8: 30}
+
+#: Erben et al. 2001, table 4: the stars' r_h (pix, "approx."), per PSF
+SKY_RH_STAR = {1: 1.95, 2: 2.15, 3: 1.95, 4: 2.05, 5: 2.75, 6: 3.05, 7: 2.25, 8: 2.25}
+
+
+def strong_median(values):
+    """Median of table-4 relative errors over the six strong shears (2-7: all but the first).
+
+    ``values`` are the 14 numbers of one row (g1, g2 of shears 1..7), as in
+    :data:`SKY_RELERR`; the median is over the 12 of shears 2-7, the
+    "fairly constant fraction" the paper notes for all but the very weak shear.
+    """
+    v = [float(x) for x in list(values)[2:]]
+    v = sorted(x for x in v if not math.isnan(x))
+    if not v:
+        return float("nan")
+    mid = len(v) // 2
+    return v[mid] if len(v) % 2 else 0.5 * (v[mid - 1] + v[mid])
 
 
 def skymaker_shear(k):

@@ -1,0 +1,7 @@
+#!/usr/bin/env python
+"""make posdiff: the paper's figure posdifffig from a grid (ksb.cli.posdiff; --help)."""
+import sys
+
+from ksb.cli.posdiff import main
+
+sys.exit(main())
