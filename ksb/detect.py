@@ -153,7 +153,8 @@ class Detection:
 
 
 def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
-    """3x3 local maxima of ``s`` above ``threshold`` (not on the border).
+    """3x3 local maxima of ``s`` above ``threshold`` (a number or an array like
+    ``s``; not on the border).
 
     A maximum is higher than its neighbours; ties are broken by position (a
     pixel must be strictly higher than the neighbours before it in memory
@@ -176,7 +177,8 @@ def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
     if jy < 2 or ix < 2:
         return np.zeros(0, int), np.zeros(0, int)
     flat = s.ravel()
-    idx = np.flatnonzero(flat > threshold)
+    # a per-pixel threshold (a weight map's sigma_d(x)) or one number
+    idx = np.flatnonzero(flat > (np.ravel(threshold) if np.ndim(threshold) else threshold))
     j, i = np.divmod(idx, mx)
     ok = (j >= 1) & (j < jy) & (i >= 1) & (i < ix)
     idx = idx[ok]
@@ -298,7 +300,7 @@ def _empty():
     return schema.empty("peaks", 0)
 
 
-def detect(image, cfg=None, mask=None, progress=None):
+def detect(image, cfg=None, mask=None, progress=None, weight=None):
     """Find the objects in ``image`` (the paper's step 1, hfindpeaks).
 
     Parameters
@@ -311,6 +313,12 @@ def detect(image, cfg=None, mask=None, progress=None):
         True = bad pixel (in addition to NaN).
     progress : callable(int), optional
         Called with 1 after each filter level.
+    weight : ndarray (ny, nx), optional
+        Inverse variance per pixel (ADU^-2), 0 = bad pixel.  The noise of
+        the smoothed image is then that of the pixel variances 1 / weight
+        (:class:`ksb.scalespace.NoiseSpace`): sigma_d varies across the
+        image, nu = smoothed value / sigma_d(x), and ``sigma_sky`` is not
+        used (the returned one is the median of 1 / sqrt(weight)).
 
     Returns
     -------
@@ -332,6 +340,12 @@ def detect(image, cfg=None, mask=None, progress=None):
         if mask.shape != img.shape:
             raise InputError(f"mask shape {mask.shape} differs from the image's {img.shape}")
         bad |= mask
+    if weight is not None:
+        weight = np.asarray(weight, dtype=float)
+        if weight.shape != img.shape:
+            raise InputError(f"weight map shape {weight.shape} differs from the image's "
+                             f"{img.shape}")
+        bad |= ~(weight > 0)
     if bad.all():
         raise InputError("image has no finite (unmasked) pixels")
     ny, nx = img.shape
@@ -349,6 +363,12 @@ def detect(image, cfg=None, mask=None, progress=None):
     sigma_sky = back.sigma if cfg.sigma_sky is None else float(cfg.sigma_sky)
     work = img - sky
     work[bad] = 0.0
+    noise = None
+    if weight is not None:
+        # pixel variances; bad pixels (set to the sky) and the padding carry no noise
+        var = np.zeros(img.shape)
+        np.divide(1.0, weight, out=var, where=~bad)
+        sigma_sky = float(np.sqrt(np.median(var[~bad])))
     rf = ss.levels(cfg.rf_min, cfg.rf_max, cfg.dlnr)
     if not np.isfinite(sigma_sky) or sigma_sky <= 0:
         if not np.any(work):  # a constant image: nothing to find
@@ -362,6 +382,10 @@ def detect(image, cfg=None, mask=None, progress=None):
         work = np.pad(work, ((0, py - ny), (0, px - nx)))
     space = ss.ScaleSpace(work, ratio=cfg.ratio, zmax=cfg.zmax)
     del work
+    if weight is not None:
+        noise = ss.NoiseSpace(np.pad(var, ((0, py - ny), (0, px - nx))) / sigma_sky**2,
+                              ratio=cfg.ratio, zmax=cfg.zmax)
+        del var
     floor = 0.6 * cfg.nu_min if cfg.nu_floor is None else cfg.nu_floor
 
     sigma_d = np.zeros(len(rf))
@@ -389,7 +413,13 @@ def detect(image, cfg=None, mask=None, progress=None):
             if progress is not None:
                 progress(1)
             continue
-        j, i = local_maxima(s, floor * sigma_d[lev], jv, iv)
+        if noise is None:
+            j, i = local_maxima(s, floor * sigma_d[lev], jv, iv)
+            sd = sigma_d[lev]
+        else:
+            sd_map = _noise_on_grid(noise, r, s, (hy, hx), (ny, nx), bad, cfg, sigma_d[lev])
+            j, i = local_maxima(s, floor * sd_map, jv, iv)
+            sd = sd_map[j, i]
         dy, dx, fs = newton_step(s, j, i)
         x = (i + dx) * hx
         y = (j + dy) * hy
@@ -401,8 +431,8 @@ def detect(image, cfg=None, mask=None, progress=None):
         line[new] = next_line + np.arange(new.sum())
         next_line += int(new.sum())
         found = {"level": np.full(len(j), lev), "line": line,
-                 "nu": s[j, i] / sigma_d[lev],  # the paper's nu: the peak pixel
-                 "nus": fs / sigma_d[lev],  # sub-pixel peak value: smooth in rf
+                 "nu": s[j, i] / sd,  # the paper's nu: the peak pixel
+                 "nus": fs / sd,  # sub-pixel peak value: smooth in rf
                  "fs": fs, "x": x, "y": y,
                  "xpk": np.rint(i * hx).astype(int), "ypk": np.rint(j * hy).astype(int)}
         for k, v in found.items():
@@ -416,6 +446,36 @@ def detect(image, cfg=None, mask=None, progress=None):
     _set_flags(peaks, bad, saturated, cfg)
     return Detection(peaks, sky, float(sigma_sky), rf, sigma_d, int(bad.sum()),
                      int(saturated.sum()))
+
+
+def _noise_on_grid(noise, rf, s, step, shape, bad, cfg, sigma_d_white):
+    """sigma_d at every point of the smoothed image's grid, for a weight map.
+
+    ``sigma_d_white`` is sigma_d for white noise of the median pixel sigma
+    (or, with ``noise="measured"``, the robust rms of the smoothed image);
+    it is scaled by sqrt((V * K)(x)) / median sigma (:class:`NoiseSpace`).
+    Points where the smoothed image has (almost) no noise (all their pixels
+    bad) get an infinite sigma_d: nothing is detected there.
+    """
+    ny, nx = shape
+    hy, hx = step
+    rel, (gy, gx) = noise.relative(rf)
+    # the nearest point of rel's (finer) grid to each point of s's
+    ry = np.minimum(np.rint(np.arange(s.shape[0]) * hy / gy).astype(int), rel.shape[0] - 1)
+    rx = np.minimum(np.rint(np.arange(s.shape[1]) * hx / gx).astype(int), rel.shape[1] - 1)
+    rel = rel[np.ix_(ry, rx)]
+    rows = np.rint(np.arange(s.shape[0]) * hy).astype(int)
+    cols = np.rint(np.arange(s.shape[1]) * hx).astype(int)
+    if cfg.noise == "measured":
+        # the robust rms of the whitened smoothed image sets the scale
+        inside = ~bad[np.ix_(np.minimum(rows, ny - 1), np.minimum(cols, nx - 1))]
+        inside &= (rows < ny)[:, None] & (cols < nx)[None, :] & (rel > 0)
+        white = s[inside] / np.sqrt(rel[inside])
+        sigma_d_white = robust_sigma(white) if white.size > 50 else np.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = sigma_d_white * np.sqrt(rel)
+    out[~(rel > 1e-6)] = np.inf
+    return out
 
 
 def _objects(p, rf, cfg):
@@ -488,6 +548,10 @@ def _set_flags(peaks, bad, saturated, cfg):
         peaks[c] += 1
 
 
-def findpeaks(image, cfg=None, mask=None, progress=None):
-    """The peaks table of ``image`` (:func:`detect`'s ``peaks``)."""
-    return detect(image, cfg, mask, progress).peaks
+def findpeaks(image, cfg=None, mask=None, progress=None, weight=None):
+    """The peaks table of ``image`` (:func:`detect`'s ``peaks``).
+
+    The array kernel: :func:`ksb.api.findpeaks` also reads a file, its
+    header (SATURATE) and WCS, as ksb-findpeaks does.
+    """
+    return detect(image, cfg, mask, progress, weight=weight).peaks

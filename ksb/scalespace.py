@@ -232,3 +232,69 @@ class ScaleSpace:
         if (my, mx) != (ny, nx):
             out *= (my * mx) / (ny * nx)
         return out, (ny / my, nx / mx)
+
+
+class NoiseSpace:
+    """The variance of the smoothed image for noise that varies from pixel to pixel.
+
+    For independent pixel noise of variance V(x) (a weight map's 1 / w),
+    the image smoothed with the discrete filter w has the variance
+    (V * w^2)(x) (a convolution with the squared filter).  This class
+    returns it relative to the white-noise value, sigma_d(x)^2 /
+    (sigma_d_discrete(rf)^2) = (V * K)(x) with K = w^2 / sum w^2, so that
+    sigma_d(x) = sigma_d_discrete(rf) sqrt(relative(rf)(x)); a constant V
+    gives back V exactly (up to round-off).
+
+    w is the difference of two separable sampled Gaussians a - b, so
+    w^2 = a^2 - 2 a b + b^2 is a sum of three separable terms, and K's
+    spectrum is three outer products of 1-D spectra: one 2-D inverse FFT
+    per filter radius.
+
+    Parameters
+    ----------
+    variance : ndarray (ny, nx)
+        Pixel variance (0 where a pixel is bad or padding: it carries no noise).
+    ratio : float
+        The paper's r_f (2).
+    """
+
+    def __init__(self, variance, ratio=RATIO, zmax=ZMAX):
+        # float32 as the image's scale space: the variance needs no more
+        v = np.asarray(variance, dtype=np.float32)
+        self.shape = v.shape
+        self.ratio = float(ratio)
+        self.zmax = float(zmax)
+        self.spectrum = sfft.rfft2(v, workers=1)
+
+    def relative(self, rf):
+        """(V * K)(x) (see the class docstring) on a grid, as :meth:`ScaleSpace.smooth`.
+
+        K's spectrum is that of Gaussians of sigma rf / sqrt(2) and narrower,
+        so the grid is the one :class:`ScaleSpace` would use for rf / sqrt(2).
+
+        Returns
+        -------
+        rel : ndarray (my, mx)
+            ``rel[j, i]`` at pixel (y, x) = (j * ny / my, i * nx / mx), 0-based.
+        step : (float, float)
+            (ny / my, nx / mx).
+        """
+        ny, nx = self.shape
+        my, mx = _crop_size(ny, rf / np.sqrt(2), self.zmax), _crop_size(nx, rf / np.sqrt(2),
+                                                                         self.zmax)
+        a_y, b_y = (np.real(sfft.ifft(_gauss_1d(ny, r))) for r in (rf, self.ratio * rf))
+        a_x, b_x = (np.real(sfft.ifft(_gauss_1d(nx, r))) for r in (rf, self.ratio * rf))
+        hi, lo = (my + 1) // 2, my // 2
+        rows = np.r_[0:hi, ny - lo:ny] if my < ny else slice(None)
+        ncol = mx // 2 + 1
+
+        def spec(fy, fx):
+            return np.multiply.outer(sfft.fft(fy)[rows], sfft.rfft(fx)[:ncol])
+
+        k = spec(a_y**2, a_x**2) - 2 * spec(a_y * b_y, a_x * b_x) + spec(b_y**2, b_x**2)
+        k = (k / k[0, 0].real).astype(np.complex64)
+        out = sfft.irfft2(self.spectrum[rows, :ncol] * k, s=(my, mx), workers=1,
+                          overwrite_x=True)
+        if (my, mx) != (ny, nx):
+            out *= (my * mx) / (ny * nx)
+        return np.maximum(out, 0.0), (ny / my, nx / mx)

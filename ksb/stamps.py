@@ -30,9 +30,13 @@ class PaddedImage:
         True where a pixel is bad (in addition to NaN).
     saturate : float, optional
         Pixels >= this are saturated.
+    variance : ndarray (ny, nx), optional
+        Noise variance per pixel (a weight map's 1 / w), cut into stamps
+        alongside the values by :meth:`variance_stamps` (0 off the image
+        and at bad pixels: they carry neither light nor noise).
     """
 
-    def __init__(self, image, pad, mask=None, saturate=None):
+    def __init__(self, image, pad, mask=None, saturate=None, variance=None):
         image = np.asarray(image)
         self.shape = image.shape
         self.pad = int(pad)
@@ -52,6 +56,17 @@ class PaddedImage:
         data = np.where(bad, np.nan, image).astype(dt, copy=False)
         self.data = np.pad(data, p, constant_values=np.nan)
         self.status = np.pad(status, p, constant_values=OFF_IMAGE)
+        self.variance = None
+        if variance is not None:
+            var = np.where(bad, 0.0, np.asarray(variance, dtype=np.float64))
+            self.variance = np.pad(var, p, constant_values=0.0)
+
+    def variance_stamps(self, ix0, iy0, half):
+        """The variance in the stamps of :meth:`stamps` (N, n, n), float64."""
+        n = 2 * half + 1
+        iy = self._clip(np.asarray(iy0) - half, 0, n)
+        ix = self._clip(np.asarray(ix0) - half, 1, n)
+        return sliding_window_view(self.variance, (n, n))[iy, ix].astype(np.float64)
 
     def stamps(self, ix0, iy0, half):
         """Square stamps of side ``2 half + 1`` centred on integer pixels.
