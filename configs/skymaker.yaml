@@ -27,6 +27,10 @@ skymaker:
   aureole:
     sb: 16.0               # mag/arcsec^2 at 1' from a 0-mag star
     radius: 200            # pixels; also the margin where objects shine in
+  wcs:                     # TAN WCS in the header, CRPIX at the image centre
+    ra: 150.0              # deg (ICRS) at the centre
+    dec: 2.0               # deg
+    rotation: 0.0          # deg from +y to north, counter-clockwise: north up, east left
   psf:
     model: optical
     seeing: 0.7            # arcsec, atmospheric FWHM (long-exposure Kolmogorov)

@@ -378,8 +378,7 @@ def load(path, options, section):
     """
     import yaml
 
-    if not os.path.isfile(path):
-        raise ConfigError("no such config file", path)
+    path = find(path)
     try:
         with open(path) as fh:
             data = yaml.safe_load(fh)
@@ -414,6 +413,49 @@ def load(path, options, section):
             raise ConfigError(f"unknown option {key!r} for ksb-{section}", path)
         out[key] = known[key].convert(value, path)
     return out
+
+
+#: where the configs installed with ksb live (the repository's configs/)
+PACKAGED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs")
+
+
+def packaged():
+    """Names of the configs installed with ksb (``-c NAME``), sorted."""
+    names = []
+    for sub in ("", "psf"):
+        d = os.path.join(PACKAGED, sub)
+        if os.path.isdir(d):
+            names += [f[:-5] for f in os.listdir(d) if f.endswith(".yaml")]
+    return sorted(names, key=lambda n: (n.rstrip("0123456789"), len(n), n))
+
+
+def find(name):
+    """A config file: ``name`` itself if it is a file, else the installed
+    config of that name (``psf5`` -> configs/psf/psf5.yaml)."""
+    if os.path.isfile(name):
+        return name
+    if os.path.basename(name) == name and not name.endswith((".yaml", ".yml")):
+        for sub in ("", "psf"):
+            candidate = os.path.join(PACKAGED, sub, name + ".yaml")
+            if os.path.isfile(candidate):
+                return candidate
+    raise ConfigError("no such config file (nor a config installed with ksb: "
+                      + ", ".join(packaged()) + ")", name)
+
+
+def to_yaml(values, section):
+    """The options ``values`` as YAML that :func:`load` reads back (one section,
+    dotted names nested: ``psf.seeing`` -> ``psf: {seeing: ...}``)."""
+    import yaml
+
+    tree = {}
+    for key, value in values.items():
+        node = tree
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = list(value) if isinstance(value, tuple) else value
+    return yaml.safe_dump({section: tree}, sort_keys=False, default_flow_style=False)
 
 
 def resolve(options, from_file, from_cli):

@@ -1,17 +1,34 @@
 """FITS input and output for every tool, with fitsio.
 
+* **Which HDU.**  Every input may be written ``FILE[EXT]`` as CFITSIO and
+  astropy users write it: ``field.fits[2]`` is HDU 2 (0 = primary),
+  ``field.fits[CCD2]`` or ``field.fits[SCI,2]`` the extension of that
+  EXTNAME (and EXTVER), matched without regard to case.  A name that exists
+  as a file is taken as it is, brackets and all.  Without ``[EXT]``, an
+  image is the first HDU holding a 2-D image (or the one ``hdu`` names:
+  the tools' ``--hdu``), a table the ``LDAC_OBJECTS`` extension of a
+  SExtractor FITS_LDAC catalogue, else the first table HDU.
+* **Camera headers.**  An image extension with ``INHERIT = T`` also gets
+  the primary header's keywords (its own win), as multi-extension camera
+  files store GAIN, MAGZP ... once.
 * Reading converts to native byte order (fitsio returns big-endian arrays)
   and turns every failure into an :class:`~ksb.errors.InputError` naming the
   file.  Input files are opened read-only and never modified.
 * Writing goes to a temporary file in the output's directory, which is
   renamed onto the output only when complete: ``make`` never sees half a
   file, and a crash or Ctrl-C leaves nothing behind.
-* Tables go in HDU 1 with lower-case column names and TUNIT from
-  :mod:`ksb.schema`; headers carry the provenance of :mod:`ksb.provenance`.
+* Tables: lower-case column names, TUNIT (units astropy parses) and the
+  column descriptions as TCOMMn from :mod:`ksb.schema`, an EXTNAME on every
+  table HDU, the provenance of :mod:`ksb.provenance` in the header.
+  Header values that are not finite are left out (a reader gets "no such
+  key", not the string 'nan'); strings longer than a card continue on
+  CONTINUE cards with ``LONGSTRN`` declared; every HDU gets CHECKSUM and
+  DATASUM.
 """
 
 import contextlib
 import os
+import re
 import tempfile
 
 import fitsio
@@ -23,8 +40,58 @@ from .errors import InputError
 #: Header keywords read from images, and the option that overrides each.
 IMAGE_KEYS = ("GAIN", "SATURATE", "MAGZP", "PIXSCALE")
 
-#: The pixel convention, stated in every image and every table with positions.
-PIXCONV = ("PIXCONV", "FITS", "x, y are 1-based; centre of first pixel = (1, 1)")
+#: The pixel convention, stated in every image and every table with positions
+#: (short enough for one card: no CONTINUE).
+PIXCONV = ("PIXCONV", "FITS", "x, y 1-based; first pixel centre = (1, 1)")
+
+#: EXTNAME of the object table of a SExtractor FITS_LDAC catalogue.
+LDAC_OBJECTS = "LDAC_OBJECTS"
+
+_TABLES = ("BINARY_TBL", "ASCII_TBL")
+#: keywords of the primary header that an INHERIT = T extension does not take
+_STRUCTURE = re.compile(r"^(SIMPLE|BITPIX|NAXIS\d*|EXTEND|PCOUNT|GCOUNT|XTENSION|EXTNAME|"
+                        r"EXTVER|INHERIT|CHECKSUM|DATASUM|BSCALE|BZERO|BLANK)$")
+_SPEC = re.compile(r"^(?P<path>.+)\[(?P<ext>[^\[\]]*)\]$")
+_EXTNAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
+
+
+# -- which file, which HDU -------------------------------------------------------------
+
+def parse_ext(text, source=None):
+    """An extension given as text -> HDU number, EXTNAME, or (EXTNAME, EXTVER).
+
+    ``"2"`` -> 2; ``"sci"`` -> ``"SCI"``; ``"SCI,2"`` -> ``("SCI", 2)``;
+    an int or None is returned as it is.  Raises InputError naming
+    ``source`` otherwise.
+    """
+    if text is None or isinstance(text, (int, np.integer)) and not isinstance(text, bool):
+        if text is not None and text < 0:
+            raise InputError(f"HDU number {text} is negative", source)
+        return None if text is None else int(text)
+    raw = str(text).strip()
+    if re.fullmatch(r"\+?\d+", raw):
+        return int(raw)
+    name, comma, ver = raw.partition(",")
+    name, ver = name.strip(), ver.strip()
+    if not _EXTNAME.match(name) or (comma and not re.fullmatch(r"\d+", ver)):
+        raise InputError(f"cannot read the extension [{raw}]: write [N] (HDU number, "
+                         "0 = primary), [EXTNAME] or [EXTNAME,EXTVER]", source)
+    return (name.upper(), int(ver)) if comma else name.upper()
+
+
+def split_spec(spec):
+    """``"file.fits[2]"`` -> ``("file.fits", 2)``; ``"file.fits"`` -> ``(.., None)``.
+
+    A path that exists as given is a file name even if it ends in brackets.
+    See :func:`parse_ext` for the forms of the extension.
+    """
+    spec = os.fspath(spec)
+    if not spec.endswith("]") or os.path.exists(spec):
+        return spec, None
+    m = _SPEC.match(spec)
+    if not m:
+        raise InputError("cannot read the extension: write FILE[N] or FILE[EXTNAME]", spec)
+    return m["path"], parse_ext(m["ext"], spec)
 
 
 def _open(path):
@@ -43,27 +110,57 @@ def _short(exc):
     return text[:120] if text else type(exc).__name__
 
 
+def _names(fits):
+    return ", ".join(f"{i}" + (f" {h.get_extname()}" if h.get_extname() else "")
+                     for i, h in enumerate(fits))
+
+
+def _find_hdu(fits, ext, spec):
+    """Index of the HDU ``ext`` (number, EXTNAME or (EXTNAME, EXTVER)) in ``fits``."""
+    if isinstance(ext, int):
+        if ext >= len(fits):
+            raise InputError(f"has no HDU {ext} (HDUs: {_names(fits)})", spec)
+        return ext
+    name, ver = ext if isinstance(ext, tuple) else (ext, None)
+    for i, h in enumerate(fits):
+        if h.get_extname().strip().upper() == name and (ver is None or h.get_extver() == ver):
+            return i
+    want = name if ver is None else f"{name},{ver}"
+    raise InputError(f"has no extension {want!r} (HDUs: {_names(fits)})", spec)
+
+
 def native(arr):
     """Return ``arr`` in native byte order (a view when it already is)."""
     arr = np.asarray(arr)
     if arr.dtype.names:
-        if all(arr.dtype[n].byteorder in "=|" for n in arr.dtype.names):
+        if all(arr.dtype[n].byteorder in "=|" and arr.dtype[n].base.byteorder in "=|"
+               for n in arr.dtype.names):
             return arr
-        return arr.astype(arr.dtype.newbyteorder("="))
+        return arr.astype(_native_dtype(arr.dtype))
     if arr.dtype.byteorder in "=|":
         return arr
     return arr.astype(arr.dtype.newbyteorder("="))
 
 
-def read_image(path, hdu=None):
+def _native_dtype(dt):
+    return np.dtype([(n, dt[n].base.newbyteorder("="), dt[n].shape) for n in dt.names])
+
+
+# -- images -----------------------------------------------------------------------------
+
+def read_image(path, hdu=None, raw=False):
     """Read a 2-D image.
 
     Parameters
     ----------
     path : str
-        FITS file.
-    hdu : int, optional
-        HDU number; default: the first HDU holding a 2-D image.
+        FITS file, optionally ``FILE[EXT]``.
+    hdu : int or str, optional
+        HDU number or EXTNAME when ``path`` gives none; default: the first
+        HDU holding a 2-D image.
+    raw : bool
+        Return the pixel values in the file's own type (a flag map) instead
+        of float32/float64.
 
     Returns
     -------
@@ -73,49 +170,134 @@ def read_image(path, hdu=None):
         ``data[iy, ix]`` is the pixel at FITS (x, y) = (ix + 1, iy + 1).
     header : dict
         Header keywords of that HDU (upper case) -> value, plus ``HISTORY``
-        as a list of strings.
+        as a list of strings (with the primary header's under INHERIT = T).
     """
+    spec = os.fspath(path)
+    path, ext = split_spec(spec)
+    if ext is None:
+        ext = parse_ext(hdu, "--hdu")
     with _open(path) as fits:
-        if hdu is not None and hdu >= len(fits):
-            raise InputError(f"has no HDU {hdu}", path)
+        if ext is not None:
+            i = _find_hdu(fits, ext, spec)
+            h = fits[i]
+            dims = h.get_dims() if h.get_exttype() == "IMAGE_HDU" else None
+            if dims is None:
+                raise InputError(f"HDU {i} is a table, not an image", spec)
+            if len(dims) != 2:
+                raise InputError(f"HDU {i} is a {len(dims)}-D image; a 2-D image is needed"
+                                 if dims else f"HDU {i} holds no image data", spec)
+            return _read_image_hdu(fits, i, spec, raw)
         other = None
-        for i in range(len(fits)) if hdu is None else [hdu]:
+        for i in range(len(fits)):
             h = fits[i]
             dims = h.get_dims() if h.get_exttype() == "IMAGE_HDU" else []
             if len(dims) == 2:
-                try:
-                    data = h.read()
-                    hdr = h.read_header()
-                except (OSError, ValueError) as exc:
-                    raise InputError(f"cannot read image ({_short(exc)})", path) from None
-                return _as_float(native(data)), header_dict(hdr)
+                return _read_image_hdu(fits, i, spec, raw)
             if dims and other is None:
                 other = (i, len(dims))
         if other:
             raise InputError(f"HDU {other[0]} is a {other[1]}-D image; a 2-D image is needed",
-                             path)
-        raise InputError("holds no 2-D image", path)
+                             spec)
+        raise InputError("holds no 2-D image", spec)
 
 
-def read_science_image(path):
+def _read_image_hdu(fits, i, spec, raw):
+    h = fits[i]
+    try:
+        data = h.read()
+        hdr = header_dict(h.read_header())
+        if i > 0 and hdr.get("INHERIT") is True:
+            primary = header_dict(fits[0].read_header())
+            hdr = {**{k: v for k, v in primary.items() if not _STRUCTURE.match(k)}, **hdr,
+                   "HISTORY": primary["HISTORY"] + hdr["HISTORY"]}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read image ({_short(exc)})", spec) from None
+    data = native(data)
+    return (data if raw else _as_float(data)), hdr
+
+
+def read_science_image(path, hdu=None):
     """:func:`read_image`, refusing an image with no finite pixel."""
-    image, header = read_image(path)
+    image, header = read_image(path, hdu)
     if not np.isfinite(image).any():
         raise InputError("image has no finite pixels", path)
     return image, header
 
 
-def read_mask(path, shape):
+def _same_shape(data, shape, path, what):
+    if data.shape != tuple(shape):
+        raise InputError(f"{what} shape {data.shape} differs from the image's "
+                         f"{tuple(shape)}", path)
+
+
+def read_mask(path, shape, hdu=None):
     """A bad-pixel mask: a FITS image of ``shape``, non-zero = bad.
 
     Returns a boolean array; raises InputError naming the file otherwise.
     """
-    if not os.path.exists(path):
-        raise InputError("no such mask file", path)
-    mask, _ = read_image(path)
-    if mask.shape != tuple(shape):
-        raise InputError(f"mask shape {mask.shape} differs from the image's {tuple(shape)}",
-                         path)
+    mask, _ = read_image(path, hdu)
+    return check_mask(mask, shape, path)
+
+
+def read_weight(path, shape, hdu=None):
+    """A weight map: inverse variance per pixel (ADU^-2), 0 = bad pixel.
+
+    See :func:`check_weight`.
+
+    Returns
+    -------
+    ndarray float64 (ny, nx)
+    """
+    w, _ = read_image(path, hdu)
+    return check_weight(w, shape, path)
+
+
+def check_weight(weight, shape, source="weight"):
+    """A weight map as float64, validated: NaN weights count as 0; negative or
+    infinite weights, a shape that is not the image's or a map that is 0
+    everywhere raise InputError naming ``source``."""
+    w = np.asarray(weight, dtype=np.float64)
+    _same_shape(w, shape, source, "weight map")
+    w = np.where(np.isnan(w), 0.0, w)
+    if np.isinf(w).any():
+        raise InputError("weight map has infinite values (an inverse variance is finite)",
+                         source)
+    if (w < 0).any():
+        raise InputError("weight map has negative values (it must be an inverse variance, "
+                         ">= 0)", source)
+    if not (w > 0).any():
+        raise InputError("weight map is zero everywhere", source)
+    return w
+
+
+def read_flag_map(path, shape, bits=None, hdu=None):
+    """A flag map (integer image, as SExtractor's FLAG_IMAGE) -> bad-pixel mask.
+
+    See :func:`flag_mask`.
+    """
+    flag, _ = read_image(path, hdu, raw=True)
+    return flag_mask(flag, shape, bits, path)
+
+
+def flag_mask(flag, shape, bits=None, source="flag map"):
+    """Bad pixels of a flag map: ``flag & bits`` non-zero (``bits`` None: any
+    non-zero flag).  Raises InputError for values that are not integers or
+    a shape that is not the image's."""
+    flag = np.asarray(flag)
+    _same_shape(flag, shape, source, "flag map")
+    if flag.dtype.kind == "f":
+        if not (np.isfinite(flag).all() and (flag == np.round(flag)).all()):
+            raise InputError("flag map must hold integers (BITPIX 8, 16, 32 or 64)", source)
+    elif flag.dtype.kind not in "iub":
+        raise InputError("flag map must hold integers (BITPIX 8, 16, 32 or 64)", source)
+    flag = flag.astype(np.int64)
+    return (flag != 0) if bits is None else (flag & int(bits)) != 0
+
+
+def check_mask(mask, shape, source="mask"):
+    """A bad-pixel mask as bool (non-zero = bad), its shape checked."""
+    mask = np.asarray(mask)
+    _same_shape(mask, shape, source, "mask")
     return mask != 0
 
 
@@ -137,17 +319,21 @@ def header_dict(hdr):
     return out
 
 
+# -- tables -----------------------------------------------------------------------------
+
 def read_table(path, required=(), ext=None, nonempty=False):
-    """Read a FITS binary table (HDU 1 by default, or the named extension).
+    """Read a FITS binary table.
 
     Parameters
     ----------
     path : str
-        FITS file.
+        FITS file, optionally ``FILE[EXT]``.
     required : sequence of str
         Columns that must exist (lower case).
     ext : int or str, optional
-        HDU number or EXTNAME; default the first table HDU.
+        HDU number or EXTNAME when ``path`` gives none; default the
+        ``LDAC_OBJECTS`` table of a FITS_LDAC catalogue, else the first
+        table HDU.
     nonempty : bool
         Raise InputError on a table with no rows.
 
@@ -156,29 +342,28 @@ def read_table(path, required=(), ext=None, nonempty=False):
     table : structured ndarray, native byte order, lower-case names
     header : dict
     """
+    spec = os.fspath(path)
+    path, given = split_spec(spec)
+    ext = given if given is not None else parse_ext(ext, spec)
     with _open(path) as fits:
-        hdu = None
         if ext is None:
-            for h in fits:
-                if h.get_exttype() in ("BINARY_TBL", "ASCII_TBL"):
-                    hdu = h
-                    break
+            tables = [h for h in fits if h.get_exttype() in _TABLES]
+            ldac = [h for h in tables if h.get_extname().strip().upper() == LDAC_OBJECTS]
+            hdu = (ldac or tables or [None])[0]
+            if hdu is None:
+                raise InputError("holds no table (expected a FITS binary table in HDU 1)",
+                                 spec)
         else:
-            try:
-                hdu = fits[ext]
-            except (OSError, ValueError, KeyError, IndexError):
-                raise InputError(f"has no extension {ext!r}", path) from None
-            if hdu.get_exttype() not in ("BINARY_TBL", "ASCII_TBL"):
-                raise InputError(f"extension {ext!r} is not a table", path)
-        if hdu is None:
-            raise InputError("holds no table (expected a FITS binary table in HDU 1)", path)
+            hdu = fits[_find_hdu(fits, ext, spec)]
+            if hdu.get_exttype() not in _TABLES:
+                raise InputError(f"extension {_ext_text(ext)} is not a table", spec)
         try:
             nrows = hdu.get_nrows()
             data = hdu.read() if nrows else None
             hdr = hdu.read_header()
             colnames = hdu.get_colnames()
         except (OSError, ValueError) as exc:
-            raise InputError(f"cannot read table ({_short(exc)})", path) from None
+            raise InputError(f"cannot read table ({_short(exc)})", spec) from None
     if data is None:
         # fitsio cannot read zero rows: build the empty array from the header
         dt = []
@@ -187,13 +372,22 @@ def read_table(path, required=(), ext=None, nonempty=False):
             dt.append((name, _tform_dtype(form)))
         data = np.zeros(0, dtype=dt)
     data = native(data)
-    data.dtype.names = [n.lower() for n in data.dtype.names]
+    lower = [n.lower() for n in data.dtype.names]
+    if len(set(lower)) != len(lower):
+        raise InputError("table has two columns whose names differ only in case", spec)
+    data.dtype.names = lower
     missing = [c for c in required if c not in data.dtype.names]
     if missing:
-        raise InputError(f"table has no column {', '.join(repr(m) for m in missing)}", path)
+        raise InputError(f"table has no column {', '.join(repr(m) for m in missing)}", spec)
     if nonempty and len(data) == 0:
-        raise InputError("table is empty", path)
+        raise InputError("table is empty", spec)
     return data, header_dict(hdr)
+
+
+def _ext_text(ext):
+    if isinstance(ext, tuple):
+        return f"{ext[0]},{ext[1]}"
+    return repr(ext) if isinstance(ext, str) else str(ext)
 
 
 def _tform_dtype(form):
@@ -201,6 +395,8 @@ def _tform_dtype(form):
     return {"D": "f8", "E": "f4", "J": "i4", "K": "i8", "I": "i2", "L": "?", "B": "u1",
             "A": "S1"}.get(code, "f8")
 
+
+# -- writing ----------------------------------------------------------------------------
 
 @contextlib.contextmanager
 def atomic_output(path):
@@ -225,9 +421,15 @@ def atomic_output(path):
             os.unlink(tmp)
 
 
+#: longest string value that fits on one card ('...' after "KEY     = ")
+_CARD_STRING = 68
+
+
 def _write_header(hdu, header):
     """Write header cards: ``header`` is a list of (key, value, comment) or
-    ("HISTORY", text, "") / ("COMMENT", text, "")."""
+    ("HISTORY", text, "") / ("COMMENT", text, "").  Non-finite numbers are
+    left out; LONGSTRN is declared when a string needs CONTINUE cards."""
+    long_string = False
     for key, value, comment in header:
         key = key.upper()
         if key == "HISTORY":
@@ -238,8 +440,20 @@ def _write_header(hdu, header):
             if isinstance(value, (np.floating, np.integer, np.bool_)):
                 value = value.item()
             if isinstance(value, float) and not np.isfinite(value):
-                value = str(value)
+                continue
+            if isinstance(value, str) and len(value.replace("'", "''")) > _CARD_STRING:
+                long_string = True
             hdu.write_key(key, value, comment=comment)
+    return long_string
+
+
+def _declare_long_strings(hdu):
+    hdu.write_key("LONGSTRN", "OGIP 1.0", comment="long strings continue on CONTINUE cards")
+
+
+def _checksums(fits):
+    for hdu in fits:
+        hdu.write_checksum()
 
 
 def write_table(path, table, header=(), table_name="", extname=None, extra_hdus=(),
@@ -257,7 +471,7 @@ def write_table(path, table, header=(), table_name="", extname=None, extra_hdus=
     table_name : str
         Schema table name used for TUNIT and column descriptions.
     extname : str, optional
-        EXTNAME of the table HDU.
+        EXTNAME of the table HDU; default the table name in upper case.
     extra_hdus : sequence of (structured ndarray, extname, header, table_name)
         Further table HDUs (e.g. the PSF model's STARS, QPOLY, PSHPSM).
     primary : list of (key, value, comment)
@@ -266,9 +480,11 @@ def write_table(path, table, header=(), table_name="", extname=None, extra_hdus=
     with atomic_output(path) as tmp:
         with fitsio.FITS(tmp, "rw", clobber=True) as fits:
             fits.write(None)  # empty primary
-            _write_header(fits[0], primary)
+            if _write_header(fits[0], primary):
+                _declare_long_strings(fits[0])
             for arr, ext, hdr, tname in [(table, extname, header, table_name), *extra_hdus]:
                 _write_table_hdu(fits, arr, ext, hdr, tname)
+            _checksums(fits)
 
 
 def _write_table_hdu(fits, table, extname, header, table_name):
@@ -277,12 +493,20 @@ def _write_table_hdu(fits, table, extname, header, table_name):
     arr = table.copy()
     arr.dtype.names = names
     unit = schema.units(table_name, names)
-    fits.write_table(arr, units=unit, extname=extname)
+    fits.write_table(arr, units=unit, extname=extname or (table_name or "table").upper())
     hdu = fits[-1]
-    for i, doc in enumerate(schema.docs(table_name, names), start=1):
+    docs = schema.docs(table_name, names)
+    long_string = False
+    for i, doc in enumerate(docs, start=1):
         if doc:
             hdu.write_key(f"TTYPE{i}", names[i - 1], comment=doc[:47])
-    _write_header(hdu, list(header) + _convention_cards(names, header))
+    for i, doc in enumerate(docs, start=1):
+        if doc:
+            hdu.write_key(f"TCOMM{i}", doc)
+            long_string |= len(doc.replace("'", "''")) > _CARD_STRING
+    long_string |= _write_header(hdu, list(header) + _convention_cards(names, header))
+    if long_string:
+        _declare_long_strings(hdu)
 
 
 def _convention_cards(names, header):
@@ -305,11 +529,16 @@ def write_image(path, data, header=()):
     with atomic_output(path) as tmp:
         with fitsio.FITS(tmp, "rw", clobber=True) as fits:
             fits.write(data)
-            _write_header(fits[0], header)
+            if _write_header(fits[0], header):
+                _declare_long_strings(fits[0])
+            _checksums(fits)
 
 
 def image_meta(header, overrides=None, defaults=None):
     """GAIN, SATURATE, MAGZP, PIXSCALE from the header, options winning.
+
+    Every reader of an image (the tools and the :mod:`ksb.api` functions)
+    takes these keys through here, so that they agree.
 
     Parameters
     ----------
@@ -334,8 +563,10 @@ def image_meta(header, overrides=None, defaults=None):
         if value is None:
             value = header.get(key)
             try:
-                value = None if value is None else float(value)
+                value = None if value is None or isinstance(value, bool) else float(value)
             except (TypeError, ValueError):
+                value = None
+            if value is not None and not np.isfinite(value):
                 value = None
         if value is None:
             value = defaults.get(low)

@@ -25,7 +25,9 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from . import flags as F
 from . import schema, tensors
+from ._modules import make_callable as _make_callable
 from .config import Config, param
+from .errors import KsbValueError
 from .moments import axis_weights, box_fraction, ksb_from_moments, weighted_moments
 from .sky import clipped_stats
 from .stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
@@ -216,7 +218,7 @@ def _photometry(stamps, ox, oy, xc, yc, r_ap, step=0.05):
     return flux, rh
 
 
-def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
+def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
     """KSB shapes for objects at (x, y) in ``image``.
 
     Parameters
@@ -232,6 +234,11 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
         True for bad pixels.
     progress : callable(int), optional
         Called with the number of objects finished in each chunk.
+    weight : ndarray (ny, nx), optional
+        Inverse variance per pixel (ADU^-2), 0 = bad (masked).  The S/N is
+        then sum I W / sqrt(sum W^2 / weight) over the object's pixels, and
+        ``sigsky`` the object's effective sigma sqrt(sum W^2 / weight /
+        sum W^2); ``sigma_sky`` is not used.
 
     Returns
     -------
@@ -269,7 +276,17 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
     flags[far] |= F.EDGE
     ix0 = np.clip(ix0, -pad, nx + pad - 1)
     iy0 = np.clip(iy0, -pad, ny + pad - 1)
-    padded = PaddedImage(image, pad, mask=mask, saturate=cfg.saturate)
+    variance = None
+    if weight is not None:
+        weight = np.asarray(weight, dtype=float)
+        if weight.shape != image.shape:
+            raise KsbValueError(f"weight map shape {weight.shape} differs from the image's "
+                                f"{image.shape}", "weight")
+        bad_w = ~(weight > 0)
+        mask = bad_w if mask is None else (np.asarray(mask, dtype=bool) | bad_w)
+        variance = np.zeros(weight.shape)
+        np.divide(1.0, weight, out=variance, where=~bad_w)
+    padded = PaddedImage(image, pad, mask=mask, saturate=cfg.saturate, variance=variance)
 
     # 1. sky
     if cfg.sky is None or cfg.sigma_sky is None:
@@ -301,7 +318,9 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
             res = _measure_chunk(padded, chunk, ix0, iy0, x0, y0, rg_safe, sky, sigma_sky,
                                  int(h), cfg)
             for key, val in res.items():
-                if key == "flags":
+                if key == "sigsky":
+                    out["sigsky"][chunk] = val
+                elif key == "flags":
                     flags[chunk] |= val
                 elif key == "xc":
                     xc_all[chunk] = val
@@ -342,6 +361,7 @@ def _crop(stamps, status, ox, oy, xc, yc, hb):
 def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     """Measure one chunk of objects sharing the stamp half-size ``h``."""
     stamps, status = padded.stamps(ix0[idx], iy0[idx], h)
+    var = None if padded.variance is None else padded.variance_stamps(ix0[idx], iy0[idx], h)
     stamps -= sky[idx, None, None]
     stamps[(status & (OFF_IMAGE | BAD)) != 0] = 0.0  # bad pixels carry no light
     ox = (ix0[idx] - h).astype(float)
@@ -352,6 +372,8 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
 
     # Everything else needs only the box around the final centroid: crop to
     # it (the centroid search needed the margin), which saves ~half the work.
+    if var is not None:
+        var, _, _, _ = _crop(var, status, ox, oy, xc, yc, hb)
     stamps, status, ox, oy = _crop(stamps, status, ox, oy, xc, yc, hb)
     nx = stamps.shape[2]
     dx = ox[:, None] + np.arange(nx)[None, :] - xc[:, None]
@@ -371,8 +393,15 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     wx = axis_weights(dx, r, hb, 0)[..., 0]
     wy = axis_weights(dy, r, hb, 0)[..., 0]
     sum_w2 = (wx**2).sum(axis=1) * (wy**2).sum(axis=1)
+    extra = {}
     with np.errstate(divide="ignore", invalid="ignore"):
-        snr = k["m00"] / (sigma_sky * np.sqrt(sum_w2))
+        if var is None:
+            snr = k["m00"] / (sigma_sky * np.sqrt(sum_w2))
+        else:
+            # noise per pixel from the weight map: var(sum I W) = sum W^2 / w
+            noise2 = np.einsum("ny,nyx,nx->n", wy**2, var, wx**2)
+            snr = k["m00"] / np.sqrt(noise2)
+            extra["sigsky"] = np.sqrt(noise2 / sum_w2)
 
     # eigenvalues of Q normalised by sum I W (eq. ellipseparameq, with the
     # correct eigenvalue formula: the paper prints 4 Q12^2 under the root)
@@ -395,5 +424,9 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
         "snr": snr, "flux": flux, "rh": rh,
         "e1": e[:, 0], "e2": e[:, 1],
         **tensors.to_columns(psm, "psm"), **tensors.to_columns(psh, "psh"),
-        "a2": a2, "b2": b2,
+        "a2": a2, "b2": b2, **extra,
     }
+
+
+# ksb.measure(image, peaks, ...) is the API function (ksb.api.measure)
+_make_callable(__name__, "measure")

@@ -1,17 +1,32 @@
 """Provenance: every output says which tool made it, how, and from what.
 
 IMCAT's habit: a catalogue carries its own history.  Each tool copies the
-HISTORY of its primary input forward and appends its own step: tool and
-version, date, the command line, the input files, and the full effective
-configuration, one ``key = value`` per line, wrapped at 72 characters.
+HISTORY of *every* input forward (:func:`merge`: catalogue -> image ->
+peaks -> shapes -> PSF model -> shear, each step's block once, in the
+order the steps ran) and appends its own step: tool and version, date,
+the command line, the input files, and the full effective configuration,
+one ``key = value`` per line, wrapped at 72 characters.
+
+The version (:func:`version`) is ``git describe --tags --always --dirty``
+of the source tree when ksb runs from a git checkout (an editable
+install: the commit that really ran), else the installed package's
+version, which setuptools-scm derived from ``git describe`` when the
+sdist or wheel was built.
 """
 
 import datetime
+import functools
+import os
 import platform
+import re
 import shlex
+import subprocess
 
 from . import __version__
 from .config import dump
+
+#: the first HISTORY line of a step: "TOOL VERSION run DATE (python X)"
+RUN_LINE = re.compile(r"^\S+ \S+(?: \(git \S+\))? run \d{4}-\d\d-\d\dT")
 
 WIDTH = 72
 
@@ -46,6 +61,53 @@ def unwrap(lines, indent="  "):
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def version():
+    """ksb's version for provenance (see the module docstring)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if not (os.path.exists(os.path.join(root, ".git"))
+            and os.path.isfile(os.path.join(root, "pyproject.toml"))):
+        return __version__
+    try:
+        out = subprocess.run(["git", "-C", root, "describe", "--tags", "--always", "--dirty"],
+                             capture_output=True, text=True, timeout=10, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return __version__
+    described = out.stdout.strip()
+    return described if described else __version__
+
+
+def blocks(lines):
+    """Split HISTORY lines into blocks, one per step (a run line starts each);
+    lines before the first run line (a camera's own history) are one block."""
+    out = []
+    for line in lines:
+        if not out or RUN_LINE.match(line):
+            out.append([])
+        out[-1].append(line)
+    return out
+
+
+def merge(*histories):
+    """The HISTORY of several inputs as one chain: every block once, in order.
+
+    ``histories`` are lists of lines, or header dicts (their ``HISTORY``).
+    An input made from another (shapes from peaks from an image) repeats
+    its ancestors' blocks; they are kept once, where they first appear, so
+    the chain reads catalogue, image, peaks, shapes, ...
+    """
+    out, seen = [], set()
+    for hist in histories:
+        if isinstance(hist, dict):
+            hist = hist.get("HISTORY", [])
+        for block in blocks(list(hist or ())):
+            key = tuple(block)
+            if key not in seen:
+                seen.add(key)
+                out.extend(block)
+    return out
+
+
 def _utc_now():
     return datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0)
 
@@ -64,7 +126,7 @@ def history(tool, argv, inputs, config, previous=(), when=None):
     config : dict
         The effective configuration (every option).
     previous : list of str
-        HISTORY of the primary input, copied forward.
+        HISTORY of the inputs (:func:`merge`), copied forward.
     when : datetime.datetime, optional
         Time of the run (UTC; default now).
 
@@ -74,7 +136,7 @@ def history(tool, argv, inputs, config, previous=(), when=None):
     """
     now = (when or _utc_now()).strftime("%Y-%m-%dT%H:%M:%SZ")
     lines = list(previous)
-    lines += wrap(f"{tool} {__version__} run {now} (python {platform.python_version()})")
+    lines += wrap(f"{tool} {version()} run {now} (python {platform.python_version()})")
     lines += wrap(f"{tool} argv: {shlex.join(argv)}")
     for role, name in inputs.items():
         lines += wrap(f"{tool} input {role}: {name}")
@@ -88,7 +150,7 @@ def cards(tool, argv, inputs, config, previous=()):
     when = _utc_now()  # one time for DATE and the HISTORY record
     out = [
         ("KSBTOOL", tool, "ksb tool that wrote this file"),
-        ("KSBVERS", __version__, "ksb version"),
+        ("KSBVERS", version(), "ksb version (git describe of its source)"),
         ("DATE", when.strftime("%Y-%m-%dT%H:%M:%S"), "UTC date the file was written"),
     ]
     out += [("HISTORY", line, "")

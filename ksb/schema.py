@@ -26,8 +26,13 @@ X = Column("x", F8, "pix", "x position, 1-based FITS pixel coordinates")
 Y = Column("y", F8, "pix", "y position, 1-based FITS pixel coordinates")
 FLAGS = Column("flags", I4, "", "bit mask, see ksb.flags / README")
 MAG = Column("mag", F8, "mag", "magnitude, MAGZP - 2.5 log10(flux)")
-FLUX = Column("flux", F8, "ADU", "flux")
-COMMON = {c.name: c for c in (ID, X, Y, FLAGS, MAG, FLUX)}
+FLUX = Column("flux", F8, "adu", "flux")
+#: Sky position of x, y through the image's WCS (ksb.wcs); a table has them
+#: when its image has a celestial WCS.
+RA = Column("ra", F8, "deg", "right ascension (ICRS) of x, y through the image WCS")
+DEC = Column("dec", F8, "deg", "declination (ICRS) of x, y through the image WCS")
+SKY_POSITION = (RA, DEC)
+COMMON = {c.name: c for c in (ID, X, Y, FLAGS, MAG, FLUX, RA, DEC)}
 
 
 def _col(table, name):
@@ -49,7 +54,7 @@ TABLES["peaks"] = (
     Column("rg", F8, "pix", "object scale: sigma of the Gaussian weight for ksb-measure"),
     Column("nu", F8, "", "detection significance nu = peak / sigma_d"),
     Column("rf", F8, "pix", "filter radius (sigma of W_d's inner Gaussian) at the nu maximum"),
-    Column("flux", F8, "ADU", "rough flux, 15.29 fs rf^2 (exact for a circular Gaussian)"),
+    Column("flux", F8, "adu", "rough flux, 15.29 fs rf^2 (exact for a circular Gaussian)"),
     FLAGS,
 )
 
@@ -63,7 +68,7 @@ TABLES["shapes"] = (
     Column("rg", F8, "pix", "sigma of the Gaussian weight W(r) = exp(-r^2 / 2 rg^2)"),
     Column("nu", F8, "", "detection significance (from PEAKS, NaN if absent)"),
     Column("snr", F8, "", "S/N with the weight function (Erben et al. eq. SNratio)"),
-    Column("flux", F8, "ADU", "sky-subtracted flux in a circle of radius box_factor * rg"),
+    Column("flux", F8, "adu", "sky-subtracted flux in a circle of radius box_factor * rg"),
     MAG,
     Column("rh", F8, "pix", "half-light radius of that flux"),
     Column("e1", F8, "", "chi_1 = (Q11 - Q22) / (Q11 + Q22)"),
@@ -79,8 +84,8 @@ TABLES["shapes"] = (
     Column("a2", F8, "pix2", "larger eigenvalue A^2 of Q_ij / sum(I W) (eq. ellipseparameq)"),
     Column("b2", F8, "pix2", "smaller eigenvalue B^2 of Q_ij / sum(I W)"),
     Column("dpos", F8, "pix", "distance from input position to weighted centroid"),
-    Column("sky", F8, "ADU", "local sky level subtracted"),
-    Column("sigsky", F8, "ADU", "sky noise sigma used for snr"),
+    Column("sky", F8, "adu", "local sky level subtracted"),
+    Column("sigsky", F8, "adu", "sky noise sigma used for snr"),
     Column("niter", I4, "", "centroid iterations"),
     FLAGS,
 )
@@ -152,7 +157,7 @@ TABLES["stars"] = (
     Column("psm12", F8, "pix-2", "P*sm_12"),
     Column("psm21", F8, "pix-2", "P*sm_21"),
     Column("psm22", F8, "pix-2", "P*sm_22"),
-    Column("peak", F8, "ADU", "highest sky-subtracted pixel within 2 px of the centroid"),
+    Column("peak", F8, "adu", "highest sky-subtracted pixel within 2 px of the centroid"),
     Column("q1", F8, "pix2", "q*_1 of (P*sm)^-1 chi* (Erben et al. sect. shearestsec)"),
     Column("q2", F8, "pix2", "q*_2 of (P*sm)^-1 chi*"),
     Column("q1fit", F8, "pix2", "q*_1(x, y) of the final polynomial at the star"),
@@ -224,19 +229,33 @@ TABLES["shear"] = (
     FLAGS,
 )
 
+#: ksb-shear's shears in the sky frame (images with a celestial WCS): the
+#: pixel-frame g turned by the local WCS rotation (ksb.wcs.sky_rotation) to
+#: the (west, north) axes; component 1 > 0 east-west, 2 > 0 along NW-SE.
+SHEAR_SKY = (
+    Column("g1_sky", F8, "", "tensor estimate g_1 in the sky frame (1: west-east, 2: NW-SE)"),
+    Column("g2_sky", F8, "", "tensor estimate g_2 in the sky frame"),
+    Column("g1_scalar_sky", F8, "", "scalar estimate g_1 in the sky frame"),
+    Column("g2_scalar_sky", F8, "", "scalar estimate g_2 in the sky frame"),
+)
+
 # ksb-skymaker --truth: every object whose stamp touches the image
 TABLES["truth"] = (
     Column("id", I8, "", "catalogue id (internal stars: numbered after the catalogue)"),
     Column("x", F8, "pix", "true position x (light centroid), 1-based FITS pixel coordinates"),
     Column("y", F8, "pix", "true position y (light centroid), 1-based FITS pixel coordinates"),
     Column("mag", F8, "mag", "true magnitude, MAGZP - 2.5 log10(flux)"),
-    Column("flux", F8, "ADU", "true total flux, before noise and saturation"),
+    Column("flux", F8, "adu", "true total flux, before noise and saturation"),
     Column("is_star", "?", "", "true for stars (point sources)"),
 )
 
 
+#: columns a table gains when the image has a celestial WCS
+EXTRA = {"shear": SHEAR_SKY}
+
+
 def _defs(table):
-    return {c.name: c for c in TABLES.get(table, ())}
+    return {c.name: c for c in TABLES.get(table, ()) + EXTRA.get(table, ())}
 
 
 def names(table):
@@ -307,9 +326,21 @@ def carry(out, inp, replace=(), skip=("x", "y")):
     return merged
 
 
+def all_units():
+    """Every TUNIT string of the schema (for the check that astropy parses them)."""
+    cols = [c for t in TABLES.values() for c in t] + list(COMMON.values())
+    cols += [c for t in EXTRA.values() for c in t]
+    return sorted({c.unit for c in cols if c.unit})
+
+
 def help_columns(table):
     """The columns of ``table`` for --help: ``name [unit]``, in order."""
-    return ", ".join(f"{c.name} [{c.unit}]" if c.unit else c.name for c in TABLES[table])
+    return help_columns_of(TABLES[table])
+
+
+def help_columns_of(cols):
+    """``name [unit], ...`` of a sequence of :class:`Column`."""
+    return ", ".join(f"{c.name} [{c.unit}]" if c.unit else c.name for c in cols)
 
 
 def units(table, names):

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import schema, tensors
+from ._modules import make_callable as _make_callable
 from .config import Config, param
 from .errors import KsbValueError
 from .psf.model import anisotropy_correction
@@ -410,3 +411,7 @@ def shear_table(rows, gal, fs):
     out["g1_scalar"], out["g2_scalar"] = gal.g_s[:, 0], gal.g_s[:, 1]
     out["weight"], out["weight_scalar"] = fs.w, fs.w_s
     return out
+
+
+# ksb.shear(shapes, model, ...) is the API function (ksb.api.shear)
+_make_callable(__name__, "shear")

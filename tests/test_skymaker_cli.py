@@ -55,7 +55,7 @@ def test_list_and_fits_catalogue_give_the_same_image(tmp_path, listfile):
     assert ia.shape == (100, 120)
     np.testing.assert_array_equal(ia, ib)
     t, _ = read_table(truth)
-    assert list(t.dtype.names) == ["id", "x", "y", "mag", "flux", "is_star"]
+    assert list(t.dtype.names) == ["id", "x", "y", "mag", "flux", "is_star", "ra", "dec"]
     np.testing.assert_array_equal(t["id"], [1, 2, 3, 4])
     np.testing.assert_array_equal(t["is_star"], [True, False, False, False])
     np.testing.assert_allclose(t["x"], [30.25, 60.0, 90.5, 20.0])

@@ -47,6 +47,14 @@ def _click_option(o):
                         metavar=o.unit.upper() if o.unit and o.type in (float, int) else None)
 
 
+def _print_version(ctx, param, value):
+    if value and not ctx.resilient_parsing:
+        click.echo(f"{ctx.info_name}, version {provenance.version()}"
+                   + (f" (installed {__version__})" if provenance.version() != __version__
+                      else ""))
+        ctx.exit()
+
+
 class Run:
     """What a tool's ``run`` function receives."""
 
@@ -135,21 +143,29 @@ class Tool:
             return kw
 
         params = []
+        # inputs and -o are checked in _main, so that --print-config needs neither
         for role, _ in self.inputs:
-            params.append(click.argument(role.lower(), metavar=role, type=str))
-        params.append(click.option("-o", "--output", "output", required=not self.stdout,
-                                   type=str, metavar="FILE",
+            params.append(click.argument(role.lower(), metavar=role, type=str, required=False))
+        params.append(click.option("-o", "--output", "output", type=str, metavar="FILE",
                                    help="output file (written atomically)"
                                    + ("; default: stdout" if self.stdout else "")))
         params.append(click.option("-c", "--config", "config", type=str, metavar="FILE.yaml",
                                    multiple=True, help=f"YAML config: keys are the options "
                                    f"below (or a '{self.section}:' section holding them); "
-                                   "repeat -c to layer files, later ones winning"))
+                                   "repeat -c to layer files, later ones winning; a name "
+                                   "without .yaml is a config installed with ksb ("
+                                   + ", ".join(cfg.packaged()) + ")"))
+        params.append(click.option("--print-config", "print_config", is_flag=True,
+                                   default=False, help="print the effective configuration "
+                                   "as YAML (which -c reads back) and exit"))
         for o in self.options:
             params.append(_click_option(o))
         params.append(click.option("-q", "--quiet", is_flag=True, default=False,
                                    help="no progress or messages on stderr"))
-        params.append(click.version_option(__version__, prog_name=self.name))
+        params.append(click.option("--version", is_flag=True, expose_value=False,
+                                   is_eager=True, callback=_print_version,
+                                   help="show the version (git describe of the source "
+                                   "when run from a checkout) and exit"))
         f = callback
         for p in reversed(params):
             f = p(f)
@@ -186,7 +202,9 @@ class Tool:
 
     def _check_outputs(self, output, extra, inputs):
         """Outputs differ from each other and from the inputs; their directories exist."""
-        ins = {os.path.abspath(p): role for role, p in inputs.items()}
+        from ..fits import split_spec
+
+        ins = {os.path.abspath(split_spec(p)[0]): role for role, p in inputs.items()}
         outs = set()
         for path in [p for p in (output, *extra) if p is not None]:
             full = os.path.abspath(path)
@@ -210,13 +228,22 @@ class Tool:
         kw = cmd.main(args=argv, prog_name=self.name, standalone_mode=False)
         if not isinstance(kw, dict):  # --help / --version handled by click
             return 0 if kw is None else int(kw)
+        from ..fits import split_spec
+
+        print_config = kw.pop("print_config")
         inputs = {}
         for role, _ in self.inputs:
             path = kw.pop(role.lower())
-            if not os.path.exists(path):
+            if print_config:
+                continue
+            if path is None:
+                raise click.UsageError(f"Missing argument '{role}'.")
+            if not os.path.exists(split_spec(path)[0]):  # FILE or FILE[EXT]
                 raise InputError("no such file", path)
             inputs[role] = path
         output = kw.pop("output")
+        if output is None and not self.stdout and not print_config:
+            raise click.UsageError("Missing option '-o' / '--output'.")
         config_path = kw.pop("config") or ()
         quiet = kw.pop("quiet")
         from_cli = {}
@@ -227,6 +254,9 @@ class Tool:
         for path in config_path:  # layered: later files win
             from_file.update(cfg.load(path, self.options, self.section))
         config = cfg.resolve(self.options, from_file, from_cli)
+        if print_config:
+            sys.stdout.write(cfg.to_yaml(config, self.section))
+            return 0
         self._check_outputs(output, [config[o] for o in self.outputs if config[o]], inputs)
         run = Run(self, inputs, output, config, quiet, [self.name, *argv])
         flags = {o.name: o.flag for o in self.options}

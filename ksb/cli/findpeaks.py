@@ -4,22 +4,23 @@ import contextlib
 
 import numpy as np
 
+from .. import api, regions, schema
 from .. import flags as F
-from .. import regions, schema
 from .. import scalespace as ss
+from .. import wcs as skywcs
 from ..config import Option
-from ..detect import FindConfig, detect
-from ..errors import InputError
-from ..fits import atomic_output, image_meta, read_mask, read_science_image, write_table
+from ..detect import FindConfig
+from ..fits import atomic_output, write_table
 from ..progress import Progress
+from ..provenance import merge
 from .common import Tool
+from .inputs import MAPS, maps
 
 #: ksb-findpeaks' own options (files); the detection's are FindConfig's
-MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
 REGIONS = Option("regions", str, None, "", "also write a DS9 region file: circles of radius "
                  "rg (red: flagged)")
 
-OPTIONS = FindConfig.options() + (MASK, REGIONS)
+OPTIONS = FindConfig.options() + MAPS + (REGIONS,)
 
 DESCRIPTION = (
     "Method (Erben et al. 2001, step 1; Kaiser's hfindpeaks): a background "
@@ -41,7 +42,11 @@ DESCRIPTION = (
     f"{ss.flux_per_fs():.2f} * smoothed peak * rf^2, exact for a Gaussian, rough "
     "otherwise; flags: " + ", ".join(f"{f.name}={f.bit} ({f.doc})" for f in F.FLAGS
                                      if f.tool == "ksb-findpeaks") + "; 2 rf is "
-    "where W_d changes sign. Rows are sorted by decreasing nu. Header: SIGSKY, "
+    "where W_d changes sign. Rows are sorted by decreasing nu. With --weight, "
+    "sigma_d varies across the image: the pixel variances 1/weight convolved with "
+    "W_d^2 (exact for independent pixel noise), and SIGSKY is the median pixel "
+    "sigma. An image with a celestial WCS gives ra, dec [deg] (ICRS) too, and its "
+    "WCS cards are copied into the header. Header: SIGSKY, "
     "SKYLEVEL (median background), NLEVELS, SATURATE, NBADPIX."
 )
 
@@ -49,30 +54,23 @@ DESCRIPTION = (
 def run(r):
     c = r.config
     image_path = r.inputs["IMAGE"]
-    image, header = read_science_image(image_path)
-    mask = read_mask(c["mask"], image.shape) if c["mask"] else None
-    meta = image_meta(header, {"saturate": c["saturate"]})
-    cfg = r.make(FindConfig, saturate=meta["saturate"])
-    nlev = len(ss.levels(cfg.rf_min, cfg.rf_max, cfg.dlnr))
-    try:
-        with Progress(nlev, "ksb-findpeaks", quiet=r.quiet) as bar:
-            det = detect(image, cfg, mask=mask, progress=bar.update)
-    except InputError as exc:
-        if exc.source is None:
-            raise InputError(exc.problem, image_path) from None
-        raise
-    peaks = det.peaks
+    nlev = len(ss.levels(c["rf_min"], c["rf_max"], c["dlnr"]))
+    with Progress(nlev, "ksb-findpeaks", quiet=r.quiet) as bar:
+        found = api.find(image_path, config=c, progress=bar.update, **maps(c))
+    det, cfg, header = found.detection, found.config, found.header
+    peaks = found.peaks
     sky_level = float(np.median(det.sky))
-    cards = r.cards(previous=header.get("HISTORY", []))
+    cards = r.cards(previous=merge(header))
     cards += [("SIGSKY", det.sigma_sky, "sky noise sigma used for nu [ADU]"),
               ("SKYLEVEL", sky_level, "median background subtracted [ADU]"),
               ("NLEVELS", len(det.rf), "filter levels"),
               ("RFMIN", float(det.rf[0]), "smallest filter radius [pix]"),
               ("RFMAXLEV", float(det.rf[-1]), "largest filter radius [pix]"),
               ("RGPERRF", float(ss.rg_per_rf(cfg.ratio)), "rg / rf (1.107 a for a Gaussian)"),
-              ("SATURATE", meta["saturate"] if meta["saturate"] is not None else "none",
+              ("SATURATE", found.saturate if found.saturate is not None else "none",
                "saturation level used [ADU]"),
               ("NBADPIX", det.nbad, "NaN or masked pixels")]
+    cards += skywcs.cards(header) if found.sky is not None else []
     # PEAKS and the region file land together or not at all
     with contextlib.ExitStack() as stack:
         if c["regions"]:
@@ -81,7 +79,7 @@ def run(r):
                 fh.write(regions.circles(peaks["x"], peaks["y"], peaks["rg"],
                                          labels=[str(i) for i in peaks["id"]],
                                          flagged=peaks["flags"] != 0))
-        write_table(r.output, peaks, header=cards, table_name="peaks")
+        write_table(r.output, peaks, header=cards, table_name="peaks", extname="PEAKS")
     nflag = int((peaks["flags"] != 0).sum())
     r.log(f"{len(peaks)} objects with nu >= {cfg.nu_min:g} ({nflag} flagged), sigma_sky "
           f"{det.sigma_sky:.4g} ADU -> {r.output}")
@@ -92,8 +90,9 @@ TOOL = Tool(
     "Detect objects in IMAGE with Kaiser's hierarchical Mexican-hat peak finder "
     "(IMCAT hfindpeaks, step 1 of Erben et al. 2001) and write their positions, "
     "scales rg and significances nu to PEAKS.",
-    [("IMAGE", ("FITS image (2-D; sky need not be subtracted; NaN = bad pixel; header "
-      "SATURATE used if present)."))],
+    [("IMAGE", ("FITS image (2-D, FILE[EXT] or --hdu for one extension of a "
+      "multi-extension file; sky need not be subtracted; NaN = bad pixel; header "
+      "SATURATE and the WCS used if present)."))],
     OPTIONS, run, DESCRIPTION, outputs=("regions",),
     configs=(FindConfig,))
 

@@ -1,20 +1,24 @@
 """ksb-measure IMAGE PEAKS -o SHAPES: KSB moments (IMCAT getshapes)."""
 
+import numpy as np
+
+from .. import api, schema
 from .. import flags as F
-from .. import schema
+from .. import wcs as skywcs
 from ..config import Option
-from ..errors import InputError
-from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
-from ..measure import DEFAULT_MAGZP, MeasureConfig, measure
+from ..fits import write_table
+from ..measure import MeasureConfig
 from ..progress import Progress
+from ..provenance import merge
 from .common import Tool
+from .inputs import COLUMNS, MAPS, MASK, maps
 
 #: ksb-measure's own options (file-level); the measurement's are MeasureConfig's
 RG = Option("rg", float, None, "pix", "Gaussian weight scale (sigma of W) for every object, "
             "instead of PEAKS' rg column", ge=0.05)
-MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
 
-OPTIONS = (RG,) + MeasureConfig.options() + (MASK,)
+OPTIONS = (RG,) + MeasureConfig.options() + MAPS + (COLUMNS,)
+__all__ = ["MASK", "OPTIONS", "TOOL", "main"]
 
 DESCRIPTION = (
     "Method (Erben et al. 2001, sect. 2 and step 2 of sect. 5): local sky from "
@@ -24,9 +28,14 @@ DESCRIPTION = (
     "chi = (Q11 - Q22, 2 Q12) / (Q11 + Q22); smear and shear polarisabilities "
     "P^sm, P^sh (KSB 1995 appendix, every term at the same sub-pixel offsets); "
     "snr = sum I W / (sigma_sky sqrt(sum W^2)) (eq. SNratio). "
-    "PEAKS: any FITS table with x, y (1-based) and rg (or give --rg); its other "
+    "With --weight, snr = sum I W / sqrt(sum W^2 / weight) and sigsky is each "
+    "object's effective pixel sigma. "
+    "PEAKS: any FITS table with x, y (1-based) and rg (or give --rg), e.g. a "
+    "SExtractor FITS_1.0 or FITS_LDAC catalogue with --columns sextractor (its "
+    "LDAC_OBJECTS table is found by name); its other "
     "columns are carried through, its x, y become xin, yin and its flags are "
-    "ORed in. "
+    "ORed in. An image with a celestial WCS gives ra, dec [deg] (ICRS) of the "
+    "centroid, and its WCS cards go into the header (ksb-shear's sky frame). "
     "Output columns: " + schema.help_columns("shapes") + ", then PEAKS' other columns; "
     "x, y are the weighted centroid. Rows are never dropped: "
     "failures are NaN plus flag bits " + ", ".join(f"{f.name}={f.bit}" for f in F.FLAGS[:8])
@@ -37,24 +46,18 @@ DESCRIPTION = (
 def run(r):
     c = r.config
     image_path, peaks_path = r.inputs["IMAGE"], r.inputs["PEAKS"]
-    image, header = read_science_image(image_path)
-    peaks, _ = read_table(peaks_path, required=("x", "y"))
-    if c["rg"] is None and "rg" not in peaks.dtype.names:
-        raise InputError("table has no column 'rg'; give --rg PIX", peaks_path)
-    mask = read_mask(c["mask"], image.shape) if c["mask"] else None
-    meta = image_meta(header, {"saturate": c["saturate"], "magzp": c["magzp"]},
-                      {"magzp": DEFAULT_MAGZP})
-    cfg = r.make(MeasureConfig, saturate=meta["saturate"], magzp=meta["magzp"])
-    rg = c["rg"] if c["rg"] is not None else peaks["rg"].astype(float)
+    peaks, peaks_header, _ = api.peaks_input(peaks_path, c["columns"], c["rg"])
     with Progress(len(peaks), "ksb-measure", quiet=r.quiet) as bar:
-        shapes = measure(image, peaks["x"], peaks["y"], rg, cfg, mask=mask,
-                         progress=bar.update)
-    table = schema.carry(shapes, peaks, replace=("id", "nu"))
-    cards = r.cards(previous=header.get("HISTORY", []))
-    cards += [("MAGZP", meta["magzp"], "magnitude zero-point used"),
-              ("SIGSKY", float(shapes["sigsky"][0]) if len(shapes) else float("nan"),
-               "sky noise sigma used for snr [ADU]")]
-    write_table(r.output, table, header=cards, table_name="shapes")
+        got = api.measure_shapes(image_path, peaks, rg=c["rg"], config=c,
+                                 progress=bar.update, **maps(c))
+    table = got.shapes
+    cards = r.cards(previous=merge(got.header, peaks_header))
+    sigsky = table["sigsky"].astype(float) if len(table) else []
+    cards += [("MAGZP", got.magzp, "magnitude zero-point used"),
+              ("SIGSKY", float(np.nanmedian(sigsky)) if np.isfinite(sigsky).any()
+               else float("nan"), "sky noise sigma used for snr (median) [ADU]")]
+    cards += skywcs.cards(got.header) if got.sky is not None else []
+    write_table(r.output, table, header=cards, table_name="shapes", extname="SHAPES")
     nflag = int((table["flags"] != 0).sum()) if len(table) else 0
     r.log(f"{len(table)} objects measured, {nflag} flagged -> {r.output}")
 
@@ -63,8 +66,10 @@ TOOL = Tool(
     "ksb-measure", "measure",
     "Measure KSB weighted moments, ellipticities and polarisabilities of the "
     "objects in PEAKS on IMAGE (IMCAT getshapes, Erben et al. 2001).",
-    [("IMAGE", "FITS image (2-D, sky need not be subtracted; NaN = bad pixel)."),
-     ("PEAKS", "FITS table of positions (e.g. from ksb-findpeaks).")],
+    [("IMAGE", ("FITS image (2-D, FILE[EXT] or --hdu; sky need not be subtracted; NaN = "
+                "bad pixel; header SATURATE, MAGZP and the WCS used if present).")),
+     ("PEAKS", ("FITS table of positions (from ksb-findpeaks, or a SExtractor catalogue "
+                "with --columns sextractor; FILE[EXT] for another table HDU)."))],
     OPTIONS, run, DESCRIPTION,
     configs=(MeasureConfig,))
 

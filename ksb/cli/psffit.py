@@ -3,29 +3,32 @@
 import os
 from dataclasses import replace
 
+from .. import api, schema
 from .. import flags as F
-from .. import schema
-from ..config import Option, from_values
+from .. import wcs as skywcs
+from ..config import Option
 from ..errors import InputError
-from ..fits import image_meta, read_mask, read_science_image, read_table
+from ..fits import read_table, split_spec
 from ..measure import MeasureConfig
 from ..plots import pyplot
-from ..provenance import config_from_history, wrap
-from ..psf import FitConfig, StarSelectConfig, build
+from ..provenance import config_from_history, merge, wrap
+from ..psf import FitConfig, StarSelectConfig
 from ..psf.file import write as write_psfmodel
 from ..selection import REQUIRED, SelectionConfig
 from .common import Tool
-from .measure import MASK as MEASURE_MASK
+from .inputs import MAPS
 
 #: ksb-measure options that matter when the stars are remeasured: all of the
 #: measurement's but the header overrides (ksb-psffit has its own --saturate), and
-#: the mask; default: the value SHAPES' HISTORY records for ksb-measure, else
-#: ksb-measure's default.
+#: the pixel maps (--hdu also for IMAGE); default: the value SHAPES' HISTORY records
+#: for ksb-measure, else ksb-measure's default.
 REMEASURE_OPTIONS = tuple(
     replace(o, default=None, help=o.help + ". For the remeasurement of the stars; "
             "default: as SHAPES' HISTORY records for ksb-measure")
-    for o in MeasureConfig.options(exclude=("saturate", "magzp")) + (MEASURE_MASK,))
+    for o in MeasureConfig.options(exclude=("saturate", "magzp")) + MAPS)
 _REMEASURE = tuple(o.name for o in REMEASURE_OPTIONS)
+_MAPS = tuple(o.name for o in MAPS)
+_FILES = ("mask", "weight", "flag_map")
 
 PLOT = Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
               "(needs matplotlib: pip install 'ksb[plot]')")
@@ -57,8 +60,12 @@ DESCRIPTION = (
 )
 
 
-def measure_config(c, history, shapes_path, log, saturate):
-    """MeasureConfig for the remeasurement: option > SHAPES HISTORY > default."""
+def measure_config(c, history, shapes_path, log):
+    """Remeasurement options: option > SHAPES HISTORY > default.
+
+    Returns the MeasureConfig values and the pixel-map options (hdu, mask,
+    weight, flag_map, flag_bits).
+    """
     recorded = config_from_history(history, "ksb-measure")
     if not recorded:
         log(f"{shapes_path}: no ksb-measure config in HISTORY; remeasuring with the "
@@ -69,8 +76,13 @@ def measure_config(c, history, shapes_path, log, saturate):
             values[name] = c[name]
         elif recorded.get(name) is not None:
             values[name] = recorded[name]
-    mask = values.pop("mask", None)
-    return from_values(MeasureConfig, values, saturate=saturate), mask
+    maps = {name: values.pop(name, None) for name in _MAPS}
+    for name in _FILES:
+        if maps[name] and not os.path.exists(split_spec(maps[name])[0]):
+            raise InputError(f"{name.replace('_', '-')} file recorded in SHAPES' HISTORY (or "
+                             f"given) does not exist; give --{name.replace('_', '-')}",
+                             maps[name])
+    return values, maps
 
 
 def run(r):
@@ -80,31 +92,21 @@ def run(r):
     shapes_path, image_path = r.inputs["SHAPES"], r.inputs["IMAGE"]
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "sky"),
                                nonempty=True)
-    image, ihead = read_science_image(image_path)
-    saturate = image_meta(ihead, {"saturate": c["saturate"]})["saturate"]
-    mcfg, mask_path = measure_config(c, shead.get("HISTORY", []), shapes_path, r.log,
-                                     saturate)
-    mask = None
-    if mask_path:
-        if not os.path.exists(mask_path):
-            raise InputError("mask recorded in SHAPES' HISTORY (or given) does not exist; "
-                             "give --mask", mask_path)
-        mask = read_mask(mask_path, image.shape)
-    selcfg = r.make(SelectionConfig)
-    starcfg = r.make(StarSelectConfig, saturate=saturate)
-    fitcfg = r.make(FitConfig)
-    model, stars, locus, info = build(shapes, image, selcfg, starcfg, fitcfg, mcfg,
-                                      mask=mask, source=shapes_path)
+    values, maps = measure_config(c, shead.get("HISTORY", []), shapes_path, r.log)
+    fit = api.psffit(shapes, image_path, measure_config=values, config=c,
+                     source=shapes_path, **maps)
+    model, stars, locus, info, mcfg = fit.model, fit.stars, fit.locus, fit.info, fit.measure
     if c["plot"]:
         from ..plots import psffit_plots
         psffit_plots(c["plot"], shapes, stars, locus, model)
-    cards = r.cards(previous=shead.get("HISTORY", []))
+    cards = r.cards(previous=merge(shead, fit.header))
     # the measurement actually used for the stars at every filter scale
     cards += [("HISTORY", line, "") for item in
-              (f"{k} = {getattr(mcfg, k)!r}" for k in _REMEASURE if k != "mask")
+              (f"{k} = {getattr(mcfg, k)!r}" for k in _REMEASURE if k not in _MAPS)
               for line in wrap(f"ksb-psffit remeasure: {item}")]
-    cards += [("HISTORY", line, "") for line in wrap(f"ksb-psffit remeasure: mask = "
-                                                      f"{mask_path!r}")]
+    cards += [("HISTORY", line, "") for name in _MAPS if name == "mask" or maps[name]
+              for line in wrap(f"ksb-psffit remeasure: {name} = {maps[name]!r}")]
+    cards += skywcs.cards(fit.header) if fit.sky is not None else []
     write_psfmodel(r.output, model, stars, cards, locus, info)
     r.log(f"{info['nstars']} stars kept of {info['ncand']} in the locus "
           f"(r_h {locus.rh_min:.3f}-{locus.rh_max:.3f} px, mag {locus.mag_bright:.2f}-"
@@ -119,7 +121,8 @@ TOOL = Tool(
     "IMCAT efit).",
     [("SHAPES", "FITS table from ksb-measure for the whole image."),
      ("IMAGE", ("The FITS image SHAPES was measured on (the stars are remeasured at "
-                "every filter scale)."))],
+                "every filter scale; FILE[EXT] or --hdu for one extension; the weight and "
+                "flag maps mask pixels there)."))],
     OPTIONS, run, DESCRIPTION,
     configs=(SelectionConfig, StarSelectConfig, FitConfig))
 

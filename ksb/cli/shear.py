@@ -3,14 +3,13 @@
 import json
 import math
 
-import numpy as np
-
-from .. import schema
-from ..errors import InputError
+from .. import api, schema
+from .. import wcs as skywcs
 from ..fits import read_table, write_table
+from ..provenance import merge
 from ..psf.file import read as read_psfmodel
 from ..selection import REQUIRED, SelectionConfig
-from ..shear import ShearConfig, estimate
+from ..shear import ShearConfig
 from .common import Tool
 
 OPTIONS = SelectionConfig.options() + ShearConfig.options()
@@ -35,8 +34,27 @@ DESCRIPTION = (
     "Output: one row per galaxy: " + schema.help_columns("shear") + ", then SHAPES' other "
     "columns; header G1 G2 G1ERR G2ERR (tensor), G1S G2S G1SERR G2SERR (scalar), NGAL and the "
     "counts removed by each cut (NCUT...). stdout: the same summary as one JSON line "
-    "(keys in lower case: g1 g2 g1err ... ngal, and cuts)."
+    "(keys in lower case: g1 g2 g1err ... ngal, and cuts; pixel frame). "
+    "Sky frame (when SHAPES' header has the image's celestial WCS, as ksb-measure "
+    "copies it): " + schema.help_columns_of(schema.SHEAR_SKY) + " after flags, and "
+    "header G1SKY G2SKY G1SKYERR G2SKYERR (tensor), G1SSKY G2SSKY G1SSKYER G2SSKYER "
+    "(scalar), SKYROT, SKYFLIP. Sign convention: the sky frame's first axis points "
+    "west, its second north (the tangent plane seen on the sky, north up, east left; "
+    "GalSim's u, v), so g1 > 0 is an elongation east-west and g2 > 0 one along NW-SE; "
+    "each galaxy's g is turned from the pixel axes by the local WCS rotation alpha "
+    "(SKYROT at the centre: g_sky = g e^(2i alpha), after g2 -> -g2 for a mirrored "
+    "WCS, SKYFLIP). For a frame with the first axis east (RA increasing) flip the "
+    "sign of g2."
 )
+
+
+#: the sky-frame field means: header keyword, SkyField attribute, component, text
+SKY_SUMMARY = (("G1SKY", "g", 0, "tensor mean g1"), ("G2SKY", "g", 1, "tensor mean g2"),
+               ("G1SKYERR", "g_err", 0, "error of G1SKY"),
+               ("G2SKYERR", "g_err", 1, "error of G2SKY"),
+               ("G1SSKY", "g_s", 0, "scalar mean g1"), ("G2SSKY", "g_s", 1, "scalar mean g2"),
+               ("G1SSKYER", "g_s_err", 0, "error of G1SSKY"),
+               ("G2SSKYER", "g_s_err", 1, "error of G2SSKY"))
 
 
 def _num(v):
@@ -49,14 +67,9 @@ def run(r):
     shapes_path, model_path = r.inputs["SHAPES"], r.inputs["PSFMODEL"]
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "id"))
     model, _, mhead = read_psfmodel(model_path)
-    if not np.isfinite(model.coef).all():
-        raise InputError("q* coefficients are not finite", model_path)
-    selcfg = r.make(SelectionConfig)
-    if c["q_scale"] == "rg" and (model.q_scales is None
-                                 or not np.isfinite(model.q_coef).all(axis=(1, 2)).any()):
-        raise InputError("has no per-scale q* fits (HDU QPOLYRG) for --q-scale rg", model_path)
-    cfg = r.make(ShearConfig, seed=c["seed"])
-    table, fs, counts = estimate(shapes, model, selcfg, cfg)
+    result = api.shear(shapes, model, header=shead, seed=c["seed"], config=c,
+                       source=model_path)
+    table, fs, counts, cfg = result.table, result.field, result.counts, result.config
     nrgext = int(model.rg_outside(table["rg"]).sum()) if len(table) else 0
     summary = {key.lower(): _num(getattr(fs, attr)[k]) for key, attr, k in SUMMARY}
     summary["ngal"] = int(fs.ngal)
@@ -66,7 +79,7 @@ def run(r):
     if fs.ngal == 0:
         r.log("warning: no galaxy survived the cuts; the field means are NaN")
     # the PSF model's HISTORY holds SHAPES' chain and the ksb-psffit step
-    cards = r.cards(previous=mhead.get("HISTORY") or shead.get("HISTORY", []))
+    cards = r.cards(previous=merge(mhead, shead))
     texts = ("tensor weighted mean g1", "tensor weighted mean g2", "bootstrap error of G1",
              "bootstrap error of G2", "scalar weighted mean g1", "scalar weighted mean g2",
              "bootstrap error of G1S", "bootstrap error of G2S")
@@ -76,9 +89,16 @@ def run(r):
               ("NOBJ", len(shapes), "objects in SHAPES"),
               ("NBOOT", int(cfg.nboot), "bootstrap resamplings"),
               ("NRGEXT", nrgext, "galaxies with rg outside the PSHPSM scales")]
+    sf = result.sky_field
+    if sf is not None:
+        cards += [(key, float(getattr(sf, attr)[k]), f"{text} (sky frame)")
+                  for key, attr, k, text in SKY_SUMMARY]
+        cards += [("SKYROT", sf.rotation, "[deg] pixel -> sky (west, north) rotation, centre"),
+                  ("SKYFLIP", sf.flip, "WCS mirrored: g2 -> -g2 before the rotation")]
+        cards += skywcs.cards(shead)
     for name, count in counts.items():
         cards.append((f"NCUT{name[:4].upper()}", int(count), f"objects removed by '{name}'"))
-    write_table(r.output, table, header=cards, table_name="shear")
+    write_table(r.output, table, header=cards, table_name="shear", extname="SHEAR")
     print(json.dumps(summary), flush=True)
     r.log(f"{fs.ngal} galaxies; tensor g = ({fs.g[0]:+.4f} +- {fs.g_err[0]:.4f}, "
           f"{fs.g[1]:+.4f} +- {fs.g_err[1]:.4f}), scalar g = ({fs.g_s[0]:+.4f} +- "

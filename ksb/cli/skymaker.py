@@ -5,11 +5,13 @@ import contextlib
 import numpy as np
 
 from .. import config
+from .. import wcs as skywcs
 from ..config import Option
-from ..fits import atomic_output, read_table, write_image, write_table
+from ..fits import atomic_output, read_table, split_spec, write_image, write_table
 from ..progress import Progress
+from ..provenance import merge
 from ..sim.skylist import read_skymaker_list
-from ..sim.skymaker import SkyConfig, header_cards, simulate
+from ..sim.skymaker import SkyConfig, header_cards, simulate, wcs_cards
 from .common import Tool
 
 #: the image's options are SkyConfig's (psf.* from its PSFConfig); these are the run's own
@@ -30,20 +32,23 @@ DESCRIPTION = (
     "isophote, no boxy edge); stars from counts (42000 / deg^2 to I = 25, slope 0.3) "
     "plus any code-100 rows of the list; the r^-2 aureole; uniform sky, Poisson photon "
     "and Gaussian read-out noise; saturation clip. The image is float32 in ADU with "
-    "GAIN, SATURATE, MAGZP, PIXSCALE, SEEING and the PSF parameters in the header. "
+    "GAIN, SATURATE, MAGZP, PIXSCALE, SEEING, the PSF parameters and a TAN WCS "
+    "(wcs.ra, wcs.dec at the centre pixel, CD = PIXSCALE turned by wcs.rotation) in the "
+    "header; --truth adds ra, dec [deg] to its table. "
     "Positions in the catalogue are 1-based FITS pixels; objects centred outside the "
     "frame (within the aureole margin) are drawn too."
 )
 
 
 def read_catalog(path, rng):
-    """A FITS table (ksb-stuff catalogue) or a SkyMaker ASCII list."""
-    with open(path, "rb") as fh:
+    """A FITS table (ksb-stuff catalogue; ``FILE[EXT]`` allowed) or a SkyMaker ASCII
+    list; returns the table and its HISTORY (empty for a list)."""
+    with open(split_spec(path)[0], "rb") as fh:
         head = fh.read(9)
     if head.startswith(b"SIMPLE"):
-        table, _ = read_table(path, required=("x", "y", "mag"))
-        return table
-    return read_skymaker_list(path, rng=rng)
+        table, header = read_table(path, required=("x", "y", "mag"))
+        return table, header.get("HISTORY", [])
+    return read_skymaker_list(path, rng=rng), []
 
 
 def sky_config(path=None):
@@ -56,7 +61,7 @@ def run(r):
     cat_path = r.inputs["CATALOG"]
     cfg = r.make(SkyConfig)
     rng = np.random.default_rng(np.random.SeedSequence([c["seed"], 2]))
-    table = read_catalog(cat_path, rng)
+    table, history = read_catalog(cat_path, rng)
     with Progress(len(table), "ksb-skymaker", quiet=r.quiet) as bar:
         def progress(done, total):
             bar.total = total
@@ -67,12 +72,16 @@ def run(r):
         tmp_image = stack.enter_context(atomic_output(r.output))
         tmp_truth = stack.enter_context(atomic_output(c["truth"])) if c["truth"] else None
         tmp_psf = stack.enter_context(atomic_output(c["psf_out"])) if c["psf_out"] else None
-        write_image(tmp_image, sim.image, header=r.cards() + header_cards(cfg, sim))
+        # the catalogue's HISTORY goes on into every product
+        cards = r.cards(previous=merge(history))
+        wcs = wcs_cards(cfg)
+        write_image(tmp_image, sim.image, header=cards + header_cards(cfg, sim) + wcs)
         if tmp_truth:
-            write_table(tmp_truth, sim.truth, header=r.cards() + [
-                ("MAGZP", cfg.magzp, "magnitude zero-point")], table_name="truth")
+            sky = skywcs.from_header({k: v for k, v, _ in wcs}, "wcs")
+            write_table(tmp_truth, skywcs.add_radec(sim.truth, sky), header=cards + [
+                ("MAGZP", cfg.magzp, "magnitude zero-point")] + wcs, table_name="truth")
         if tmp_psf:
-            write_image(tmp_psf, sim.psf_image, header=r.cards() + header_cards(cfg, sim)
+            write_image(tmp_psf, sim.psf_image, header=cards + header_cards(cfg, sim)
                         + [("PSFCEN", 25, "PSF centroid pixel (1-based, both axes)")])
     r.log(f"{sim.ngals} galaxies and {sim.nstars} stars, sky {sim.sky:.1f} ADU, "
           f"sigma {sim.sigma:.2f} ADU -> {r.output}")

@@ -38,7 +38,7 @@ from functools import cache
 
 import numpy as np
 
-from ksb.errors import ConfigError, KsbValueError
+from ksb.errors import ConfigError, InputError, KsbValueError
 
 #: magnitude systems of :class:`Band` (either case)
 MAGSYS = ("AB", "vega")
@@ -55,7 +55,11 @@ LYMAN_LIMIT = 91.18  # nm
 
 
 def _galsim():
-    import galsim  # heavy import, only where SEDs and bands are needed
+    try:
+        import galsim  # heavy import, only where SEDs and bands are needed
+    except ImportError:
+        raise InputError("needs GalSim for the SEDs and bandpasses, which the 'sim' extra "
+                         "installs: pip install 'ksb[sim]'") from None
     return galsim
 
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import schema
+from .. import wcs as skywcs
 from ..config import Config, nested, param
 from ..errors import ConfigError, InputError
 from .aureole import apply_aureole, aureole_kernel
@@ -99,6 +100,15 @@ class SkyConfig(Config):
     aureole_radius: int = param(200, "pix", "aureole radius, also the margin around the frame "
                                 "where objects still shine in (0 = no aureole)", ge=0,
                                 name="aureole.radius")
+    wcs_ra: float = param(150.0, "deg", "right ascension (ICRS) of the image centre: CRVAL1 of "
+                          "the TAN WCS written into the header", ge=0.0, lt=360.0,
+                          name="wcs.ra")
+    wcs_dec: float = param(2.0, "deg", "declination (ICRS) of the image centre: CRVAL2",
+                           ge=-90.0, le=90.0, name="wcs.dec")
+    wcs_rotation: float = param(0.0, "deg", "angle from +y to north, counter-clockwise "
+                                "(CROTA2; 0 = north up, east left); the CD matrix is "
+                                "PIXSCALE times this rotation, with east to the left of north",
+                                ge=-360.0, le=360.0, name="wcs.rotation")
     psf: PSFConfig = nested(PSFConfig)
 
     def check(self):
@@ -356,6 +366,12 @@ def psf_fwhm(img, pixscale, up=8):
     fine = np.fft.ifft2(np.fft.ifftshift(pad)).real
     area = (fine > 0.5 * fine.max()).sum() / up ** 2
     return float(2 * np.sqrt(area / np.pi) * pixscale)
+
+
+def wcs_cards(cfg):
+    """The image's TAN WCS (:func:`ksb.wcs.tan_cards`): ``wcs.*`` at the centre."""
+    return skywcs.tan_cards(cfg.nx, cfg.ny, cfg.pixscale, cfg.wcs_ra, cfg.wcs_dec,
+                            cfg.wcs_rotation)
 
 
 def header_cards(cfg, sim):
