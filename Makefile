@@ -12,13 +12,22 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 WORK ?= work
 
 help:
+	@echo "make help   - this list"
+	@echo "make install - create .venv and install ksb with its test and plot extras"
 	@echo "make test   - install (if needed) and run the test suite"
 	@echo "make demo   - install (if needed) and run the chain on the default config"
+	@echo "make grid   - the paper's SkyMaker experiment: every field of PSFS x SHEARS x N"
+	@echo "make table  - grid, then the shear table (table.md, table.csv, figures) of it"
+	@echo "make table-pgsmooth - the table with ksb-shear --pg-smooth rg (P^g_smooth)"
+	@echo "make gauss  - the Gaussian experiment of sect. 4 (GAUSS_N=75000, minutes)"
+	@echo "make gauss-quick - the Gaussian experiment with 5000 galaxies (~25 s)"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+	@echo "make bench-measure - ksb-measure vs GalSim hsm: speed and agreement"
 	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
+	@echo "make clean  - remove $(WORK)/ (the demo, grids and benchmarks)"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)

@@ -89,8 +89,9 @@ def split_spec(spec):
     if not spec.endswith("]") or os.path.exists(spec):
         return spec, None
     m = _SPEC.match(spec)
-    if not m:
-        raise InputError("cannot read the extension: write FILE[N] or FILE[EXTNAME]", spec)
+    if not m or ("[" in m["path"] and not os.path.exists(m["path"])):
+        raise InputError("cannot read the extension: write FILE[N] or FILE[EXTNAME] (one "
+                         "extension; CFITSIO's filters are not understood)", spec)
     return m["path"], parse_ext(m["ext"], spec)
 
 

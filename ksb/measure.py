@@ -237,8 +237,9 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
     weight : ndarray (ny, nx), optional
         Inverse variance per pixel (ADU^-2), 0 = bad (masked).  The S/N is
         then sum I W / sqrt(sum W^2 / weight) over the object's pixels, and
-        ``sigsky`` the object's effective sigma sqrt(sum W^2 / weight /
-        sum W^2); ``sigma_sky`` is not used.
+        ``sigsky`` the object's effective pixel sigma sqrt(sum W^2 / weight /
+        sum W^2), both sums over the pixels with data; ``sigma_sky`` is not
+        used.
 
     Returns
     -------
@@ -401,7 +402,9 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
             # noise per pixel from the weight map: var(sum I W) = sum W^2 / w
             noise2 = np.einsum("ny,nyx,nx->n", wy**2, var, wx**2)
             snr = k["m00"] / np.sqrt(noise2)
-            extra["sigsky"] = np.sqrt(noise2 / sum_w2)
+            # the W^2-weighted mean pixel sigma over the pixels that have data
+            seen_w2 = np.einsum("ny,nyx,nx->n", wy**2, (var > 0).astype(float), wx**2)
+            extra["sigsky"] = np.sqrt(noise2 / seen_w2)
 
     # eigenvalues of Q normalised by sum I W (eq. ellipseparameq, with the
     # correct eigenvalue formula: the paper prints 4 Q12^2 under the root)

@@ -231,6 +231,9 @@ class Tool:
         from ..fits import split_spec
 
         print_config = kw.pop("print_config")
+        output = kw.pop("output")
+        if output is None and not self.stdout and not print_config:
+            raise click.UsageError("Missing option '-o' / '--output'.")
         inputs = {}
         for role, _ in self.inputs:
             path = kw.pop(role.lower())
@@ -241,9 +244,6 @@ class Tool:
             if not os.path.exists(split_spec(path)[0]):  # FILE or FILE[EXT]
                 raise InputError("no such file", path)
             inputs[role] = path
-        output = kw.pop("output")
-        if output is None and not self.stdout and not print_config:
-            raise click.UsageError("Missing option '-o' / '--output'.")
         config_path = kw.pop("config") or ()
         quiet = kw.pop("quiet")
         from_cli = {}
