@@ -36,33 +36,30 @@ STUFF_YAML = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__fil
 
 
 def parse(argv):
+    """The command line: the experiment's own options (GaussConfig's, declared
+    there once) plus the files and switches of this command."""
     from ..experiments.gauss import GaussConfig
-    d = GaussConfig()
-    p = argparse.ArgumentParser(prog=TOOL, description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--outdir", default="work/gauss", help="output directory (created)")
+    p = argparse.ArgumentParser(prog=TOOL, description=__doc__.splitlines()[0])
+    p.add_argument("--outdir", default="work/gauss", help="output directory (created) "
+                   "[default: work/gauss]")
     p.add_argument("--stuff-config", default=STUFF_YAML,
-                   help="ksb-stuff YAML (the Stuff model; its field is enlarged to hold N)")
-    p.add_argument("--n", type=int, default=d.n, help="galaxies per catalogue (paper: ~75000)")
-    p.add_argument("--nboot", type=int, default=d.nboot, help="bootstrap resamplings")
-    p.add_argument("--seed", type=int, default=d.seed, help="random seed (catalogue, centres, "
-                   "noise, bootstrap)")
-    p.add_argument("--magzp", type=float, default=d.magzp, help="mag zero-point: flux = "
-                   "10^(-0.4 (m - ZP)) ADU (paper sect. 6: 32.6)")
-    p.add_argument("--sigma-sky", type=float, default=d.sigma_sky, help="sky noise, ADU/pixel")
-    p.add_argument("--psf-a", type=float, default=d.psf_a, help="a* of the Gaussian PSF, px")
-    p.add_argument("--psf-axis-ratio", type=float, default=d.psf_axis_ratio,
-                   help="b*/a* of the anisotropic PSF")
-    p.add_argument("--oversample", type=int, default=d.oversample,
-                   help="1: point-sampled pixels; k: mean of k x k sub-pixel samples")
-    p.add_argument("--star-correction", choices=("trace", "tensor"), default=d.star_correction,
-                   help="P^g with <tr P*sh / tr P*sm> (paper step 6) or <(P*sm)^-1 P*sh>")
-    p.add_argument("--knn", type=int, default=d.knn, help="neighbours for the weights")
-    p.add_argument("--max-shift", type=float, default=d.max_shift,
-                   help="largest centroid excursion from the start pixel, px")
+                   help="ksb-stuff YAML (the Stuff model; its field is enlarged to hold N) "
+                   "[default: the repository's configs/stuff.yaml]")
+    for o in GaussConfig.options():
+        unit = f"{o.unit}; " if o.unit else ""
+        p.add_argument(o.flag, dest=o.name, default=None, metavar=o.unit.upper() or None,
+                       help=f"{o.help} [{unit}default: {o.default_text()}]")
     p.add_argument("--no-plots", action="store_true", help="tables only (no matplotlib)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     return p.parse_args(argv)
+
+
+def _config(args):
+    """GaussConfig from the parsed options (each checked as its declaration says)."""
+    from ..experiments.gauss import GaussConfig
+    values = {o.name: o.convert(getattr(args, o.name), "command line")
+              for o in GaussConfig.options()}
+    return GaussConfig.from_values(values)
 
 
 def main(argv=None):
@@ -75,12 +72,7 @@ def main(argv=None):
         return 2
 
     try:
-        cfg = gauss.GaussConfig(n=args.n, nboot=args.nboot, seed=args.seed, magzp=args.magzp,
-                                sigma_sky=args.sigma_sky, psf_a=args.psf_a,
-                                psf_axis_ratio=args.psf_axis_ratio,
-                                oversample=args.oversample, knn=args.knn,
-                                star_correction=args.star_correction,
-                                max_shift=args.max_shift)
+        cfg = _config(args)
     except ValueError as exc:
         return fail(str(exc))
     try:

@@ -85,6 +85,7 @@ import numpy as np
 
 from .. import flags as F
 from .. import tensors
+from ..config import Config, param
 from ..errors import KsbValueError
 from ..measure import MeasureConfig, measure, stamp_half_size
 from ..paper import SHEARS_GAUSSIAN
@@ -111,7 +112,7 @@ WEIGHT_SPACES = ("none", "rg", "rg-m", "rg-snr")
 
 
 @dataclass(frozen=True)
-class GaussConfig:
+class GaussConfig(Config):
     """Parameters of the experiment (defaults: the paper's).
 
     Attributes
@@ -169,23 +170,27 @@ class GaussConfig:
     seed : int
     """
 
-    n: int = 75000
+    n: int = param(75000, "", "galaxies per catalogue (the paper: ~75000)", ge=1)
     mag_limits: tuple = (15.0, 28.0)
     pixscale: float = 0.2
-    psf_a: float = 2.012
-    psf_axis_ratio: float = 0.9
+    psf_a: float = param(2.012, "pix", "a* of the Gaussian PSF", gt=0.0)
+    psf_axis_ratio: float = param(0.9, "", "b*/a* of the anisotropic PSF", gt=0.0, le=1.0)
     star_amplitude: float = 1.0e4
-    magzp: float = 32.6
-    sigma_sky: float = 13.0
+    magzp: float = param(32.6, "mag", "magnitude zero-point: flux = 10^(-0.4 (m - ZP)) ADU "
+                         "(Erben et al. 2001, sect. 6: 32.6)")
+    sigma_sky: float = param(13.0, "ADU", "sky noise per pixel", ge=0.0)
     rg_factor: float = 1.107
     box_factor: float = MeasureConfig.box_factor
-    max_shift: float = MeasureConfig.max_shift
-    oversample: int = 1
-    knn: int = 20
-    nboot: int = 200
+    max_shift: float = param(MeasureConfig.max_shift, "pix", "largest centroid excursion from "
+                             "the start pixel", ge=0.0)
+    oversample: int = param(1, "", "1: point-sampled pixels; k: mean of k x k sub-pixel "
+                            "samples", ge=1)
+    knn: int = param(20, "", "neighbours for the weights", ge=1)
+    nboot: int = param(200, "", "bootstrap resamplings", ge=2)
     snr_cut: float = 2.0
     snr_cuts: tuple = (5.0, 10.0, 20.0)
-    star_correction: str = "trace"
+    star_correction: str = param("trace", "", "P^g with <tr P*sh / tr P*sm> (the paper's "
+                                 "step 6) or <(P*sm)^-1 P*sh>", choices=("trace", "tensor"))
     star_offsets: int = 4
     star_rg_step: float = 0.02
     shears: tuple = PAPER_SHEARS
@@ -193,14 +198,11 @@ class GaussConfig:
     aniso_shear: tuple = (0.25, 0.0)
     rgbins: int = 8
     chunk_pixels: int = 4_000_000
-    seed: int = 1
+    seed: int = param(1, "", "random seed (catalogue, centres, noise, bootstrap)", ge=0)
 
-    def __post_init__(self):
-        if self.star_correction not in ("trace", "tensor"):
-            raise KsbValueError(f"must be 'trace' or 'tensor', not {self.star_correction!r}",
-                                "star_correction")
-        if self.n < 1 or self.oversample < 1 or self.star_offsets < 1:
-            raise KsbValueError("must all be >= 1", "n, oversample, star_offsets")
+    def check(self):
+        if self.star_offsets < 1:
+            raise KsbValueError("must be >= 1", "star_offsets")
         for g in tuple(self.shears) + (self.round_shear, self.aniso_shear):
             shear_matrix(*g)  # |g| < 1
 
