@@ -30,8 +30,6 @@ filter and the spline average over several cells.
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
-from scipy.interpolate import CubicSpline
 
 from .errors import KsbValueError
 from .sky import clipped_stats
@@ -92,6 +90,7 @@ def _fill_and_filter(mesh, size):
     of its neighbourhood); filtering the residual from the plane leaves
     gradients intact and still removes cells dented by a big object.
     """
+    from scipy import ndimage
     plane = _plane(mesh)
     resid = mesh - plane
     bad = ~np.isfinite(resid)
@@ -111,6 +110,7 @@ def spline_matrix(centres, n):
     point: constant).  Interpolation is linear in v, so the spline of the
     identity gives the matrix.
     """
+    from scipy.interpolate import CubicSpline
     m = len(centres)
     pix = np.arange(n, dtype=float)
     if m == 1:

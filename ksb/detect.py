@@ -62,9 +62,6 @@ pixels or peaks; linking uses a k-d tree.
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft as sfft
-from scipy import ndimage
-from scipy.spatial import cKDTree
 
 from . import background as bkg
 from . import flags as F
@@ -258,6 +255,7 @@ def link_peaks(prev_xy, new_xy, dmax):
 
     Each previous peak is taken by at most one new peak, the nearest.
     """
+    from scipy.spatial import cKDTree
     out = np.full(len(new_xy), -1, dtype=np.int64)
     if len(prev_xy) == 0 or len(new_xy) == 0:
         return out
@@ -280,6 +278,8 @@ def _distance_to(pixels, x, y, radius):
     nearest pixel of a region seen from outside is on its boundary); a
     point inside a region is caught by its own pixel.
     """
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
     hit = np.zeros(len(x), dtype=bool)
     if len(x) == 0 or not pixels.any():
         return hit
@@ -322,6 +322,7 @@ def detect(image, cfg=None, mask=None, progress=None):
         The image is not 2-D, has no good pixel, or its noise is zero where
         it is not constant (give ``sigma_sky``).
     """
+    import scipy.fft as sfft
     cfg = cfg or FindConfig()
     img = np.asarray(image, dtype=float)
     if img.ndim != 2:

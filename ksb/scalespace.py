@@ -43,7 +43,6 @@ the same band-limited smoothed image sampled every N/M pixels, at a cost
 """
 
 import numpy as np
-import scipy.fft as sfft
 
 from .errors import KsbValueError
 
@@ -106,6 +105,7 @@ def sampled_gaussian(k, sigma):
 
 
 def _gauss_1d(n, rf):
+    import scipy.fft as sfft
     return sampled_gaussian(2 * np.pi * sfft.fftfreq(n), rf)
 
 
@@ -160,6 +160,7 @@ def flux_per_fs(ratio=RATIO):
 
 def _crop_size(n, rf, zmax):
     """Length of the coarse grid for filter radius rf along an axis of n."""
+    import scipy.fft as sfft
     k_c = np.sqrt(2 * zmax) / rf  # positive Gaussian below exp(-zmax) beyond
     if k_c >= np.pi:
         return n
@@ -186,6 +187,7 @@ class ScaleSpace:
     """
 
     def __init__(self, image, ratio=RATIO, zmax=ZMAX, dtype=np.float32):
+        import scipy.fft as sfft
         img = np.asarray(image, dtype=dtype)
         self.shape = img.shape
         self.ratio = float(ratio)
@@ -211,6 +213,7 @@ class ScaleSpace:
         step : (float, float)
             The grid spacing (ny / my, nx / mx) in pixels.
         """
+        import scipy.fft as sfft
         ny, nx = self.shape
         my, mx = self.grid(rf)
         # rows of the cropped full-complex axis: frequencies -my//2 .. (my-1)//2

@@ -25,7 +25,6 @@ that survived the previous ones, so the counts add up to the total cut).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import flags as F
 from . import tensors
@@ -106,6 +105,7 @@ def nearest_neighbour(x, y):
 
     Objects without a finite position are neither neighbours nor measured.
     """
+    from scipy.spatial import cKDTree
     n = len(x)
     d = np.full(n, np.inf)
     ok = np.isfinite(x) & np.isfinite(y)

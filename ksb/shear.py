@@ -33,7 +33,6 @@ For every galaxy (steps 7 and 8 of sect. selectionsec):
 from dataclasses import dataclass, fields
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import schema, tensors
 from .config import Config, param
@@ -85,6 +84,7 @@ def smooth_pg(rg, pg, k=20):
     -------
     ndarray (N, 2, 2)
     """
+    from scipy.spatial import cKDTree
     rg = np.asarray(rg, dtype=float)
     n = len(rg)
     if n == 0:
@@ -139,6 +139,7 @@ def knn_weights(points, g, k=20):
     -------
     ndarray (N,)
     """
+    from scipy.spatial import cKDTree
     n = len(points)
     if n == 0:
         return np.zeros(0)

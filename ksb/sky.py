@@ -15,7 +15,6 @@ truncation of the clipping.
 """
 
 import numpy as np
-from scipy.special import erf
 
 from .errors import KsbValueError
 
@@ -25,6 +24,7 @@ _P_LO, _P_HI = 0.15865525393145707, 0.8413447460685429
 
 def _clip_correction(nsig):
     """sigma of a Gaussian over the std of the same Gaussian clipped at +-nsig."""
+    from scipy.special import erf
     phi = np.exp(-0.5 * nsig**2) / np.sqrt(2 * np.pi)
     inside = erf(nsig / np.sqrt(2))
     return 1.0 / np.sqrt(1.0 - 2.0 * nsig * phi / inside)

@@ -128,7 +128,8 @@ def test_psffit_bad_input(field, tmp_path, capsys):
     _fails(capsys, psffit_cli.main, [field["shapes"], field["shapes"], "-o", out], out,
            "holds no 2-D image")
     _fails(capsys, psffit_cli.main, [field["shapes"], field["image"], "-o", out,
-                                     "--rh-min", "3", "--rh-max", "2"], out, "--rh-min: 3 must be below rh_max")
+                                     "--rh-min", "3", "--rh-max", "2"], out,
+           "--rh-min: 3 must be below rh_max")
 
 
 @pytest.fixture(scope="module")

@@ -201,3 +201,10 @@ def test_odd_and_fourfold_terms_point_as_in_galsim(d80):
     np.testing.assert_allclose(mine, ref, atol=2e-3)
     base = spin_moments(PSFModel(PSFConfig(), PIX, (100, 100)).image(65))
     assert np.abs(mine - base).max() > 5e-3     # the term did something
+
+
+def test_kolmogorov_constant_is_frieds():
+    from scipy.special import gamma
+
+    from ksb.sim.psf import KOLMO
+    assert KOLMO == (24.0 * gamma(1.2) / 5.0) ** (5.0 / 6.0)

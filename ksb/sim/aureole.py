@@ -17,7 +17,6 @@ frame shine in) is convolved with this kernel by FFT.
 """
 
 import numpy as np
-import scipy.fft as sfft
 
 
 def aureole_kernel(radius, sb=16.0):
@@ -49,6 +48,7 @@ def apply_aureole(image, kernel):
     Pixels closer than the kernel radius to an edge receive wrapped light:
     keep a margin of that radius around the region you use.
     """
+    import scipy.fft as sfft
     ny, nx = image.shape
     r = kernel.shape[0] // 2
     sy, sx = sfft.next_fast_len(ny, real=True), sfft.next_fast_len(nx, real=True)

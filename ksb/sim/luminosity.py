@@ -13,7 +13,6 @@ sampling; so do we, vectorised over galaxies with their own limits.
 """
 
 import numpy as np
-from scipy import special
 
 LN10_04 = 0.4 * np.log(10.0)  # 0.921034...
 
@@ -61,6 +60,7 @@ def upper_gamma(a, x):
 
 
 def _upper_gamma_x(a, x):
+    from scipy import special
     if a > 0:
         return special.gammaincc(a, x) * special.gamma(a)
     if abs(a - round(a)) < 1e-12:

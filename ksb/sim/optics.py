@@ -55,8 +55,6 @@ the PSF's light centroid is the object position whatever the coma.
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft as sfft
-from scipy import ndimage
 
 from ..config import Config, param
 
@@ -177,6 +175,7 @@ class PupilGrid:
     """
 
     def __init__(self, pupil, du, baseline_max):
+        import scipy.fft as sfft
         self.pupil = pupil
         self.du = du
         self.nb = nb = int(np.ceil(baseline_max / du)) + 4  # + margin for the spline
@@ -244,6 +243,8 @@ class OpticalOTF:
     """
 
     def __init__(self, pupil, d80, wavelength, du, baseline_max, grid=None):
+        import scipy.fft as sfft
+        from scipy import ndimage
         self.pupil = pupil
         self.d80 = dict(d80)
         self.wavelength = wavelength
@@ -266,6 +267,7 @@ class OpticalOTF:
 
     def __call__(self, bu, bv):
         """OTF at baselines (bu, bv) in metres (cubic spline of the table)."""
+        from scipy import ndimage
         coords = np.array([np.asarray(bv) / self.du + self.nb,
                            np.asarray(bu) / self.du + self.nb])
         shape = np.shape(bu)

@@ -37,7 +37,6 @@ truncation; ``T(kappa) = exp(-kappa^2 / 4)``.
 """
 
 import numpy as np
-from scipy.special import gamma, gammaincinv, j0
 
 #: geometric step of the truncation-radius ladder
 C_STEP = 1.05
@@ -46,6 +45,7 @@ C_STEP = 1.05
 def sersic_b(n):
     """``b_n`` such that the Sersic law ``exp(-b_n r^(1/n))`` has half its light
     within r = 1 (exact, from the inverse incomplete gamma function)."""
+    from scipy.special import gammaincinv
     return float(gammaincinv(2.0 * n, 0.5))
 
 
@@ -123,6 +123,7 @@ class TruncatedProfileFT:
         return np.concatenate(rs), np.concatenate(ws), counts
 
     def _build(self, kap):
+        from scipy.special import j0
         r, w, counts = self._nodes()
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         npanel = len(counts)
@@ -167,11 +168,13 @@ class TruncatedProfileFT:
 
 def radial_integral(n, beta):
     """``int_0^inf exp(-beta r^(1/n)) r dr = n Gamma(2n) / beta^(2n)``."""
+    from scipy.special import gamma
     return n * gamma(2.0 * n) / beta ** (2.0 * n)
 
 
 def radius_enclosing(n, beta, fraction):
     """Radius holding ``fraction`` of the light of the untruncated law."""
+    from scipy.special import gammaincinv
     return (gammaincinv(2.0 * n, fraction) / beta) ** n
 
 

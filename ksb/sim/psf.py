@@ -32,15 +32,15 @@ light centroid (see :mod:`ksb.sim.optics`).
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft as sfft
-from scipy.special import gamma
 
 from ..config import Config, nested, param
 from ..errors import KsbValueError
 from .optics import ARCSEC, TERMS, OpticalOTF, Pupil, PupilGrid
 
 #: Kolmogorov structure-function constant: T(f) = exp(-KOLMO (lambda f / r0)^(5/3))
-KOLMO = (24.0 * gamma(1.2) / 5.0) ** (5.0 / 6.0)  # 3.44194 (Fried 1966)
+#: = (24 Gamma(6/5) / 5)^(5/6) (Fried 1966), written out so that importing the
+#: simulator does not load scipy.special (tests/test_skymaker_optics.py checks it)
+KOLMO = 3.441938591146906
 #: FWHM of the Kolmogorov PSF in units of lambda / r0
 KOLMO_FWHM = 0.9758634299
 
@@ -290,6 +290,7 @@ class PSFModel:
         ndarray, complex, shape (nshifts, nnodes, n, n // 2 + 1)
             ``[s, k, j, i]`` at frequency ``(rfftfreq(n)[i] + sx, fftfreq(n)[j] + sy)``.
         """
+        import scipy.fft as sfft
         if n not in self._cache:
             fy = sfft.fftfreq(n)[:, None]
             fx = sfft.rfftfreq(n)[None, :]
@@ -310,6 +311,7 @@ class PSFModel:
         Odd sizes have no Nyquist frequency, whose one sample cannot hold
         both signs of a PSF that is not symmetric.
         """
+        import scipy.fft as sfft
         if n % 2 == 0:
             raise KsbValueError(f"a PSF stamp size must be odd, not {n}", "n")
         fy = sfft.fftfreq(n)[:, None]

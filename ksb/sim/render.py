@@ -38,7 +38,6 @@ There is no Python loop over objects or pixels.
 from dataclasses import dataclass, fields
 
 import numpy as np
-import scipy.fft as sfft
 
 from ..errors import KsbValueError
 from .profiles import (
@@ -291,6 +290,7 @@ class Renderer:
         ix0, iy0 : int arrays
             Array coordinates of each stamp's pixel (0, 0).
         """
+        import scipy.fft as sfft
         x, y = src.x[idx], src.y[idx]
         ix0 = np.rint(x).astype(np.intp) - n // 2
         iy0 = np.rint(y).astype(np.intp) - n // 2
