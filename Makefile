@@ -18,7 +18,7 @@ help:
 	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
-	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
+	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, the paper's table 2"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -54,7 +54,7 @@ bench-findpeaks: $(STAMP)
 	$(PY) bin/bench_findpeaks.py --cache $(WORK)/bench_findpeaks
 
 # ksb-skymaker: a 2048^2 field end to end (target <= 7 s), GalSim drawing the
-# same galaxies, and the eight paper PSFs against table psfanisotab
+# same galaxies, and the eight paper PSFs against table 2 of Erben et al. 2001
 bench-skymaker: $(STAMP)
 	$(PY) bin/bench_skymaker.py
 
@@ -164,7 +164,7 @@ $(TABLES): $(GRID)/table%.md: $(GRID_FILES) $$(addsuffix /shear$$*.json,$$(FIELD
 
 .PHONY: grid table $(addprefix table-,$(TAGS))
 
-# ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
+# ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]
 #   -> $(GAUSS_DIR)/summary.md, *.csv, *.md, *.png   (~3-4 min at the paper's size)
 # make gauss-quick: 5000 galaxies, 50 bootstraps (~25 s) into $(WORK)/gauss_quick

@@ -1,4 +1,4 @@
-# ksb-stuff: the field of Erben et al. (2001), sect. 3 (\label{skysimulsec}):
+# ksb-stuff: the field of Erben et al. (2001), sects. 3 and 6.1:
 # 2048 x 2048 pixels of 0.206", an I band, H0 = 65, Omega_m = 0.3,
 # Omega_Lambda = 0.7.  Everything else is Stuff's default model (see
 # `ksb-stuff --help`); a constant shear is given on the command line

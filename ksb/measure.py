@@ -5,14 +5,14 @@ For every input position (the paper's step 2, IMCAT getshapes):
 1. local sky from an annulus around the object (:mod:`ksb.sky`), subtracted;
    the sky noise sigma is the median of the annuli's robust sigmas unless
    given;
-2. the weighted centroid theta_0 of the paper's eq. (goodposeq), iterated
+2. the weighted centroid theta_0 of the paper's eq. (16), iterated
    from the input position (a Newton step on the centroid condition, which
    converges in a few iterations even where the plain fixed-point iteration
    is slow), capped at ``max_iter``; flags NOCONVERGE and WANDER;
 3. the moments with a Gaussian weight of scale rg in the box
    ``|dx|, |dy| <= box_factor * rg`` (:mod:`ksb.moments`): chi, P^sm, P^sh;
-4. S/N with the weight function (eq. SNratio), aperture flux and magnitude,
-   half-light radius, eigenvalues of Q (eq. ellipseparameq), dpos, flags.
+4. S/N with the weight function (eq. (17)), aperture flux and magnitude,
+   half-light radius, eigenvalues of Q (eq. (21)), dpos, flags.
 
 Objects are grouped by stamp size and processed in chunks of stacked
 stamps: there is no Python loop over objects or pixels.
@@ -99,7 +99,7 @@ def local_sky(padded, ix0, iy0, rg, cfg):
 
 
 def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
-    """Iterate the weighted centroid (eq. goodposeq) for a batch of stamps.
+    """Iterate the weighted centroid (Erben et al. 2001, eq. (16)) for a batch of stamps.
 
     ``ox``, ``oy`` are the 0-based image coordinates of stamp pixel (0, 0);
     returns the centroid (image coordinates), iterations, and the
@@ -367,14 +367,14 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     flag |= np.where(seen & BAD, F.MASKED, 0)
     flag |= np.where(seen & SATURATED, F.SATURATED, 0)
 
-    # S/N with the weight function (eq. SNratio): sum I W / (sigma sqrt(sum W^2))
+    # S/N with the weight function (eq. (17)): sum I W / (sigma sqrt(sum W^2))
     wx = axis_weights(dx, r, hb, 0)[..., 0]
     wy = axis_weights(dy, r, hb, 0)[..., 0]
     sum_w2 = (wx**2).sum(axis=1) * (wy**2).sum(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         snr = k["m00"] / (sigma_sky * np.sqrt(sum_w2))
 
-    # eigenvalues of Q normalised by sum I W (eq. ellipseparameq, with the
+    # eigenvalues of Q normalised by sum I W (eq. (21), with the
     # correct eigenvalue formula: the paper prints 4 Q12^2 under the root)
     q11, q12, q22, m00 = k["q11"], k["q12"], k["q22"], k["m00"]
     root = np.sqrt(0.25 * (q11 - q22) ** 2 + q12**2)

@@ -1,6 +1,8 @@
 """The numbers of Erben et al. (2001) that the experiments and benchmarks set against ours.
 
-One place for the paper's tables (the LaTeX label of each in brackets):
+One place for the paper's tables (the LaTeX label of each in brackets, for
+readers of the LaTeX source; :data:`NUMBERING` maps every label to the number
+the printed paper shows):
 
 * :data:`SHEARS_GAUSSIAN` -- table 1 (``summarytable``), the shears of the
   Gaussian experiment (sect. 4, ``make gauss``);
@@ -15,6 +17,7 @@ header (G1, G2), where the table and the report read it back.
 """
 
 import sys
+from collections import namedtuple
 
 #: Erben et al. 2001, table 1 (summarytable): (g1, g2) of the Gaussian experiment
 SHEARS_GAUSSIAN = ((0.01, 0.007), (0.03, 0.05), (0.15, 0.1), (0.25, 0.2), (0.08, 0.27),
@@ -30,6 +33,107 @@ PSF_ANISOTROPY = {1: (0.00, 0.00), 2: (0.00, 0.01), 3: (0.00, 0.00), 4: (0.00, 0
 SHEARS_SKYMAKER = ((0.01, 0.007), (0.03, 0.05), (0.25, 0.2), (0.08, 0.14), (0.2, 0.27),
                    (0.2, 0.14), (0.14, 0.2))
 
+
+#: One numbered item of the printed paper: ``kind`` is "eq", "sect", "table",
+#: "fig" or "step" (an item of the numbered list of sect. 5), ``number`` the
+#: printed number ("16", "2.1", "Appendix" ...), ``label`` its LaTeX label (""
+#: when the source gives none), ``what`` a few words on it.
+Numbered = namedtuple("Numbered", "kind number label what")
+
+#: Every numbered equation, section, table, figure and step of Erben et al.
+#: (2001) in the order of the paper, with the number the printed paper shows.
+#: Derived from the LaTeX source (docs/paper-labels.md says how); the docs
+#: page's table is generated from this tuple (``python -m ksb.docs``).
+NUMBERING = (
+    Numbered("sect", "1", "", "Introduction"),
+    Numbered("sect", "2", "shearestsec", "Shear estimates: the KSB formulae"),
+    Numbered("eq", "1", "", "chi_1 = (Q11 - Q22)/(Q11 + Q22), chi_2 = 2 Q12/(Q11 + Q22)"),
+    Numbered("eq", "2", "", "Q_ij, the weighted second moments"),
+    Numbered("eq", "3", "", "the centre: the weighted first moment vanishes"),
+    Numbered("eq", "4", "correctionformula",
+             "chi - chi^0 = P^g g - P^sm q*; P^g = P^sh - P^sm (P*sm)^-1 P*sh"),
+    Numbered("eq", "5", "", "q* = (P*sm)^-1 chi*"),
+    Numbered("eq", "6", "anisotropycorrection", "chi^aniso = chi + P^sm q* (as printed)"),
+    Numbered("eq", "7", "shearestimategood", "<g> = <P^g>^-1 <chi^aniso>"),
+    Numbered("eq", "8", "shearestimatebad", "g = (P^g)^-1 chi^aniso per galaxy, then averaged"),
+    Numbered("sect", "2.1", "applicationref", "Practical application of the KSB formulae"),
+    Numbered("fig", "1", "rhmagfig", "r_h vs magnitude: the stellar locus"),
+    Numbered("eq", "9", "", "distance d in the parameter space of the kNN weights"),
+    Numbered("eq", "10", "weightmean", "weighted mean <x> = sum x U / sum U and its error"),
+    Numbered("eq", "11", "tensorpgamma", "tensor estimate g = <(P^g)^-1 chi^aniso>"),
+    Numbered("eq", "12", "scalarpgamma", "P^g_s = tr(P^g)/2 and the scalar estimate"),
+    Numbered("sect", "3", "stuffsec", "Catalog generation (the Stuff program)"),
+    Numbered("eq", "13", "", "bulge (de Vaucouleurs) surface brightness mu_b(r)"),
+    Numbered("eq", "14", "", "disk (exponential) surface brightness mu_d(r)"),
+    Numbered("sect", "4", "numericsection", "Semi-analytical calculations with Gaussian profiles"),
+    Numbered("eq", "15", "", "Gaussian profile I = A exp(-x'^2/a^2 - y'^2/b^2)"),
+    Numbered("eq", "16", "goodposeq", "the weighted centroid theta_0, iterated"),
+    Numbered("eq", "17", "SNratio", "S/N with the weight function"),
+    Numbered("table", "1", "summarytable", "the seven shears of the Gaussian experiment"),
+    Numbered("sect", "4.1", "", "Estimation of P^g (P^g_smooth)"),
+    Numbered("fig", "2", "Pgammadifffig", "true minus smoothed P^g"),
+    Numbered("fig", "3", "e1isodifffig", "shear estimates with raw and smoothed P^g"),
+    Numbered("sect", "4.2", "", "Weighting scheme"),
+    Numbered("fig", "4", "weightbestfig", "g_1 vs object size for the weight spaces pi_U"),
+    Numbered("sect", "4.3", "", "Accuracy of shear estimates"),
+    Numbered("fig", "5", "truevalues", "Gaussian experiment: noise-free shear estimates"),
+    Numbered("fig", "6", "measuredvalues", "Gaussian experiment: noisy shear estimates"),
+    Numbered("fig", "7", "noisevalues", "Gaussian experiment: noise amplitude of the estimators"),
+    Numbered("fig", "8", "rganisofig", "round objects under an anisotropic PSF vs size"),
+    Numbered("fig", "9", "gaussresfig", "Gaussian objects detected and analysed on images"),
+    Numbered("sect", "4.4", "", "Summary (of sect. 4)"),
+    Numbered("sect", "5", "selectionsec", "Object detection and selection (steps 1-8)"),
+    Numbered("fig", "10", "posdifffig", "hfindpeaks position minus the centroid of eq. (16)"),
+    Numbered("step", "1", "", "detection with hfindpeaks"),
+    Numbered("eq", "18", "", "the Mexican-hat filter W_d"),
+    Numbered("eq", "19", "", "sigma_d, the noise of the smoothed image"),
+    Numbered("fig", "11", "snrnufig", "hfindpeaks nu vs the S/N of eq. (17)"),
+    Numbered("eq", "20", "", "Newton-Raphson step delta = -I'/I''"),
+    Numbered("step", "2", "", "shape measurement on the unsmoothed image"),
+    Numbered("step", "3", "sortoutstep", "cuts: border, eigenvalues, flux, position difference"),
+    Numbered("eq", "21", "ellipseparameq", "eigenvalues A^2, B^2 of Q_ij"),
+    Numbered("step", "4", "", "cut: a neighbour within 3 r_g"),
+    Numbered("step", "5", "", "star preselection and the q* polynomials"),
+    Numbered("eq", "22", "", "chi^2_j of the q*_j polynomial fit"),
+    Numbered("eq", "23", "", "sigma_q*_j, the clipping scale"),
+    Numbered("step", "6", "", "stars remeasured at r_g = 1..9: <tr P*sh / tr P*sm>"),
+    Numbered("step", "7", "", "shear estimates of the galaxies (r_h above the locus)"),
+    Numbered("step", "8", "", "the weights of both estimators"),
+    Numbered("sect", "6", "skymakersimulsec", "The SkyMaker simulations"),
+    Numbered("fig", "12", "skyrealcompfig", "a SkyMaker image compared with CFHT data"),
+    Numbered("sect", "6.1", "skysimulsec", "The image characteristics of the SkyMaker images"),
+    Numbered("sect", "6.2", "", "Results of the SkyMaker simulations"),
+    Numbered("table", "2", "psfanisotab", "raw KSB anisotropy (chi_1, chi_2) of PSF_1..PSF_8"),
+    Numbered("table", "3", "summary2table", "the seven shears of the SkyMaker experiment"),
+    Numbered("sect", "7", "", "Conclusions and Outlook"),
+    Numbered("fig", "13", "psfsfig", "the eight PSFs and their defects (caption)"),
+    Numbered("fig", "14", "skymakerres1fig", "SkyMaker results, PSF_1..PSF_4"),
+    Numbered("fig", "15", "skymakerres2fig", "SkyMaker results, PSF_5..PSF_8"),
+    Numbered("fig", "16", "anglesfig", "recovered minus input position angle"),
+    Numbered("table", "4", "skysummarytable", "SkyMaker results: relative errors in per cent"),
+    Numbered("sect", "Appendix", "", "The SkyMaker program (unnumbered, no equations)"),
+    Numbered("fig", "17", "fig:pupil", "the input pupil (appendix)"),
+)
+
+#: LaTeX label -> its :class:`Numbered` item (labelled items only)
+LABELS = {n.label: n for n in NUMBERING if n.label}
+
+_CITE = {"eq": "eq. ({})", "sect": "sect. {}", "table": "table {}", "fig": "fig. {}",
+         "step": "step {}"}
+
+
+def printed(item):
+    """How a reader of the printed paper finds the :class:`Numbered` ``item``:
+    "eq. (16)", "sect. 2.1", "table 3", "fig. 13", "step 3" (of sect. 5),
+    "Appendix"."""
+    if item.kind == "sect" and not item.number[0].isdigit():
+        return item.number
+    return _CITE[item.kind].format(item.number)
+
+
+def cite(label):
+    """:func:`printed` of the item with LaTeX label ``label``."""
+    return printed(LABELS[label])
 
 def skymaker_shear(k):
     """(g1, g2) of shear ``k`` (1-based, as the grid's ``s<K>``) of table 3."""

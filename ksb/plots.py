@@ -1,7 +1,7 @@
 """Diagnostic plots of ksb-psffit (matplotlib, an optional extra: ``pip install 'ksb[plot]'``).
 
-* ``PREFIX_rhmag.png``: the r_h - magnitude diagram (Erben et al. fig.
-  rhmagfig) with the stellar locus box, the stars used, the stars rejected
+* ``PREFIX_rhmag.png``: the r_h - magnitude diagram (Erben et al. 2001,
+  fig. 1) with the stellar locus box, the stars used, the stars rejected
   by the q* clipping and the saturated ones;
 * ``PREFIX_whiskers.png``: star ellipticities across the field before and
   after the anisotropy correction chi - P*sm q*(x, y).

@@ -1,7 +1,7 @@
 """The Mexican-hat scale space of hfindpeaks (Erben et al. 2001, step 1).
 
 The image is smoothed with the compensated filter of the paper's step 1
-(sect. "selectionsec"),
+(sect. 5, eq. (18)),
 
     W_d(r) = 1 / (2 pi r_g^2) [exp(-r^2 / 2 r_g^2)
              - (1 / r_f^2) exp(-r^2 / 2 r_f^2 r_g^2)],

@@ -1,13 +1,13 @@
-"""The paper's object cuts (Erben et al. 2001, steps 3 and 4 of sect. selectionsec).
+"""The paper's object cuts (Erben et al. 2001, steps 3 and 4 of sect. 5).
 
 Before stars or galaxies are used, objects "with obvious problems during the
 analysis process" are removed:
 
 1. closer than ``border`` rg (3) to the image border;
-2. an eigenvalue A^2, B^2 of Q_ij (eq. ellipseparameq) not positive;
+2. an eigenvalue A^2, B^2 of Q_ij (eq. (21)) not positive;
 3. negative total flux;
 4. peak-to-centroid offset ``dpos`` above ``max_dpos`` (0.1 px; the paper's
-   fig. posdifffig: an efficient way to reject blends, since the detection
+   fig. 10: an efficient way to reject blends, since the detection
    position comes from the smoothed and the centroid from the raw image);
 5. a neighbour within ``neighbour`` rg (3) (step 4);
 

@@ -1,32 +1,32 @@
-"""KSB shear estimators, weights and field means (Erben et al. 2001, sect. applicationref).
+"""KSB shear estimators, weights and field means (Erben et al. 2001, sect. 2.1).
 
-For every galaxy (steps 7 and 8 of sect. selectionsec):
+For every galaxy (steps 7 and 8 of sect. 5):
 
 * PSF anisotropy correction with the stellar kernel q*(x, y) of the PSF
   model (:mod:`ksb.psf.model` explains the sign)::
 
       chi^aniso = chi - P^sm q*(x, y)
 
-* the pre-seeing shear polarisability (eq. correctionformula) with the
+* the pre-seeing shear polarisability (eq. (4)) with the
   scalar ratio of the stars' traces at the galaxy's rg, as the paper uses
   it (step 6: the mean of tr[P*sh] / tr[P*sm])::
 
       P^g = P^sh - P^sm <tr P*sh / tr P*sm>(rg)
 
-* the tensor estimate g = (P^g)^-1 chi^aniso (eq. tensorpgamma) and the
+* the tensor estimate g = (P^g)^-1 chi^aniso (eq. (11)) and the
   scalar one g = chi^aniso / P^g_s with P^g_s = tr(P^g) / 2
-  (eq. scalarpgamma);
+  (eq. (12));
 * weights U = 1 / sigma_g^2, sigma_g^2 = (1/N) sum |g|^2 over the galaxy's
   N (20) nearest neighbours in the parameter space pi_U = (rg, S/N), with
-  the distance of the paper's eq. (Sect. applicationref), separately for
+  the distance of the paper's eq. (9) (sect. 2.1), separately for
   the tensor and the scalar estimate.  The axes are made comparable
   before distances are taken: rg is divided by its robust spread, and
   S/N -- spread over decades -- is used as log10(S/N) divided by *its*
   robust spread (``snr_axis="linear"`` uses S/N itself).  The galaxy
   itself is one of its N neighbours, which bounds the weight of a wild
   estimate by N / |g|^2;
-* field means with the weighted mean of eq. (weightmean), and errors from
-  bootstrap resampling of the galaxies (sect. numericsection, 200
+* field means with the weighted mean of eq. (10), and errors from
+  bootstrap resampling of the galaxies (sect. 4.2, 200
   resamplings), weights kept fixed.
 """
 
@@ -44,22 +44,22 @@ from .sky import robust_sigma
 
 
 def pre_seeing_polarisability(psh, psm, ratio):
-    """P^g = P^sh - P^sm <tr P*sh / tr P*sm> (eq. correctionformula), (N, 2, 2)."""
+    """P^g = P^sh - P^sm <tr P*sh / tr P*sm> (Erben et al. 2001, eq. (4)), (N, 2, 2)."""
     return psh - psm * np.asarray(ratio, dtype=float)[:, None, None]
 
 
 def tensor_estimate(pg, e_aniso):
-    """g = (P^g)^-1 chi^aniso (eq. tensorpgamma); NaN where P^g is singular."""
+    """g = (P^g)^-1 chi^aniso (Erben et al. 2001, eq. (11)); NaN where P^g is singular."""
     return tensors.solve(pg, e_aniso)
 
 
 def scalar_pg(pg):
-    """P^g_s = tr(P^g) / 2 (eq. scalarpgamma)."""
+    """P^g_s = tr(P^g) / 2 (Erben et al. 2001, eq. (12))."""
     return 0.5 * tensors.trace(pg)
 
 
 def scalar_estimate(pg, e_aniso):
-    """g = chi^aniso / P^g_s (eq. scalarpgamma)."""
+    """g = chi^aniso / P^g_s (Erben et al. 2001, eq. (12))."""
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.asarray(e_aniso, dtype=float) / scalar_pg(pg)[:, None]
 
@@ -67,7 +67,7 @@ def scalar_estimate(pg, e_aniso):
 def smooth_pg(rg, pg, k=20):
     """P^g_smooth: the element-wise median of P^g over the k nearest galaxies in rg.
 
-    Erben et al. (2001, sect. 4.1, figure Pgammadifffig) smooth P^g with the
+    Erben et al. (2001, sect. 4.1, fig. 2) smooth P^g with the
     nearest-neighbour scheme of the weights and the median, and find P^g to
     depend mainly on the object size rg (a smoothing in rg alone being "as
     good as" one in rg and |chi|).  The tensor estimate inverts P^g per
@@ -152,7 +152,7 @@ def knn_weights(points, g, k=20):
 
 
 def weighted_mean(g, w):
-    """<g> = sum g U / sum U (eq. weightmean).
+    """<g> = sum g U / sum U (Erben et al. 2001, eq. (10)).
 
     The equation's error sigma^2 = 1 / sum U holds only for weights that are
     absolute inverse variances; as the paper does, errors come from the
@@ -166,7 +166,7 @@ def bootstrap_means(estimates, nboot=200, rng=None, chunk_entries=4_000_000):
     """Weighted means of bootstrap resamplings of the galaxies.
 
     Each resampling draws N galaxies out of N with replacement (the
-    paper's sect. numericsection); all estimators are resampled with the
+    paper's sect. 4.2); all estimators are resampled with the
     same draws.  Draws are an (Nboot, N) index matrix, processed in
     chunks of about ``chunk_entries`` entries.
 
@@ -201,7 +201,7 @@ def bootstrap_means(estimates, nboot=200, rng=None, chunk_entries=4_000_000):
 
 
 def bootstrap_error(means):
-    """sigma^2 = (1/Nboot) sum (g_boot - <g_boot>)^2 (sect. numericsection)."""
+    """sigma^2 = (1/Nboot) sum (g_boot - <g_boot>)^2 (Erben et al. 2001, sect. 4.2)."""
     return np.sqrt(np.nanmean((means - np.nanmean(means, axis=0)) ** 2, axis=0))
 
 
@@ -250,7 +250,7 @@ class Galaxies:
 
     @classmethod
     def from_pg(cls, q, e_aniso, ratio, pg):
-        """Both estimates from chi^aniso and P^g (eqs. tensorpgamma, scalarpgamma)."""
+        """Both estimates from chi^aniso and P^g (Erben et al. 2001, eqs. (11) and (12))."""
         return cls(q=q, e_aniso=e_aniso, ratio=ratio, pg=pg, pg_s=scalar_pg(pg),
                    g=tensor_estimate(pg, e_aniso), g_s=scalar_estimate(pg, e_aniso))
 

@@ -1,7 +1,7 @@
 """Batches of 2x2 tensors: the polarisabilities P^sm, P^sh, P^g and their algebra.
 
 KSB's polarisabilities are 2x2 matrices per object (Erben et al. 2001,
-sect. shearestsec); the code holds a batch of them as an (N, 2, 2) array and a
+sect. 2); the code holds a batch of them as an (N, 2, 2) array and a
 table holds one column per component, ``<prefix>11 <prefix>12 <prefix>21
 <prefix>22`` (``psm11`` .. ``psm22``: row index first).  :func:`from_columns`
 and :func:`to_columns` are the only places that convert between the two.

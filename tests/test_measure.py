@@ -131,7 +131,7 @@ def test_centroid_noise_matches_the_prediction():
 
     For a round Gaussian of variance s^2 and weight rg, the weighted centroid
     has rms  rg / (sqrt(2) S/N (1 - s_e^2 / rg^2)),  s_e^2 = s^2 rg^2 / (s^2 + rg^2),
-    with S/N of eq. (SNratio); and S/N is linear in the flux.
+    with S/N of Erben et al. (2001), eq. (17); and S/N is linear in the flux.
     """
     rng = np.random.default_rng(4)
     n, sig, rg = 48, 2.0, 2.0 * 1.566

@@ -1,4 +1,4 @@
-"""The eight PSFs of the paper (configs/psf/psfN.yaml) against table psfanisotab.
+"""The eight PSFs of the paper (configs/psf/psfN.yaml) against their table 2.
 
 Each config is loaded as ksb-skymaker loads it; noise-free stars are
 simulated with it and measured with ksb-measure's kernel at their rg (the
@@ -17,7 +17,7 @@ from ksb.paper import PSF_ANISOTROPY
 HERE = os.path.dirname(os.path.abspath(__file__))
 CONFIGS = os.path.join(HERE, "..", "configs")
 
-#: Erben et al. (2001), table 2 (psfanisotab)
+#: Erben et al. (2001), table 2
 TABLE = PSF_ANISOTROPY
 
 

@@ -1,8 +1,8 @@
-# PSF_4 of Erben et al. (2001), figure psfsfig: tracking error
+# PSF_4 of Erben et al. (2001), fig. 13: tracking error
 # (0.02", 34.0 deg, 0.02"), defocusing d80 0.1", spherical aberration d80 0.3".
 # Directions: defocus and spherical aberration are round; the tracking is
 # too small to matter.  (The paper's isotropic PSF.)
-# Table psfanisotab: (0.00, 0.00).  Measured: (0.000, 0.000).
+# Table 2: (0.00, 0.00).  Measured: (0.000, 0.000).
 skymaker:
   psf:
     drift: 0.02

@@ -1,4 +1,4 @@
-# PSF_7 of Erben et al. (2001), figure psfsfig: tracking error
+# PSF_7 of Erben et al. (2001), fig. 13: tracking error
 # (0.5", -20.0 deg, 0.11"), defocusing d80 0.07", triangular aberration d80
 # 0.122".
 # Tracking: a uniform drift of full length 0.5" along -20 deg (the
@@ -8,7 +8,7 @@
 # SkyMaker's DRIFT mode does) gives the table's value: we use isotropic
 # jitter for every PSF.  The triangular term (3-fold) adds no spin-2
 # ellipticity; it is put at 0 deg.
-# Table psfanisotab: (0.04, -0.03).  Measured: (0.039, -0.032).
+# Table 2: (0.04, -0.03).  Measured: (0.039, -0.032).
 skymaker:
   psf:
     drift: 0.5

@@ -2,7 +2,7 @@
 
 For each PSF (isotropic; a constant anisotropy; Kolmogorov x OpticalPSF with
 astigmatism and coma, whose anisotropy sits in the core; a spatially varying
-anisotropy) and each shear of the paper's table summary2table, render a
+anisotropy) and each shear of the paper's table 3, render a
 2048 x 2048 field (0.2"/px, FWHM 0.7", sky not subtracted, Gaussian noise,
 stars on a locus, galaxies in 90-degree ring pairs), run the chain, and fit
 g_meas = (1 + m) g_true + c per component for the tensor and the scalar
@@ -24,7 +24,7 @@ from ..paper import SHEARS_SKYMAKER
 from ..testing import chain
 from ..testing import galsim_shear_fields as gf
 
-#: the paper's shears (Erben et al. 2001, table 3, summary2table)
+#: the paper's shears (Erben et al. 2001, table 3)
 SHEARS = list(SHEARS_SKYMAKER)
 
 #: small shears, both signs: the linear regime of KSB's first-order estimators

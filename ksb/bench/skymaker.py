@@ -14,7 +14,7 @@
    in a Python loop (bulge + disk, the same truncation, convolved with the
    same PSF); its time per galaxy is scaled to the catalogue, and its
    stamps are compared with ours (flux, centroid, adaptive moments).
-3. Table psfanisotab: the raw KSB (chi_1, chi_2) of stars for the eight
+3. Table 2 of Erben et al. (2001): the raw KSB (chi_1, chi_2) of stars for the eight
    configs/psf/psfN.yaml, with the stars' rg from the Mexican-hat scale
    space (as ksb-findpeaks gives it) and from 1.566 x the
    Gaussian-equivalent sigma.
@@ -206,7 +206,7 @@ def main(argv=None):
               f"{np.median(ds):.1e}, {np.median(de):.1e})")
 
     if not a.skip_aniso:
-        print("\n3. Table 2 (psfanisotab): raw KSB (chi1, chi2) of the stars at their rg")
+        print("\n3. Erben et al. (2001), table 2: raw KSB (chi1, chi2) of the stars at their rg")
         print(f"{'PSF':>6} {'paper':>14} {'rg scale space':>22} {'rg = 1.566 sigma':>22}")
         for k in range(1, 9):
             c = load(os.path.join(CONFIGS, "psf", f"psf{k}.yaml"))

@@ -1,12 +1,12 @@
 """make gauss: the semi-analytic Gaussian experiment of Erben et al. (2001, sect. 4).
 
 Stuff galaxies as elliptical Gaussians, sheared exactly by the seven shears
-of table summarytable, convolved analytically with a Gaussian PSF (0.7" at
+of table 1, convolved analytically with a Gaussian PSF (0.7" at
 0.2"/px; isotropic, then b*/a* = 0.9), point-sampled on isolated stamps and
 measured with ksb.measure, noise-free and with sigma_sky = 13 ADU; tensor
 and scalar KSB estimates with kNN weights and bootstrap errors.  Writes the
-numbers behind figures weightbestfig, truevalues, measuredvalues,
-noisevalues and rganisofig (CSV + Markdown), the figures (PNG) and
+numbers behind figs. 4-8 (weightbestfig, truevalues, measuredvalues,
+noisevalues, rganisofig: CSV + Markdown), the figures (PNG) and
 summary.md, which sets the paper's statements next to ours.
 
 The science is in ksb.experiments.gauss; the files in

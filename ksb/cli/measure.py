@@ -19,11 +19,11 @@ OPTIONS = (RG,) + MeasureConfig.options() + (MASK,)
 DESCRIPTION = (
     "Method (Erben et al. 2001, sect. 2 and step 2 of sect. 5): local sky from "
     "a clipped annulus (SExtractor's mode estimate), subtracted; weighted "
-    "centroid iterated from the PEAKS position (eq. goodposeq); Gaussian weight "
+    "centroid iterated from the PEAKS position (eq. (16)); Gaussian weight "
     "W(r) = exp(-r^2 / 2 rg^2) in the box |dx|, |dy| <= box_factor rg; "
     "chi = (Q11 - Q22, 2 Q12) / (Q11 + Q22); smear and shear polarisabilities "
     "P^sm, P^sh (KSB 1995 appendix, every term at the same sub-pixel offsets); "
-    "snr = sum I W / (sigma_sky sqrt(sum W^2)) (eq. SNratio). "
+    "snr = sum I W / (sigma_sky sqrt(sum W^2)) (eq. (17)). "
     "PEAKS: any FITS table with x, y (1-based) and rg (or give --rg); its other "
     "columns are carried through, its x, y become xin, yin and its flags are "
     "ORed in. "

@@ -1,4 +1,4 @@
-"""skytable GRID -o TABLE.md: the paper's table 4 (skysummarytable) from a SkyMaker grid."""
+"""skytable GRID -o TABLE.md: the paper's table 4 (Erben et al. 2001) from a SkyMaker grid."""
 
 import os
 
@@ -53,7 +53,7 @@ def run(r):
 
 TOOL = Tool(
     "skytable", "skytable",
-    "Make the paper's table 4 (Erben et al. 2001, skysummarytable) and its figures from "
+    "Make the paper's table 4 (Erben et al. 2001) and its figures from "
     "the fields of a SkyMaker grid (make table).",
     [("GRID", "directory of the grid (make grid's GRID)")],
     OPTIONS, run, DESCRIPTION)

@@ -4,7 +4,7 @@
   tables and figures): the Gaussian experiment of sect. 4 (``make gauss``);
 * :mod:`.grid`: the layout of the SkyMaker grid of sect. 6 (``make grid``)
   and the true shear its catalogues carry;
-* :mod:`.skytable`: table 4 (skysummarytable) and its figures from the grid
+* :mod:`.skytable`: table 4 and its figures from the grid
   (``make table``);
 * :mod:`.report`: one field's input vs recovered shear (``make demo``).
 

@@ -1,6 +1,6 @@
-"""The semi-analytic Gaussian experiment (Erben et al. 2001, sect. 4, \\label{numericsection}).
+"""The semi-analytic Gaussian experiment (Erben et al. 2001, sect. 4).
 
-Galaxies and stars are elliptical Gaussians (sect. numericsection)::
+Galaxies and stars are elliptical Gaussians (eq. (15))::
 
     I(x) = A exp(-x'^2 / a^2 - y'^2 / b^2),
 
@@ -47,33 +47,33 @@ The steps:
    noise-free measurement of the same pixels.
 4. **Measurement**: ``measure`` with the weight scale of the paper,
    rg = 1.107 sqrt(2) a_s b_s / sqrt(a_s^2 + b_s^2) (:func:`weight_scale`),
-   the centroid of eq. (goodposeq) iterated from the pixel centre of the
+   the centroid of eq. (16) iterated from the pixel centre of the
    true position, the box |dx|, |dy| <= 3 rg, sky 0, and S/N of
-   eq. (SNratio) with sigma_sky = 13 -- also for the noise-free objects,
+   eq. (17) with sigma_sky = 13 -- also for the noise-free objects,
    whose S/N is then that of the noiseless profile.
 5. **Stars** (:func:`star_model`): noise-free PSF images of amplitude
    A* = 10000 at 4 x 4 sub-pixel positions, measured at a fine grid of
    filter scales spanning the galaxies' rg; <tr P*sh / tr P*sm>(rg) (the
-   paper's step 6, sect. selectionsec) interpolated to each galaxy's rg;
-   q* = (P*sm)^-1 chi* at the stars' own rg (sect. applicationref).
+   paper's step 6, sect. 5) interpolated to each galaxy's rg;
+   q* = (P*sm)^-1 chi* at the stars' own rg (sect. 2.1).
 6. **Estimators** (:func:`estimate`): chi^aniso = chi - P^sm q*
-   (eq. anisotropycorrection, with the sign of :mod:`ksb.psf.model`),
-   P^g of eq. (correctionformula), the tensor g = (P^g)^-1 chi^aniso
-   (eq. tensorpgamma) and the scalar g = chi^aniso / (tr P^g / 2)
-   (eq. scalarpgamma) -- the functions of :mod:`ksb.shear`.
+   (eq. (6), with the sign of :mod:`ksb.psf.model`),
+   P^g of eq. (4), the tensor g = (P^g)^-1 chi^aniso
+   (eq. (11)) and the scalar g = chi^aniso / (tr P^g / 2)
+   (eq. (12)) -- the functions of :mod:`ksb.shear`.
 7. **Field means** (:func:`field_mean`): weights U = 1 / sigma_g^2 from the
    N = 20 nearest neighbours in a parameter space pi_U (none, rg, rg-m,
    rg-S/N; the paper settles on rg-S/N), the weighted mean of
-   eq. (weightmean), errors from 200 bootstrap resamplings.  The S/N axis
+   eq. (10), errors from 200 bootstrap resamplings.  The S/N axis
    is linear (:func:`ksb.shear.weight_space` with ``snr_axis="linear"``):
    about 5 % of the noisy objects have S/N <= 0, which a log axis cannot
    place.  Weights are computed once over the whole catalogue; the
    sub-samples S/N > 2 and S/N < 2 (cut on the *noisy* S/N, the same
    galaxies for the noise-free numbers) average with them.
 
-:func:`run` strings it together for the seven shears of table
-summarytable, both PSFs, noise-free and noisy, plus the round-object runs
-behind figures weightbestfig (g = (0.03, 0)) and rganisofig (g1 = 0.25).
+:func:`run` strings it together for the seven shears of table 1, both
+PSFs, noise-free and noisy, plus the round-object runs behind figs. 4
+(g = (0.03, 0)) and 8 (g1 = 0.25).
 Everything is batched: there is no Python loop over objects or pixels.
 """
 
@@ -103,10 +103,10 @@ from ..shear import (
 from ..sim.shear import ellipse_from_matrix, shape_matrix, shear_matrix, sheared_matrix
 from ..sim.stuff import RE_TO_H, make_catalogue
 
-#: the shears (g1, g2) of table summarytable (Erben et al. 2001, table 1)
+#: the shears (g1, g2) of the Gaussian experiment (Erben et al. 2001, table 1)
 PAPER_SHEARS = SHEARS_GAUSSIAN
 
-#: parameter spaces pi_U of figure weightbestfig
+#: parameter spaces pi_U of the paper's fig. 4
 WEIGHT_SPACES = ("none", "rg", "rg-m", "rg-snr")
 
 
@@ -150,20 +150,20 @@ class GaussConfig:
         Further S/N cuts reported (sub-samples S/N > each).
     star_correction : str
         "trace": P^g = P^sh - P^sm <tr P*sh / tr P*sm> (the paper's step 6);
-        "tensor": P^g = P^sh - P^sm <(P*sm)^-1 P*sh> (eq. correctionformula).
+        "tensor": P^g = P^sh - P^sm <(P*sm)^-1 P*sh> (eq. (4)).
     star_offsets : int
         Stars at star_offsets^2 sub-pixel positions, symmetric about the
         pixel centre.
     star_rg_step : float
         Spacing of the stars' filter scales, in ln rg.
     shears : tuple
-        (g1, g2) pairs (table summarytable).
+        (g1, g2) pairs (table 1).
     round_shear : tuple
-        Shear of the round-object catalogue of figure weightbestfig.
+        Shear of the round-object catalogue of fig. 4.
     aniso_shear : tuple
-        Shear of the analytic round objects of figure rganisofig.
+        Shear of the analytic round objects of fig. 8.
     rgbins : int
-        rg bins of figure weightbestfig (equal numbers of galaxies).
+        rg bins of fig. 4 (equal numbers of galaxies).
     chunk_pixels : int
         Pixels per rendered mosaic.
     seed : int
@@ -327,7 +327,7 @@ def observed_shape(gal, g, psf):
 
 
 def weight_scale(q11, q12, q22, factor=1.107):
-    """rg = factor sqrt(2) a_s b_s / sqrt(a_s^2 + b_s^2) (sect. numericsection).
+    """rg = factor sqrt(2) a_s b_s / sqrt(a_s^2 + b_s^2) (Erben et al. 2001, sect. 4).
 
     a_s^2, b_s^2 are the eigenvalues of the smoothed shape matrix, so
     rg = factor sqrt(2 det Q_s / tr Q_s); for a round object rg = factor a_s.
@@ -594,11 +594,11 @@ class Estimates:
 def estimate(shapes, stars, mag, correction="trace"):
     """Anisotropy correction, P^g and both estimates for ksb-measure rows.
 
-    chi^aniso = chi - P^sm q* (eq. anisotropycorrection), P^g = P^sh - P^sm
-    <tr P*sh / tr P*sm>(rg) (eq. correctionformula with the paper's step-6
+    chi^aniso = chi - P^sm q* (Erben et al. 2001, eq. (6)), P^g = P^sh - P^sm
+    <tr P*sh / tr P*sm>(rg) (eq. (4) with the paper's step-6
     ratio; ``correction="tensor"``: the full <(P*sm)^-1 P*sh>), tensor
-    g = (P^g)^-1 chi^aniso (eq. tensorpgamma), scalar chi^aniso / P^g_s
-    (eq. scalarpgamma).
+    g = (P^g)^-1 chi^aniso (eq. (11)), scalar chi^aniso / P^g_s
+    (eq. (12)).
     """
     e = np.column_stack([shapes["e1"], shapes["e2"]]).astype(float)
     psm, psh = tensors.from_columns(shapes, "psm"), tensors.from_columns(shapes, "psh")
@@ -636,7 +636,7 @@ def weight_points(space, est, sel):
 
 
 def galaxy_weights(est, sel, space="rg-snr", k=20):
-    """Tensor and scalar weights U = 1 / sigma_g^2 (kNN, sect. applicationref) of ``sel``."""
+    """Tensor and scalar weights U = 1 / sigma_g^2 of ``sel`` (kNN, the paper's sect. 2.1)."""
     pts = weight_points(space, est, sel)
     if pts is None:
         one = np.ones(len(sel))
@@ -645,7 +645,7 @@ def galaxy_weights(est, sel, space="rg-snr", k=20):
 
 
 def field_mean(g, w, nboot, rng):
-    """Weighted mean (eq. weightmean) and bootstrap error (sect. numericsection)."""
+    """Weighted mean (Erben et al. 2001, eq. (10)) and bootstrap error (sect. 4.2)."""
     if len(w) == 0:
         nan = np.full(2, np.nan)
         return nan, nan
@@ -655,7 +655,7 @@ def field_mean(g, w, nboot, rng):
 
 
 def centroid_noise(shape, flux, rg, sigma):
-    """Expected rms error of the weighted centroid (eq. goodposeq) from pixel noise.
+    """Expected rms error of the weighted centroid (Erben et al. 2001, eq. (16)) from pixel noise.
 
     Linearising the centroid condition F(c) = sum (x - c) I W(x - c) = 0 of
     a Gaussian object about its true centre: the noise n adds
@@ -666,7 +666,7 @@ def centroid_noise(shape, flux, rg, sigma):
     a Gaussian of covariance C_e = (C^-1 + 1 / rg^2)^-1 and
     M00 = F rg^2 / sqrt(det(C + rg^2)), Q = M00 C_e, so
     cov(delta) = sigma^2 pi rg^4 / 2 A^-2.  For a round object this is
-    about rg / (S/N) per axis (S/N of eq. SNratio): the pixel noise that
+    about rg / (S/N) per axis (S/N of eq. (17)): the pixel noise that
     gives S/N = 2 moves the centroid by about a pixel.
 
     Parameters
@@ -772,8 +772,8 @@ class Result:
     main: list = field(default_factory=list)        # field means: psf/shear/noise/sample/estimator
     centroid: list = field(default_factory=list)    # centroid rms per psf/shear/S/N bin
     counts: list = field(default_factory=list)      # per run: failures, P^g_s <= 0, S/N < cut
-    weightbest: list = field(default_factory=list)  # figure weightbestfig
-    rganiso: list = field(default_factory=list)     # figure rganisofig
+    weightbest: list = field(default_factory=list)  # the paper's fig. 4
+    rganiso: list = field(default_factory=list)     # the paper's fig. 8
     timing: dict = field(default_factory=dict)
 
 
@@ -804,11 +804,11 @@ def shear_run(gal, g, psf, stars, cfg, tag, progress=None):
 
 
 def run(cfg, stuff_cfg, progress=None, log=None):
-    """The whole experiment of sect. numericsection.
+    """The whole experiment of Erben et al. (2001), sect. 4.
 
     The seven shears x two PSFs (isotropic, b*/a* = 0.9), each measured
     noise-free and with sky noise, field means for the sub-samples; then
-    the round-object runs of figures weightbestfig and rganisofig.  The
+    the round-object runs of the paper's figs. 4 and 8.  The
     same galaxies (intrinsic shapes, fluxes, sub-pixel centres) are used
     at every shear; the noise differs.
 
@@ -820,7 +820,7 @@ def run(cfg, stuff_cfg, progress=None, log=None):
         ``cfg.n`` galaxies with ``cfg.mag_limits``.
     progress : callable(int), optional
         Objects measured, after each batch (for a progress bar):
-        ``(2 len(shears) + 1) n`` in all, plus the rganisofig objects.
+        ``(2 len(shears) + 1) n`` in all, plus the objects of fig. 8.
     log : callable(str), optional
         One line per finished step.
 
@@ -894,12 +894,12 @@ def run(cfg, stuff_cfg, progress=None, log=None):
     t0 = time.perf_counter()
     res.weightbest = weightbest(gal.round(), res.stars["iso"], psfs["iso"], cfg, progress)
     res.timing["weightbest"] = time.perf_counter() - t0
-    log(f"weightbestfig (round objects, g = {cfg.round_shear}): "
+    log(f"fig. 4: round objects, g = {cfg.round_shear}: "
         f"{time.perf_counter() - t0:.1f} s")
     t0 = time.perf_counter()
     res.rganiso = rganiso(cfg, progress=progress)
     res.timing["rganiso"] = time.perf_counter() - t0
-    log(f"rganisofig (round objects, g = {cfg.aniso_shear}): {time.perf_counter() - t0:.1f} s")
+    log(f"fig. 8: round objects, g = {cfg.aniso_shear}: {time.perf_counter() - t0:.1f} s")
     res.timing["total"] = time.perf_counter() - t_start
     return res
 
@@ -912,7 +912,7 @@ def _bins(rg, nbins):
 
 
 def weightbest(gal, stars, psf, cfg, progress=None):
-    """Rows behind figure weightbestfig: g vs rg for each weight space pi_U.
+    """Rows behind the paper's fig. 4 (weightbestfig.csv): g vs rg for each weight space pi_U.
 
     Intrinsically round galaxies sheared by ``cfg.round_shear`` under the
     isotropic PSF: noise-free (weights in rg-S/N), and noisy with weights in
@@ -950,7 +950,7 @@ def weightbest(gal, stars, psf, cfg, progress=None):
 
 
 def rganiso(cfg, sizes=None, samplings=(1, 4), progress=None):
-    """Rows behind figure rganisofig: noise-free round objects at g = cfg.aniso_shear.
+    """Rows behind the paper's fig. 8 (rganisofig.csv): noise-free round objects, g = aniso_shear.
 
     For each intrinsic size a (arcsec; default 30 sizes 0.02"-1.5"), the
     isotropic and the anisotropic PSF and each sampling (1: the 0.2"

@@ -2,20 +2,20 @@
 
 Files written to the output directory (each atomically):
 
-* ``truevalues.{csv,md}``: noise-free field means, every galaxy (figure
-  truevalues);
+* ``truevalues.{csv,md}``: noise-free field means, every galaxy (the
+  paper's fig. 5);
 * ``measuredvalues.{csv,md}``: with sky noise, sub-samples S/N > 2, S/N < 2,
-  all, and the extra S/N cuts (figure measuredvalues);
+  all, and the extra S/N cuts (fig. 6);
 * ``noisevalues.{csv,md}``: bootstrap error with noise over the error of the
-  same galaxies without noise (figure noisevalues);
+  same galaxies without noise (fig. 7);
 * ``fits.{csv,md}``: g_meas = (1 + m) g_true + c over the seven shears, per
   PSF, noise, sample, estimator and component;
-* ``weightbestfig.{csv,md}``: g vs rg per weight space (figure weightbestfig);
-* ``rganisofig.{csv,md}``: round objects, g1 = 0.25 (figure rganisofig);
+* ``weightbestfig.{csv,md}``: g vs rg per weight space (fig. 4);
+* ``rganisofig.{csv,md}``: round objects, g1 = 0.25 (fig. 8);
 * ``stars.csv``: <tr P*sh / tr P*sm> and <(P*sm)^-1 P*sh> vs rg per PSF;
 * ``centroid.{csv,md}``: centroid rms vs S/N, measured and expected;
 * ``counts.csv``: failures, P^g_s <= 0, S/N < 2 per run;
-* ``summary.md``: the paper's statements of sect. numericsection next to
+* ``summary.md``: the paper's statements of sect. 4 next to
   our numbers, the run's parameters and timing;
 * ``truevalues.png``, ``measuredvalues.png``, ``noisevalues.png``,
   ``weightbestfig.png``, ``rganisofig.png`` (matplotlib, the ``plot`` extra).
@@ -373,7 +373,7 @@ def comparison_rows(res):
 
 
 def summary_markdown(res, provenance=()):
-    """The generated summary: comparisons with sect. numericsection, parameters, timing."""
+    """The generated summary: comparisons with sect. 4, parameters, timing."""
     cfg = res.config
     out = ["# The Gaussian experiment (Erben et al. 2001, sect. 4)", ""]
     out += [f"    {p}" for p in provenance] + [""]
@@ -394,7 +394,7 @@ def summary_markdown(res, provenance=()):
     out += ["", ("m is the slope of g_meas = (1 + m) g_true + c over the seven shears (mean "
                  "of the two components unless stated); errors propagate the bootstrap errors "
                  "as if the shears were independent."), "",
-            "| statement (sect. numericsection) | paper | ours |", "|---|---|---|"]
+            "| statement (sect. 4) | paper | ours |", "|---|---|---|"]
     for s, p, o in comparison_rows(res):
         out.append(f"| {s} | {p} | {o} |")
     out += ["", "## m and c per sample (fits.csv)", ""]
@@ -459,7 +459,7 @@ def figures(res, outdir):
     _shear_panels(axes, truevalues(res), lambda r, k: r[f"g{k}"] - r[f"g{k}_true"],
                   "g{k} - g{k}_true")
     axes[0].legend(fontsize=8)
-    fig.suptitle("noise-free Gaussians, every galaxy (figure truevalues)")
+    fig.suptitle("noise-free Gaussians, every galaxy (Erben et al. 2001, fig. 5)")
     _finish(fig, plt, outdir, "truevalues.png", paths)
 
     mv = measuredvalues(res)
@@ -469,7 +469,7 @@ def figures(res, outdir):
         _shear_panels(row, [r for r in mv if r["sample"] == s],
                       lambda r, k: r[f"g{k}"] - r[f"g{k}_true"], f"[{s}] g{{k}} - g{{k}}_true")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"sky noise sigma = {cfg['sigma_sky']:g} ADU (figure measuredvalues)")
+    fig.suptitle(f"sky noise sigma = {cfg['sigma_sky']:g} ADU (Erben et al. 2001, fig. 6)")
     _finish(fig, plt, outdir, "measuredvalues.png", paths)
 
     nv = noisevalues(res)
@@ -480,7 +480,7 @@ def figures(res, outdir):
         for ax in row:
             ax.set_ylim(bottom=0)
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle("noise amplitude of the estimators (figure noisevalues)")
+    fig.suptitle("noise amplitude of the estimators (Erben et al. 2001, fig. 7)")
     _finish(fig, plt, outdir, "noisevalues.png", paths)
 
     wb = [r for r in res.weightbest if r["bin"] >= 0]
@@ -514,7 +514,7 @@ def figures(res, outdir):
     for ax in axes[:, 0]:
         ax.set_ylabel("g1")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"round objects, g = {tuple(cfg['round_shear'])} (figure weightbestfig)")
+    fig.suptitle(f"round objects, g = {tuple(cfg['round_shear'])} (Erben et al. 2001, fig. 4)")
     _finish(fig, plt, outdir, "weightbestfig.png", paths)
 
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -537,6 +537,6 @@ def figures(res, outdir):
     ax.set_xlabel("rg [0.2\" pix]")
     ax.set_ylabel("g1")
     ax.legend(fontsize=7)
-    ax.set_title(f"round objects, g1 = {cfg['aniso_shear'][0]:g} (figure rganisofig)")
+    ax.set_title(f"round objects, g1 = {cfg['aniso_shear'][0]:g} (Erben et al. 2001, fig. 8)")
     _finish(fig, plt, outdir, "rganisofig.png", paths)
     return paths

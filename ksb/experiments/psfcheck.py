@@ -1,4 +1,4 @@
-"""The raw KSB anisotropy of a simulated PSF (the paper's table psfanisotab).
+"""The raw KSB anisotropy of a simulated PSF (Erben et al. 2001, table 2).
 
 "The values quoted are the raw ellipticity measurements from KSB where the
 r_g from the stars was used as filter scale."  :func:`star_anisotropy`

@@ -3,7 +3,7 @@
 The field's directory holds image.fits, psf.fits and shear.json (ksb-skymaker,
 ksb-psffit, ksb-shear); its catalogue's header (ksb-stuff's G1, G2) gives the
 input shear.  The relative errors are those of the paper's table 4
-(Erben et al. 2001, skysummarytable), for one image.
+(Erben et al. 2001), for one image.
 """
 
 import json

@@ -1,4 +1,4 @@
-"""The paper's table 4 (skysummarytable) and its figures from a SkyMaker grid (``make table``).
+"""The paper's table 4 and its figures from a SkyMaker grid (``make table``).
 
 Erben et al. 2001, sect. 6: for every PSF P and shear K the galaxies of all
 the cell's images are pasted together ("the objects from the ten images ...
@@ -16,10 +16,10 @@ directory (``TAG`` the ksb-shear variant read, ``shear_TAG.{json,fits}``):
   arcmin^2 and the stellar r_h from the fields of the first shear (the
   paper's choice);
 * cells_TAG.csv: every cell's g, error and count;
-* shear_psf_TAG.png: recovered vs input shear per PSF (figures
-  skymakerres1fig, skymakerres2fig);
+* shear_psf_TAG.png: recovered vs input shear per PSF (figs. 14
+  and 15);
 * angles_TAG.png: theta_true - theta vs theta_true of the shear position
-  angle (figure anglesfig), without the weakest shear.
+  angle (fig. 16), without the weakest shear.
 
 Without a tag the names have no suffix (table.md, ...).
 """
@@ -252,7 +252,7 @@ def write(t, md_path, tag="", log=None):
 
 
 def figures(t, outdir, sfx=""):
-    """shear_psf{sfx}.png and angles{sfx}.png (figures skymakerres1fig, anglesfig) in ``outdir``.
+    """shear_psf{sfx}.png and angles{sfx}.png (figs. 14-16) in ``outdir``.
 
     Raises
     ------

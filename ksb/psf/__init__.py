@@ -1,6 +1,6 @@
 """The PSF of KSB: star selection, the q* and P*sh/P*sm model, its fit and file.
 
-Erben et al. (2001), steps 5 and 6 of sect. selectionsec:
+Erben et al. (2001), steps 5 and 6 of sect. 5:
 
 * :mod:`ksb.psf.stars`: the stellar locus in the r_h - magnitude diagram and
   the stars inside it (saturated ones rejected);

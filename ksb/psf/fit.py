@@ -1,6 +1,6 @@
 """The PSF fit of ksb-psffit: q*(x, y) and <tr P*sh / tr P*sm>(rg) from the stars.
 
-Steps 5 and 6 of Erben et al. (2001, sect. selectionsec), after the star
+Steps 5 and 6 of Erben et al. (2001, sect. 5), after the star
 selection of :mod:`ksb.psf.stars`:
 
 * the q* of each star and the 2-D polynomial fit of each component, with

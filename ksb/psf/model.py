@@ -5,13 +5,13 @@ anisotropic smearing kernel with p_a = int q phi2_a changes chi by
 ``+P^sm p``.  A star is a point smeared by the PSF: its isotropic part
 leaves chi* = 0, so chi* = P*sm p and the *stellar anisotropy kernel* is
 
-    q* = (P*sm)^-1 chi*                                  (sect. shearestsec)
+    q* = (P*sm)^-1 chi*                                  (eq. (5))
 
 (units pix^2, because P^sm is in pix^-2).  A galaxy smeared by the same
 PSF has chi = chi^0 + P^g g + P^sm q*, so the anisotropy correction is
 ``chi^aniso = chi - P^sm q*`` (:mod:`ksb.shear`).  The paper prints
 q* = (P*sm)^-1 chi* together with chi^aniso = chi + P^sm q*, which is
-inconsistent with its own eq. (correctionformula); the test that settles
+inconsistent with its own eq. (4); the test that settles
 it is that the corrected stars have zero mean ellipticity.
 
 This module holds the model and its sign conventions: :func:`q_star`,
@@ -180,7 +180,7 @@ class PSFModel:
 
 
 def anisotropy_correction(e, psm, q):
-    """chi^aniso = chi - P^sm q* (eq. anisotropycorrection with the sign of this module).
+    """chi^aniso = chi - P^sm q* (Erben et al. 2001, eq. (6), with the sign of this module).
 
     Parameters
     ----------

@@ -1,10 +1,10 @@
-"""Automatic star selection in the r_h - magnitude diagram (Erben et al. 2001, fig. rhmagfig).
+"""Automatic star selection in the r_h - magnitude diagram (Erben et al. 2001, fig. 1).
 
 Stars share the PSF's half-light radius, so bright unsaturated stars form a
 narrow vertical branch (the *stellar locus*) in the r_h - m diagram;
 galaxies lie at larger r_h, noise detections at smaller r_h and faint m,
 and at the faint end stars and galaxies merge.  Step 5 of the paper's
-sect. selectionsec takes the PSF stars from that branch.  We find it
+sect. 5 takes the PSF stars from that branch.  We find it
 without user bounds:
 
 1. **r_h of the locus.**  Among the brightest ``bright_fraction`` of the

@@ -44,7 +44,7 @@ geometric-optics spot of one term alone on a clear pupil has an 80 %
 encircled-energy diameter (about the spot centroid) equal to ``d80_t``
 within 3 % (``tests/test_skymaker_optics.py`` traces the rays).  The
 polynomials are not orthogonal, so d80 values of several terms do not add
-in quadrature (the caption of the paper's figure psfsfig says so).
+in quadrature (the caption of the paper's fig. 13 says so).
 
 The phase is evaluated at the same sample points as the transmission, about
 the pupil centre (SkyMaker evaluates it at integer pupil pixels, offset from

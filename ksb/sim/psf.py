@@ -12,7 +12,7 @@ with ``r0 = 0.97586 lambda / FWHM`` (Fried's parameter from the seeing FWHM),
 a uniform drift of full length ``L`` along ``drift_angle`` ("a tracking
 drift of angle d in the theta_T direction ... multiplying the OTF by
 sinc(d f)") and a Gaussian jitter of rms ``s`` across the drift (the
-caption of figure psfsfig: "the rms of a Jitter in the orthogonal
+caption of fig. 13 of Erben et al. (2001): "the rms of a Jitter in the orthogonal
 direction"; ``jitter_axis='isotropic'`` jitters in both directions, as
 SkyMaker's DRIFT mode does).  ``f`` is in cycles per pixel here.
 
@@ -87,8 +87,8 @@ class PSFConfig(Config):
     """Parameters of the image PSF: the ksb-skymaker ``psf.*`` options.
 
     ``jitter_axis="isotropic"`` (SkyMaker's DRIFT mode) reproduces the
-    paper's table psfanisotab; ``"orthogonal"`` is the wording of the
-    caption of figure psfsfig.  The pupil (:class:`~ksb.sim.optics.Pupil`)
+    paper's table 2; ``"orthogonal"`` is the wording of the
+    caption of its fig. 13.  The pupil (:class:`~ksb.sim.optics.Pupil`)
     and the aberrations (:class:`Aberrations`) are nested flat, so their
     options are ``psf.m1``, ``psf.defocus``, ...
     """

@@ -1,6 +1,6 @@
 """Stuff's galaxy model (Bertin): a field of bulge + disk galaxies, optionally sheared.
 
-The model, as Erben et al. (2001, sect. 3, \\label{stuffsec}) use it
+The model, as Erben et al. (2001, sect. 3) use it
 through E. Bertin's Stuff, re-implemented from its description and public
 defaults:
 

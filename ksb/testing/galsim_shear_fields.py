@@ -14,7 +14,7 @@ isolated; ``truth`` holds the exact centres in 1-based FITS pixels.
 ``peaks_from_truth`` is the alternative position/scale source (the
 end-to-end tests use ksb-findpeaks): truth positions and rg = 1.566 sigma from
 GalSim's adaptive moments on the noisy image (the paper's relation between
-rg and the scale of a circular Gaussian, sect. numericsection).
+rg and the scale of a circular Gaussian, Erben et al. 2001, sect. 4).
 """
 
 from dataclasses import dataclass
