@@ -3,8 +3,8 @@
 Every table's ``flags`` column is an int32 bit mask built from the bits below.
 A later step ORs in the flags of the table it read, so a bit set by
 ksb-findpeaks is still visible in the output of ksb-shear.  Each bit is
-defined once, here; the README's flag table is generated from
-:data:`FLAGS`.
+defined once, here; the flag table of README.md is generated from
+:data:`FLAGS` (:func:`markdown_table`, :mod:`ksb.docs`).
 
 Flags never delete rows: selection is a separate, configurable step.
 """
@@ -80,8 +80,9 @@ def header_cards():
 
 
 def markdown_table():
-    """The flag table as Markdown (used to keep README.md in sync)."""
+    """The flag table as Markdown (generated into README.md by :mod:`ksb.docs`)."""
     rows = ["| bit | value | name | set by | meaning |", "|---|---|---|---|---|"]
     for f in FLAGS:
-        rows.append(f"| {f.bit.bit_length() - 1} | {f.bit} | `{f.name}` | {f.tool} | {f.doc} |")
+        doc = f.doc.replace("*", "\\*")  # P*sh: no Markdown emphasis
+        rows.append(f"| {f.bit.bit_length() - 1} | {f.bit} | `{f.name}` | {f.tool} | {doc} |")
     return "\n".join(rows)

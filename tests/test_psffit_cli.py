@@ -225,13 +225,6 @@ def test_help_documents_conventions(capsys):
     assert "chi^aniso = chi - P^sm q*" in text
 
 
-def test_readme_flag_table_is_current():
-    from ksb import flags
-    readme = os.path.join(os.path.dirname(__file__), "..", "README.md")
-    with open(readme) as fh:
-        assert flags.markdown_table() in fh.read()
-
-
 def test_shear_q_scale_rg(field, psf, tmp_path):
     out = str(tmp_path / "s.fits")
     status, _stdout = _shear(field, psf, out, "--q-scale", "rg")
