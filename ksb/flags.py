@@ -4,7 +4,7 @@ Every table's ``flags`` column is an int32 bit mask built from the bits below.
 A later step ORs in the flags of the table it read, so a bit set by
 ksb-findpeaks is still visible in the output of ksb-shear.  Each bit is
 defined once, here; the flag table of README.md is generated from
-:data:`FLAGS` (:func:`markdown_table`, :mod:`ksb.docs`).
+:data:`FLAGS` (:func:`markdown_table`, :mod:`ksb.cli.docs`).
 
 Flags never delete rows: selection is a separate, configurable step.
 """
@@ -80,7 +80,7 @@ def header_cards():
 
 
 def markdown_table():
-    """The flag table as Markdown (generated into README.md by :mod:`ksb.docs`)."""
+    """The flag table as Markdown (generated into README.md by :mod:`ksb.cli.docs`)."""
     rows = ["| bit | value | name | set by | meaning |", "|---|---|---|---|---|"]
     for f in FLAGS:
         doc = f.doc.replace("*", "\\*")  # P*sh: no Markdown emphasis

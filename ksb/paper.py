@@ -43,7 +43,7 @@ Numbered = namedtuple("Numbered", "kind number label what")
 #: Every numbered equation, section, table, figure and step of Erben et al.
 #: (2001) in the order of the paper, with the number the printed paper shows.
 #: Derived from the LaTeX source (docs/paper-labels.md says how); the docs
-#: page's table is generated from this tuple (``python -m ksb.docs``).
+#: page's table is generated from this tuple (``python -m ksb.cli.docs``).
 NUMBERING = (
     Numbered("sect", "1", "", "Introduction"),
     Numbered("sect", "2", "shearestsec", "Shear estimates: the KSB formulae"),

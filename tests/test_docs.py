@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from ksb import docs, flags, paper, schema
+from ksb import flags, paper, schema
+from ksb.cli import docs
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = docs.default_files(ROOT)
@@ -14,7 +15,7 @@ FILES = docs.default_files(ROOT)
 
 def test_generated_blocks_are_current():
     stale = docs.update(FILES, check=True)
-    assert not stale, ("stale generated docs (run `.venv/bin/python -m ksb.docs`): "
+    assert not stale, ("stale generated docs (run `.venv/bin/python -m ksb.cli.docs`): "
                        + "; ".join(stale))
 
 

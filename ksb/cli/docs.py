@@ -17,7 +17,7 @@ whose contents are made here from the one declaration of each fact:
 * ``labels``: the paper's LaTeX labels and printed numbers,
   :data:`ksb.paper.NUMBERING`.
 
-``python -m ksb.docs`` rewrites every block in place; ``python -m ksb.docs
+``python -m ksb.cli.docs`` rewrites every block in place; ``python -m ksb.cli.docs
 --check`` changes nothing and exits with status 1, naming each stale
 block, when a block differs from what the code says (``make test`` runs
 that check, tests/test_docs.py).  Text outside the blocks is never touched.
@@ -47,7 +47,7 @@ TOOLS = {
 }
 
 #: the repository (README.md, docs/) of this checkout
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 _BEGIN = re.compile(r"^<!-- BEGIN (\w+)(?: ([\w.:-]+))? -->$")
 _END = "<!-- END {} -->"
@@ -230,8 +230,8 @@ def blocks(paths):
 
 
 def main(argv=None):
-    """``python -m ksb.docs [--check] [FILE.md ...]``; returns the exit status."""
-    p = argparse.ArgumentParser(prog="python -m ksb.docs", description=(
+    """``python -m ksb.cli.docs [--check] [FILE.md ...]``; returns the exit status."""
+    p = argparse.ArgumentParser(prog="python -m ksb.cli.docs", description=(
         "Regenerate the option, column, flag and label tables of README.md and "
         "docs/*.md from the code."))
     p.add_argument("files", nargs="*", help="Markdown files (default: README.md, docs/*.md)")
@@ -242,12 +242,12 @@ def main(argv=None):
     try:
         stale = update(paths, check=args.check)
     except (OSError, ValueError) as exc:
-        print(f"ksb.docs: error: {exc}", file=sys.stderr)
+        print(f"ksb.cli.docs: error: {exc}", file=sys.stderr)
         return 2
     for s in stale:
-        print(f"ksb.docs: {'stale' if args.check else 'updated'}: {s}", file=sys.stderr)
+        print(f"ksb.cli.docs: {'stale' if args.check else 'updated'}: {s}", file=sys.stderr)
     if args.check and stale:
-        print("ksb.docs: run `python -m ksb.docs` to regenerate", file=sys.stderr)
+        print("ksb.cli.docs: run `python -m ksb.cli.docs` to regenerate", file=sys.stderr)
         return 1
     return 0
 
