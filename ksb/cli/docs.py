@@ -116,7 +116,7 @@ def options_table(name):
 def columns_table(table):
     """The columns of schema table ``table`` as Markdown: name, numpy type,
     unit (TUNIT), meaning (the TTYPE comment)."""
-    from . import schema
+    from .. import schema
     if table not in schema.TABLES:
         raise KeyError(f"unknown table {table!r} (known: {', '.join(schema.TABLES)})")
     rows = ["| column | type | unit | meaning |", "|---|---|---|---|"]
@@ -128,13 +128,13 @@ def columns_table(table):
 
 def flags_table(_arg=None):
     """The flag table (:func:`ksb.flags.markdown_table`)."""
-    from . import flags
+    from .. import flags
     return flags.markdown_table()
 
 
 def labels_table(_arg=None):
     """The paper's numbered items: printed number, kind, LaTeX label, what."""
-    from . import paper
+    from .. import paper
     rows = ["| printed | kind | LaTeX label | what |", "|---|---|---|---|"]
     for n in paper.NUMBERING:
         label = f"`{n.label}`" if n.label else ""
