@@ -32,6 +32,10 @@ CONVENTIONS = (
 )
 
 
+#: options shared by several tools, declared here once
+MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
+
+
 def _click_option(o):
     unit = f"{o.unit}; " if o.unit else ""
     text = f"{o.help} [{unit}default: {o.default_text()}]"

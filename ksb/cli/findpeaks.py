@@ -12,10 +12,9 @@ from ..detect import FindConfig, detect
 from ..errors import InputError
 from ..fits import atomic_output, image_meta, read_mask, read_science_image, write_table
 from ..progress import Progress
-from .common import Tool
+from .common import MASK, Tool
 
 #: ksb-findpeaks' own options (files); the detection's are FindConfig's
-MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
 REGIONS = Option("regions", str, None, "", "also write a DS9 region file: circles of radius "
                  "rg (red: flagged)")
 

@@ -7,12 +7,11 @@ from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
 from ..measure import DEFAULT_MAGZP, MeasureConfig, measure
 from ..progress import Progress
-from .common import Tool
+from .common import MASK, Tool
 
 #: ksb-measure's own options (file-level); the measurement's are MeasureConfig's
 RG = Option("rg", float, None, "pix", "Gaussian weight scale (sigma of W) for every object, "
             "instead of PEAKS' rg column", ge=0.05)
-MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
 
 OPTIONS = (RG,) + MeasureConfig.options() + (MASK,)
 

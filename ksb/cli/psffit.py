@@ -14,8 +14,7 @@ from ..provenance import config_from_history, wrap
 from ..psf import FitConfig, StarSelectConfig, build
 from ..psf.file import write as write_psfmodel
 from ..selection import REQUIRED, SelectionConfig
-from .common import Tool
-from .measure import MASK as MEASURE_MASK
+from .common import MASK, Tool
 
 #: ksb-measure options that matter when the stars are remeasured: all of the
 #: measurement's but the header overrides (ksb-psffit has its own --saturate), and
@@ -24,7 +23,7 @@ from .measure import MASK as MEASURE_MASK
 REMEASURE_OPTIONS = tuple(
     replace(o, default=None, help=o.help + ". For the remeasurement of the stars; "
             "default: as SHAPES' HISTORY records for ksb-measure")
-    for o in MeasureConfig.options(exclude=("saturate", "magzp")) + (MEASURE_MASK,))
+    for o in MeasureConfig.options(exclude=("saturate", "magzp")) + (MASK,))
 _REMEASURE = tuple(o.name for o in REMEASURE_OPTIONS)
 
 PLOT = Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
