@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
+
 #: tool name -> module of ksb.cli holding its ``TOOL``
 TOOLS = {
     "ksb-stuff": "stuff",
@@ -162,14 +164,14 @@ def render(text, source="text"):
         try:
             j = lines.index(end, i + 1)
         except ValueError:
-            raise ValueError(f"{source}: block '{key}' has no '{end}'") from None
+            raise InputError(f"block '{key}' has no '{end}'", source) from None
         if kind not in MAKERS:
-            raise ValueError(f"{source}: unknown block kind {kind!r} "
-                             f"(known: {', '.join(MAKERS)})")
+            raise InputError(f"unknown block kind {kind!r} (known: {', '.join(MAKERS)})",
+                             source)
         try:
             body = MAKERS[kind](arg)
         except KeyError as exc:
-            raise ValueError(f"{source}: block '{key}': {exc.args[0]}") from None
+            raise InputError(f"block '{key}': {exc.args[0]}", source) from None
         out += [lines[i], "", body, "", end]
         blocks.append(key)
         i = j + 1
