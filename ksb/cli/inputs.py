@@ -8,12 +8,12 @@ extra pixel maps to use.  The reading itself is :func:`ksb.api.pixel_maps`
 
 from ..columns import RG_PER_RH
 from ..config import Option
+from .common import MASK  # noqa: F401 -- declared there, one of the pixel maps here
 
 HDU = Option("hdu", str, None, "", "HDU of IMAGE and of the --mask, --weight and --flag-map "
              "files where a name gives no [EXT]: a number (0 = primary) or an EXTNAME; "
              "default: the first 2-D image. Any name may be written FILE[N] or "
              "FILE[EXTNAME] (quote it for the shell)")
-MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
 WEIGHT = Option("weight", str, None, "", "weight map of the same shape: inverse variance per "
                 "pixel (ADU^-2), 0 = bad pixel (masked); the noise per pixel in nu and snr is "
                 "then 1/sqrt(weight) instead of one sky sigma")

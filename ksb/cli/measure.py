@@ -23,11 +23,11 @@ __all__ = ["MASK", "OPTIONS", "TOOL", "main"]
 DESCRIPTION = (
     "Method (Erben et al. 2001, sect. 2 and step 2 of sect. 5): local sky from "
     "a clipped annulus (SExtractor's mode estimate), subtracted; weighted "
-    "centroid iterated from the PEAKS position (eq. goodposeq); Gaussian weight "
+    "centroid iterated from the PEAKS position (eq. (16)); Gaussian weight "
     "W(r) = exp(-r^2 / 2 rg^2) in the box |dx|, |dy| <= box_factor rg; "
     "chi = (Q11 - Q22, 2 Q12) / (Q11 + Q22); smear and shear polarisabilities "
     "P^sm, P^sh (KSB 1995 appendix, every term at the same sub-pixel offsets); "
-    "snr = sum I W / (sigma_sky sqrt(sum W^2)) (eq. SNratio). "
+    "snr = sum I W / (sigma_sky sqrt(sum W^2)) (eq. (17)). "
     "With --weight, snr = sum I W / sqrt(sum W^2 / weight) and sigsky is each "
     "object's effective pixel sigma. "
     "PEAKS: any FITS table with x, y (1-based) and rg (or give --rg), e.g. a "

@@ -12,7 +12,7 @@ with ``r0 = 0.97586 lambda / FWHM`` (Fried's parameter from the seeing FWHM),
 a uniform drift of full length ``L`` along ``drift_angle`` ("a tracking
 drift of angle d in the theta_T direction ... multiplying the OTF by
 sinc(d f)") and a Gaussian jitter of rms ``s`` across the drift (the
-caption of figure psfsfig: "the rms of a Jitter in the orthogonal
+caption of fig. 13 of Erben et al. (2001): "the rms of a Jitter in the orthogonal
 direction"; ``jitter_axis='isotropic'`` jitters in both directions, as
 SkyMaker's DRIFT mode does).  ``f`` is in cycles per pixel here.
 
@@ -32,15 +32,15 @@ light centroid (see :mod:`ksb.sim.optics`).
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft as sfft
-from scipy.special import gamma
 
 from ..config import Config, nested, param
 from ..errors import KsbValueError
 from .optics import ARCSEC, TERMS, OpticalOTF, Pupil, PupilGrid
 
 #: Kolmogorov structure-function constant: T(f) = exp(-KOLMO (lambda f / r0)^(5/3))
-KOLMO = (24.0 * gamma(1.2) / 5.0) ** (5.0 / 6.0)  # 3.44194 (Fried 1966)
+#: = (24 Gamma(6/5) / 5)^(5/6) (Fried 1966), written out so that importing the
+#: simulator does not load scipy.special (tests/test_skymaker_optics.py checks it)
+KOLMO = 3.441938591146906
 #: FWHM of the Kolmogorov PSF in units of lambda / r0
 KOLMO_FWHM = 0.9758634299
 
@@ -87,8 +87,8 @@ class PSFConfig(Config):
     """Parameters of the image PSF: the ksb-skymaker ``psf.*`` options.
 
     ``jitter_axis="isotropic"`` (SkyMaker's DRIFT mode) reproduces the
-    paper's table psfanisotab; ``"orthogonal"`` is the wording of the
-    caption of figure psfsfig.  The pupil (:class:`~ksb.sim.optics.Pupil`)
+    paper's table 2; ``"orthogonal"`` is the wording of the
+    caption of its fig. 13.  The pupil (:class:`~ksb.sim.optics.Pupil`)
     and the aberrations (:class:`Aberrations`) are nested flat, so their
     options are ``psf.m1``, ``psf.defocus``, ...
     """
@@ -290,6 +290,7 @@ class PSFModel:
         ndarray, complex, shape (nshifts, nnodes, n, n // 2 + 1)
             ``[s, k, j, i]`` at frequency ``(rfftfreq(n)[i] + sx, fftfreq(n)[j] + sy)``.
         """
+        import scipy.fft as sfft
         if n not in self._cache:
             fy = sfft.fftfreq(n)[:, None]
             fx = sfft.rfftfreq(n)[None, :]
@@ -310,6 +311,7 @@ class PSFModel:
         Odd sizes have no Nyquist frequency, whose one sample cannot hold
         both signs of a PSF that is not symmetric.
         """
+        import scipy.fft as sfft
         if n % 2 == 0:
             raise KsbValueError(f"a PSF stamp size must be odd, not {n}", "n")
         fy = sfft.fftfreq(n)[:, None]
