@@ -153,6 +153,12 @@ def test_chain_on_the_second_extension_gives_ra_dec_of_the_stars(camera, chain2)
     print(f"CCD2 (rotated 30 deg): {len(sep)} stars, RA/Dec offsets max {sep.max():.4f}\" "
           f"median {np.median(sep):.4f}\"")
     assert sep.max() < 0.05
+    # the PSF model's stars too (ksb-psffit remeasured them with SHAPES' recorded weight map)
+    stars, shead = fitsio.read(chain2["psf"], ext="STARS", header=True)
+    assert np.isfinite(stars["ra"]).all() and shead["CTYPE2"] == "DEC--TAN"
+    hist = [r["value"] for r in shead.records() if r["name"] == "HISTORY"]
+    assert any(h.startswith("ksb-psffit remeasure: weight = ") and "weight.fits[2]" in h
+               for h in provenance.unwrap(hist))
     # the truth table of ksb-skymaker has them too
     tra, tdec = _gnomonic_inverse(truth["x"], truth["y"], head)
     assert _separation_arcsec(truth["ra"], truth["dec"], tra, tdec).max() < 1e-4
