@@ -33,10 +33,12 @@ RG_PER_RH = 1.107 / np.sqrt(np.log(2.0))
 #: the columns a mapping can give, and their dtypes
 TARGETS = {"id": "i8", "x": "f8", "y": "f8", "rg": "f8", "nu": "f8"}
 
+#: a preset's mapping; a target in OPTIONAL is left out where the table lacks its column
 PRESETS = {
     "sextractor": {"id": (1.0, "number"), "x": (1.0, "x_image"), "y": (1.0, "y_image"),
                    "rg": (float(RG_PER_RH), "flux_radius")},
 }
+OPTIONAL = {"sextractor": {"id"}}
 
 _NAME = r"[A-Za-z_][A-Za-z0-9_.\-]*"
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
@@ -45,7 +47,11 @@ _TERM = re.compile(rf"^\s*(?:(?P<f1>{_NUMBER})\s*\*\s*(?P<n1>{_NAME})|(?P<n2>{_N
 
 
 def parse(text, source="--columns"):
-    """``"sextractor,x=XWIN_IMAGE"`` -> {target: (factor, column name lower case)}."""
+    """``"sextractor,x=XWIN_IMAGE"`` -> {target: (factor, column (lower case), optional)}.
+
+    ``optional`` marks a preset's target that is skipped when the table has
+    no such column (SExtractor's NUMBER is not always asked for).
+    """
     out = {}
     for part in [p.strip() for p in str(text).split(",")]:
         if not part:
@@ -54,7 +60,9 @@ def parse(text, source="--columns"):
             if part.lower() not in PRESETS:
                 raise InputError(f"{part!r} is neither a preset ({', '.join(PRESETS)}) nor "
                                  "TARGET=COLUMN", source)
-            out.update(PRESETS[part.lower()])
+            preset = part.lower()
+            out.update({t: (f, c, t in OPTIONAL.get(preset, ()))
+                        for t, (f, c) in PRESETS[preset].items()})
             continue
         target, _, expr = part.partition("=")
         target = target.strip().lower()
@@ -69,7 +77,7 @@ def parse(text, source="--columns"):
         if not np.isfinite(factor) or factor == 0:
             raise InputError(f"the factor in {part!r} must be a finite non-zero number",
                              source)
-        out[target] = (factor, (m["n1"] or m["n2"] or m["n3"]).lower())
+        out[target] = (factor, (m["n1"] or m["n2"] or m["n3"]).lower(), False)
     if not out:
         raise InputError("is empty: give a preset or TARGET=COLUMN,...", source)
     return out
@@ -88,12 +96,14 @@ def apply(table, mapping, source="PEAKS"):
         The table's file name, for errors.
     """
     names = table.dtype.names
-    missing = sorted({col for _, col in mapping.values() if col not in names})
+    mapping = {t: (v + (False,))[:3] for t, v in mapping.items()}
+    mapping = {t: v for t, v in mapping.items() if v[1] in names or not v[2]}
+    missing = sorted({col for _, col, _ in mapping.values() if col not in names})
     if missing:
         raise InputError(f"table has no column {', '.join(repr(m) for m in missing)} for "
                          "--columns", source)
     values = {}
-    for target, (factor, col) in mapping.items():
+    for target, (factor, col, _) in mapping.items():
         v = np.asarray(table[col])
         if v.ndim > 1:  # a vector column (FLUX_RADIUS of several fractions): its first
             v = v.reshape(len(v), -1)[:, 0]

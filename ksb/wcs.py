@@ -149,7 +149,10 @@ def from_header(header, source=None):
             if celestial:
                 r, d = w.all_pix2world([1.0], [1.0], 1)
     except Exception as exc:  # noqa: BLE001 -- astropy/wcslib raise many types for a bad WCS
-        text = " ".join(str(exc).split())[:100]
+        # wcslib's messages start "ERROR n in wcsset() at line n of file ...: "
+        text = re.sub(r"ERROR \d+ in \S+ at line \d+ of file \S+: ", "",
+                      " ".join(str(exc).split())).strip()
+        text = text.split(". ")[0].rstrip(".")[:120]
         raise InputError(f"the header's WCS is not usable ({text})", source) from None
     if not celestial:
         return None

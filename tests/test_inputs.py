@@ -202,8 +202,8 @@ def test_uniform_weight_map_equals_sigma_sky():
 
 def test_column_mapping_parse_and_apply():
     m = colmap.parse("sextractor,x=XWIN_IMAGE, y = 1*YWIN_IMAGE,rg=FLUX_RADIUS*2")
-    assert m["x"] == (1.0, "xwin_image") and m["rg"] == (2.0, "flux_radius")
-    assert m["id"] == (1.0, "number")
+    assert m["x"] == (1.0, "xwin_image", False) and m["rg"] == (2.0, "flux_radius", False)
+    assert m["id"] == (1.0, "number", True)    # optional: left out without NUMBER
     assert colmap.PRESETS["sextractor"]["rg"][0] == pytest.approx(1.3296, abs=1e-4)
     for text, problem in (("foo", "neither a preset"), ("z=X", "cannot map 'z'"),
                           ("x=1.5", "is not COLUMN"), ("x=0*X", "non-zero"), (",", "empty")):
@@ -217,6 +217,8 @@ def test_column_mapping_parse_and_apply():
     assert "x_image" in got.dtype.names                 # carried through
     with pytest.raises(InputError, match="no column 'nope'"):
         colmap.apply(t, colmap.parse("x=nope"))
+    nonum = colmap.apply(t[["x_image", "flux_radius"]], colmap.parse("sextractor,y=X_IMAGE"))
+    assert "id" not in nonum.dtype.names and nonum["rg"][0] == pytest.approx(1.3296, 1e-4)
     with pytest.raises(InputError, match="id must be an integer"):
         colmap.apply(t, colmap.parse("id=X_IMAGE"))
 
