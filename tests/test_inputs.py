@@ -30,7 +30,6 @@ from ksb.fits import (
     write_image,
     write_table,
 )
-from ksb.testing.chain import run_tool
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -284,7 +283,7 @@ def test_version_is_git_describe_in_a_checkout():
     assert v and " " not in v
     if os.path.exists(os.path.join(ROOT, ".git")):
         out = subprocess.run(["git", "-C", ROOT, "describe", "--tags", "--always", "--dirty"],
-                             capture_output=True, text=True)
+                             capture_output=True, text=True, check=False)
         if out.returncode == 0:
             assert v == out.stdout.strip()
     assert ksb.__version__ and ksb.__version__ != "0.0.0+unknown"
@@ -364,6 +363,33 @@ def test_import_ksb_is_cheap_and_exposes_the_api():
     assert out[1] == "True True True True SkyConfig"
 
 
+def test_version_option(capsys):
+    assert findpeaks_cli.main(["--version"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("ksb-findpeaks, version ") and provenance.version() in out
+
+
+def test_without_galsim_ksb_stuff_says_which_extra(tmp_path):
+    """pip install ksb without [sim]: ksb-stuff gives a one-line hint, exit 2;
+    ksb-skymaker needs no GalSim."""
+    code = ("import sys; sys.modules['galsim'] = None\n"
+            "from ksb.cli import {tool} as t\n"
+            "sys.exit(t.main({argv!r}))")
+    env = {**os.environ, "KSB_CACHE": "off"}
+    stuff = [sys.executable, "-c", code.format(tool="stuff", argv=[
+        "-o", str(tmp_path / "c.fits"), "--nx", "64", "--ny", "64"])]
+    out = subprocess.run(stuff, capture_output=True, text=True, env=env, check=False)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert "pip install 'ksb[sim]'" in out.stderr and not (tmp_path / "c.fits").exists()
+    listfile = tmp_path / "l.list"
+    listfile.write_text("100 32.0 32.0 20.0\n")
+    sky = [sys.executable, "-c", code.format(tool="skymaker", argv=[
+        str(listfile), "-o", str(tmp_path / "i.fits"), "--nx", "64", "--ny", "64", "-q",
+        "--stars-density", "0", "--aureole-radius", "0", "--psf-model", "gaussian"])]
+    out = subprocess.run(sky, capture_output=True, text=True, env=env, check=False)
+    assert out.returncode == 0, out.stderr
+
+
 def test_make_help_lists_every_target():
     with open(os.path.join(ROOT, "Makefile")) as fh:
         text = fh.read()
@@ -375,8 +401,8 @@ def test_make_help_lists_every_target():
     m = re.search(r"\$\(addprefix table-,\$\(TAGS\)\)", text)
     if m:
         targets.update(f"table-{t}" for t in re.search(r"^TAGS := (.*)$", text,
-                                                       re.M).group(1).split())
+                                                       re.MULTILINE).group(1).split())
     out = subprocess.run(["make", "-s", "-C", ROOT, "help"], capture_output=True, text=True,
                          check=True).stdout
-    listed = set(re.findall(r"^make ([a-z][a-z0-9_-]*)", out, re.M))
+    listed = set(re.findall(r"^make ([a-z][a-z0-9_-]*)", out, re.MULTILINE))
     assert targets - listed == set(), out

@@ -326,7 +326,8 @@ def test_astropy_reads_every_product_without_a_warning(camera, chain2):
 def test_fitsverify_passes_every_product(camera, chain2):
     tables, images = _products(camera, chain2)
     for path in tables + images + [camera["mef"]]:
-        out = subprocess.run(["fitsverify", "-q", path], capture_output=True, text=True)
+        out = subprocess.run(["fitsverify", "-q", path], capture_output=True, text=True,
+                             check=False)
         assert "verification OK" in out.stdout, out.stdout + out.stderr
 
 

@@ -8,7 +8,7 @@ extra pixel maps to use.  The reading itself is :func:`ksb.api.pixel_maps`
 
 from ..columns import RG_PER_RH
 from ..config import Option
-from .common import MASK  # noqa: F401 -- declared there, one of the pixel maps here
+from .common import MASK  # declared there, one of the pixel maps here
 
 HDU = Option("hdu", str, None, "", "HDU of IMAGE and of the --mask, --weight and --flag-map "
              "files where a name gives no [EXT]: a number (0 = primary) or an EXTNAME; "
