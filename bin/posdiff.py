@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""make posdiff: the paper's figure posdifffig from a grid (ksb.cli.posdiff; --help)."""
+"""make posdiff: the paper's fig. 10 from a grid (ksb.cli.posdiff; --help)."""
 import sys
 
 from ksb.cli.posdiff import main

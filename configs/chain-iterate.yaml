@@ -1,5 +1,5 @@
 # The analysis chain as it was before the position-cut study (make posdiff):
-# the weighted centroid of eq. (goodposeq) iterated and dpos its distance
+# the weighted centroid of eq. (16) iterated and dpos its distance
 # from the peak, which keeps 15 galaxies per arcmin^2 at PSF_1 where the
 # paper has 40; weights on the rescaled (rg, log10 S/N) space; P^g_s > 0.
 # make table CHAIN=configs/chain-iterate.yaml WORK=... reproduces it.

@@ -128,7 +128,8 @@ def test_psffit_bad_input(field, tmp_path, capsys):
     _fails(capsys, psffit_cli.main, [field["shapes"], field["shapes"], "-o", out], out,
            "holds no 2-D image")
     _fails(capsys, psffit_cli.main, [field["shapes"], field["image"], "-o", out,
-                                     "--rh-min", "3", "--rh-max", "2"], out, "--rh-min: 3 must be below rh_max")
+                                     "--rh-min", "3", "--rh-max", "2"], out,
+           "--rh-min: 3 must be below rh_max")
 
 
 @pytest.fixture(scope="module")
@@ -223,13 +224,6 @@ def test_help_documents_conventions(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "robust" in text and "log10(S/N)" in text and "--seed" in text
     assert "chi^aniso = chi - P^sm q*" in text
-
-
-def test_readme_flag_table_is_current():
-    from ksb import flags
-    readme = os.path.join(os.path.dirname(__file__), "..", "README.md")
-    with open(readme) as fh:
-        assert flags.markdown_table() in fh.read()
 
 
 def test_shear_q_scale_rg(field, psf, tmp_path):

@@ -1,4 +1,4 @@
-"""posdiff GRID -o POSDIFF.md: the paper's figure posdifffig from a SkyMaker grid."""
+"""posdiff GRID -o POSDIFF.md: the paper's fig. 10 from a SkyMaker grid."""
 
 import os
 
@@ -23,7 +23,7 @@ DESCRIPTION = (
     "(ksb.experiments.posdiff lists them; the first is the chain's).  Writes POSDIFF.md "
     "(per variant and magnitude bin: count, quartiles of dpos, fraction below 0.1 px; "
     "also printed on stdout), posdiff.csv (the same numbers) and posdiff.png (the "
-    "histograms, the paper's figure posdifffig) in its directory."
+    "histograms, the paper's fig. 10) in its directory."
 )
 
 
@@ -42,7 +42,7 @@ def run(r):
 
 TOOL = Tool(
     "posdiff", "posdiff",
-    "Make the paper's figure posdifffig (Erben et al. 2001: the difference between the "
+    "Make the paper's fig. 10 (Erben et al. 2001: the difference between the "
     "hfindpeaks position and the centroid) from fields of a SkyMaker grid (make posdiff).",
     [("GRID", "directory of the grid (make grid's GRID)")],
     OPTIONS, run, DESCRIPTION)

@@ -67,7 +67,7 @@ def run(r):
 
 TOOL = Tool(
     "validation", "validation",
-    "Write the validation page: the paper's table 4 (Erben et al. 2001, skysummarytable) "
+    "Write the validation page: the paper's table 4 of Erben et al. (2001) "
     "from a SkyMaker grid, every cell with its bootstrap error beside the paper's, and the "
     "acceptance checks (make validation).",
     [("GRID", "directory of the grid (make grid's GRID)")],

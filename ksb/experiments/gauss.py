@@ -1,6 +1,6 @@
-"""The semi-analytic Gaussian experiment (Erben et al. 2001, sect. 4, \\label{numericsection}).
+"""The semi-analytic Gaussian experiment (Erben et al. 2001, sect. 4).
 
-Galaxies and stars are elliptical Gaussians (sect. numericsection)::
+Galaxies and stars are elliptical Gaussians (eq. (15))::
 
     I(x) = A exp(-x'^2 / a^2 - y'^2 / b^2),
 
@@ -47,33 +47,33 @@ The steps:
    noise-free measurement of the same pixels.
 4. **Measurement**: ``measure`` with the weight scale of the paper,
    rg = 1.107 sqrt(2) a_s b_s / sqrt(a_s^2 + b_s^2) (:func:`weight_scale`),
-   the centroid of eq. (goodposeq) iterated from the pixel centre of the
+   the centroid of eq. (16) iterated from the pixel centre of the
    true position, the box |dx|, |dy| <= 3 rg, sky 0, and S/N of
-   eq. (SNratio) with sigma_sky = 13 -- also for the noise-free objects,
+   eq. (17) with sigma_sky = 13 -- also for the noise-free objects,
    whose S/N is then that of the noiseless profile.
 5. **Stars** (:func:`star_model`): noise-free PSF images of amplitude
    A* = 10000 at 4 x 4 sub-pixel positions, measured at a fine grid of
    filter scales spanning the galaxies' rg; <tr P*sh / tr P*sm>(rg) (the
-   paper's step 6, sect. selectionsec) interpolated to each galaxy's rg;
-   q* = (P*sm)^-1 chi* at the stars' own rg (sect. applicationref).
+   paper's step 6, sect. 5) interpolated to each galaxy's rg;
+   q* = (P*sm)^-1 chi* at the stars' own rg (sect. 2.1).
 6. **Estimators** (:func:`estimate`): chi^aniso = chi - P^sm q*
-   (eq. anisotropycorrection, with the sign of :mod:`ksb.psf.model`),
-   P^g of eq. (correctionformula), the tensor g = (P^g)^-1 chi^aniso
-   (eq. tensorpgamma) and the scalar g = chi^aniso / (tr P^g / 2)
-   (eq. scalarpgamma) -- the functions of :mod:`ksb.shear`.
+   (eq. (6), with the sign of :mod:`ksb.psf.model`),
+   P^g of eq. (4), the tensor g = (P^g)^-1 chi^aniso
+   (eq. (11)) and the scalar g = chi^aniso / (tr P^g / 2)
+   (eq. (12)) -- the functions of :mod:`ksb.shear`.
 7. **Field means** (:func:`field_mean`): weights U = 1 / sigma_g^2 from the
    N = 20 nearest neighbours in a parameter space pi_U (none, rg, rg-m,
    rg-S/N; the paper settles on rg-S/N), the weighted mean of
-   eq. (weightmean), errors from 200 bootstrap resamplings.  The S/N axis
+   eq. (10), errors from 200 bootstrap resamplings.  The S/N axis
    is linear (:func:`ksb.shear.weight_space` with ``snr_axis="linear"``):
    about 5 % of the noisy objects have S/N <= 0, which a log axis cannot
    place.  Weights are computed once over the whole catalogue; the
    sub-samples S/N > 2 and S/N < 2 (cut on the *noisy* S/N, the same
    galaxies for the noise-free numbers) average with them.
 
-:func:`run` strings it together for the seven shears of table
-summarytable, both PSFs, noise-free and noisy, plus the round-object runs
-behind figures weightbestfig (g = (0.03, 0)) and rganisofig (g1 = 0.25).
+:func:`run` strings it together for the seven shears of table 1, both
+PSFs, noise-free and noisy, plus the round-object runs behind figs. 4
+(g = (0.03, 0)) and 8 (g1 = 0.25).
 Everything is batched: there is no Python loop over objects or pixels.
 """
 
@@ -85,6 +85,7 @@ import numpy as np
 
 from .. import flags as F
 from .. import tensors
+from ..config import Config, param
 from ..errors import KsbValueError
 from ..measure import MeasureConfig, measure, stamp_half_size
 from ..paper import SHEARS_GAUSSIAN
@@ -103,15 +104,15 @@ from ..shear import (
 from ..sim.shear import ellipse_from_matrix, shape_matrix, shear_matrix, sheared_matrix
 from ..sim.stuff import RE_TO_H, make_catalogue
 
-#: the shears (g1, g2) of table summarytable (Erben et al. 2001, table 1)
+#: the shears (g1, g2) of the Gaussian experiment (Erben et al. 2001, table 1)
 PAPER_SHEARS = SHEARS_GAUSSIAN
 
-#: parameter spaces pi_U of figure weightbestfig
+#: parameter spaces pi_U of the paper's fig. 4
 WEIGHT_SPACES = ("none", "rg", "rg-m", "rg-snr")
 
 
 @dataclass(frozen=True)
-class GaussConfig:
+class GaussConfig(Config):
     """Parameters of the experiment (defaults: the paper's).
 
     Attributes
@@ -150,42 +151,46 @@ class GaussConfig:
         Further S/N cuts reported (sub-samples S/N > each).
     star_correction : str
         "trace": P^g = P^sh - P^sm <tr P*sh / tr P*sm> (the paper's step 6);
-        "tensor": P^g = P^sh - P^sm <(P*sm)^-1 P*sh> (eq. correctionformula).
+        "tensor": P^g = P^sh - P^sm <(P*sm)^-1 P*sh> (eq. (4)).
     star_offsets : int
         Stars at star_offsets^2 sub-pixel positions, symmetric about the
         pixel centre.
     star_rg_step : float
         Spacing of the stars' filter scales, in ln rg.
     shears : tuple
-        (g1, g2) pairs (table summarytable).
+        (g1, g2) pairs (table 1).
     round_shear : tuple
-        Shear of the round-object catalogue of figure weightbestfig.
+        Shear of the round-object catalogue of fig. 4.
     aniso_shear : tuple
-        Shear of the analytic round objects of figure rganisofig.
+        Shear of the analytic round objects of fig. 8.
     rgbins : int
-        rg bins of figure weightbestfig (equal numbers of galaxies).
+        rg bins of fig. 4 (equal numbers of galaxies).
     chunk_pixels : int
         Pixels per rendered mosaic.
     seed : int
     """
 
-    n: int = 75000
+    n: int = param(75000, "", "galaxies per catalogue (the paper: ~75000)", ge=1)
     mag_limits: tuple = (15.0, 28.0)
     pixscale: float = 0.2
-    psf_a: float = 2.012
-    psf_axis_ratio: float = 0.9
+    psf_a: float = param(2.012, "pix", "a* of the Gaussian PSF", gt=0.0)
+    psf_axis_ratio: float = param(0.9, "", "b*/a* of the anisotropic PSF", gt=0.0, le=1.0)
     star_amplitude: float = 1.0e4
-    magzp: float = 32.6
-    sigma_sky: float = 13.0
+    magzp: float = param(32.6, "mag", "magnitude zero-point: flux = 10^(-0.4 (m - ZP)) ADU "
+                         "(Erben et al. 2001, sect. 6: 32.6)")
+    sigma_sky: float = param(13.0, "ADU", "sky noise per pixel", ge=0.0)
     rg_factor: float = 1.107
     box_factor: float = MeasureConfig.box_factor
-    max_shift: float = MeasureConfig.max_shift
-    oversample: int = 1
-    knn: int = 20
-    nboot: int = 200
+    max_shift: float = param(MeasureConfig.max_shift, "pix", "largest centroid excursion from "
+                             "the start pixel", ge=0.0)
+    oversample: int = param(1, "", "1: point-sampled pixels; k: mean of k x k sub-pixel "
+                            "samples", ge=1)
+    knn: int = param(20, "", "neighbours for the weights", ge=1)
+    nboot: int = param(200, "", "bootstrap resamplings", ge=2)
     snr_cut: float = 2.0
     snr_cuts: tuple = (5.0, 10.0, 20.0)
-    star_correction: str = "trace"
+    star_correction: str = param("trace", "", "P^g with <tr P*sh / tr P*sm> (the paper's "
+                                 "step 6) or <(P*sm)^-1 P*sh>", choices=("trace", "tensor"))
     star_offsets: int = 4
     star_rg_step: float = 0.02
     shears: tuple = PAPER_SHEARS
@@ -193,20 +198,17 @@ class GaussConfig:
     aniso_shear: tuple = (0.25, 0.0)
     rgbins: int = 8
     chunk_pixels: int = 4_000_000
-    seed: int = 1
+    seed: int = param(1, "", "random seed (catalogue, centres, noise, bootstrap)", ge=0)
 
-    def __post_init__(self):
-        if self.star_correction not in ("trace", "tensor"):
-            raise KsbValueError(f"must be 'trace' or 'tensor', not {self.star_correction!r}",
-                                "star_correction")
-        if self.n < 1 or self.oversample < 1 or self.star_offsets < 1:
-            raise KsbValueError("must all be >= 1", "n, oversample, star_offsets")
+    def check(self):
+        if self.star_offsets < 1:
+            raise KsbValueError("must be >= 1", "star_offsets")
         for g in tuple(self.shears) + (self.round_shear, self.aniso_shear):
             shear_matrix(*g)  # |g| < 1
 
     def measure_config(self):
         """The :class:`ksb.measure.MeasureConfig` of the experiment (sky 0, sigma_sky)."""
-        # the centroid iterated from the true position (sect. 4, eq. goodposeq)
+        # the centroid iterated from the true position (sect. 4, eq. (16))
         return MeasureConfig(box_factor=self.box_factor, max_shift=self.max_shift, sky=0.0,
                              sigma_sky=self.sigma_sky, magzp=self.magzp, centroid="iterate")
 
@@ -328,7 +330,7 @@ def observed_shape(gal, g, psf):
 
 
 def weight_scale(q11, q12, q22, factor=1.107):
-    """rg = factor sqrt(2) a_s b_s / sqrt(a_s^2 + b_s^2) (sect. numericsection).
+    """rg = factor sqrt(2) a_s b_s / sqrt(a_s^2 + b_s^2) (Erben et al. 2001, sect. 4).
 
     a_s^2, b_s^2 are the eigenvalues of the smoothed shape matrix, so
     rg = factor sqrt(2 det Q_s / tr Q_s); for a round object rg = factor a_s.
@@ -595,11 +597,11 @@ class Estimates:
 def estimate(shapes, stars, mag, correction="trace"):
     """Anisotropy correction, P^g and both estimates for ksb-measure rows.
 
-    chi^aniso = chi - P^sm q* (eq. anisotropycorrection), P^g = P^sh - P^sm
-    <tr P*sh / tr P*sm>(rg) (eq. correctionformula with the paper's step-6
+    chi^aniso = chi - P^sm q* (Erben et al. 2001, eq. (6)), P^g = P^sh - P^sm
+    <tr P*sh / tr P*sm>(rg) (eq. (4) with the paper's step-6
     ratio; ``correction="tensor"``: the full <(P*sm)^-1 P*sh>), tensor
-    g = (P^g)^-1 chi^aniso (eq. tensorpgamma), scalar chi^aniso / P^g_s
-    (eq. scalarpgamma).
+    g = (P^g)^-1 chi^aniso (eq. (11)), scalar chi^aniso / P^g_s
+    (eq. (12)).
     """
     e = np.column_stack([shapes["e1"], shapes["e2"]]).astype(float)
     psm, psh = tensors.from_columns(shapes, "psm"), tensors.from_columns(shapes, "psh")
@@ -637,7 +639,7 @@ def weight_points(space, est, sel):
 
 
 def galaxy_weights(est, sel, space="rg-snr", k=20):
-    """Tensor and scalar weights U = 1 / sigma_g^2 (kNN, sect. applicationref) of ``sel``."""
+    """Tensor and scalar weights U = 1 / sigma_g^2 of ``sel`` (kNN, the paper's sect. 2.1)."""
     pts = weight_points(space, est, sel)
     if pts is None:
         one = np.ones(len(sel))
@@ -646,7 +648,7 @@ def galaxy_weights(est, sel, space="rg-snr", k=20):
 
 
 def field_mean(g, w, nboot, rng):
-    """Weighted mean (eq. weightmean) and bootstrap error (sect. numericsection)."""
+    """Weighted mean (Erben et al. 2001, eq. (10)) and bootstrap error (sect. 4.2)."""
     if len(w) == 0:
         nan = np.full(2, np.nan)
         return nan, nan
@@ -656,7 +658,7 @@ def field_mean(g, w, nboot, rng):
 
 
 def centroid_noise(shape, flux, rg, sigma):
-    """Expected rms error of the weighted centroid (eq. goodposeq) from pixel noise.
+    """Expected rms error of the weighted centroid (Erben et al. 2001, eq. (16)) from pixel noise.
 
     Linearising the centroid condition F(c) = sum (x - c) I W(x - c) = 0 of
     a Gaussian object about its true centre: the noise n adds
@@ -667,7 +669,7 @@ def centroid_noise(shape, flux, rg, sigma):
     a Gaussian of covariance C_e = (C^-1 + 1 / rg^2)^-1 and
     M00 = F rg^2 / sqrt(det(C + rg^2)), Q = M00 C_e, so
     cov(delta) = sigma^2 pi rg^4 / 2 A^-2.  For a round object this is
-    about rg / (S/N) per axis (S/N of eq. SNratio): the pixel noise that
+    about rg / (S/N) per axis (S/N of eq. (17)): the pixel noise that
     gives S/N = 2 moves the centroid by about a pixel.
 
     Parameters
@@ -773,8 +775,8 @@ class Result:
     main: list = field(default_factory=list)        # field means: psf/shear/noise/sample/estimator
     centroid: list = field(default_factory=list)    # centroid rms per psf/shear/S/N bin
     counts: list = field(default_factory=list)      # per run: failures, P^g_s <= 0, S/N < cut
-    weightbest: list = field(default_factory=list)  # figure weightbestfig
-    rganiso: list = field(default_factory=list)     # figure rganisofig
+    weightbest: list = field(default_factory=list)  # the paper's fig. 4
+    rganiso: list = field(default_factory=list)     # the paper's fig. 8
     timing: dict = field(default_factory=dict)
 
 
@@ -805,11 +807,11 @@ def shear_run(gal, g, psf, stars, cfg, tag, progress=None):
 
 
 def run(cfg, stuff_cfg, progress=None, log=None):
-    """The whole experiment of sect. numericsection.
+    """The whole experiment of Erben et al. (2001), sect. 4.
 
     The seven shears x two PSFs (isotropic, b*/a* = 0.9), each measured
     noise-free and with sky noise, field means for the sub-samples; then
-    the round-object runs of figures weightbestfig and rganisofig.  The
+    the round-object runs of the paper's figs. 4 and 8.  The
     same galaxies (intrinsic shapes, fluxes, sub-pixel centres) are used
     at every shear; the noise differs.
 
@@ -821,7 +823,7 @@ def run(cfg, stuff_cfg, progress=None, log=None):
         ``cfg.n`` galaxies with ``cfg.mag_limits``.
     progress : callable(int), optional
         Objects measured, after each batch (for a progress bar):
-        ``(2 len(shears) + 1) n`` in all, plus the rganisofig objects.
+        ``(2 len(shears) + 1) n`` in all, plus the objects of fig. 8.
     log : callable(str), optional
         One line per finished step.
 
@@ -895,12 +897,12 @@ def run(cfg, stuff_cfg, progress=None, log=None):
     t0 = time.perf_counter()
     res.weightbest = weightbest(gal.round(), res.stars["iso"], psfs["iso"], cfg, progress)
     res.timing["weightbest"] = time.perf_counter() - t0
-    log(f"weightbestfig (round objects, g = {cfg.round_shear}): "
+    log(f"fig. 4: round objects, g = {cfg.round_shear}: "
         f"{time.perf_counter() - t0:.1f} s")
     t0 = time.perf_counter()
     res.rganiso = rganiso(cfg, progress=progress)
     res.timing["rganiso"] = time.perf_counter() - t0
-    log(f"rganisofig (round objects, g = {cfg.aniso_shear}): {time.perf_counter() - t0:.1f} s")
+    log(f"fig. 8: round objects, g = {cfg.aniso_shear}: {time.perf_counter() - t0:.1f} s")
     res.timing["total"] = time.perf_counter() - t_start
     return res
 
@@ -913,7 +915,7 @@ def _bins(rg, nbins):
 
 
 def weightbest(gal, stars, psf, cfg, progress=None):
-    """Rows behind figure weightbestfig: g vs rg for each weight space pi_U.
+    """Rows behind the paper's fig. 4 (weightbestfig.csv): g vs rg for each weight space pi_U.
 
     Intrinsically round galaxies sheared by ``cfg.round_shear`` under the
     isotropic PSF: noise-free (weights in rg-S/N), and noisy with weights in
@@ -951,7 +953,7 @@ def weightbest(gal, stars, psf, cfg, progress=None):
 
 
 def rganiso(cfg, sizes=None, samplings=(1, 4), progress=None):
-    """Rows behind figure rganisofig: noise-free round objects at g = cfg.aniso_shear.
+    """Rows behind the paper's fig. 8 (rganisofig.csv): noise-free round objects, g = aniso_shear.
 
     For each intrinsic size a (arcsec; default 30 sizes 0.02"-1.5"), the
     isotropic and the anisotropic PSF and each sampling (1: the 0.2"

@@ -1,7 +1,7 @@
-"""The paper's figure posdifffig from a SkyMaker grid (``make posdiff``).
+"""The paper's fig. 10 from a SkyMaker grid (``make posdiff``).
 
 Erben et al. 2001, sect. 5, step 3 (4): objects whose hfindpeaks position
-and centroid of eq. (goodposeq) differ by more than 0.1 pixel are cut, the
+and centroid of eq. (16) differ by more than 0.1 pixel are cut, the
 figure showing "a clear peak below 0.1 pixel".  What that difference is
 depends on three choices, each of which the chain offers as an option, and
 this experiment measures them side by side on the same images and peaks:
@@ -215,7 +215,7 @@ def write(t, md_path, log=None):
            + f" | {r[6]:.2f} |" for r in rows]
     note = (f"\ndpos (pix) of the objects without detection flags of {len(t.fields)} "
             f"field(s), per magnitude bin (the chain's magnitude); the paper cuts at "
-            f"{MAX_DPOS:g} px (Erben et al. 2001, sect. 5, step 3 (4), figure posdifffig).\n")
+            f"{MAX_DPOS:g} px (Erben et al. 2001, sect. 5, step 3 (4), fig. 10).\n")
     with atomic_output(md_path) as tmp:
         with open(tmp, "w") as fh:
             fh.write("\n".join(md) + "\n" + note)

@@ -31,11 +31,10 @@ RH_TOL = 0.1
 MEDIAN_TOL = 5.0
 
 #: figures copied beside the page when the grid has them: file -> caption
-FIGURES = (("shear_psf.png", ("Recovered minus input shear per PSF (figures "
-                              "skymakerres1fig, skymakerres2fig)")),
-           ("angles.png", "Position angle of the recovered shear (figure anglesfig)"),
-           ("posdiff.png", ("Peak-to-centroid offset dpos per magnitude bin (figure "
-                            "posdifffig); the paper cuts at 0.1 px")))
+FIGURES = (("shear_psf.png", "Recovered minus input shear per PSF (figs. 14 and 15)"),
+           ("angles.png", "Position angle of the recovered shear (fig. 16)"),
+           ("posdiff.png", ("Peak-to-centroid offset dpos per magnitude bin (fig. 10); the "
+                            "paper cuts at 0.1 px")))
 
 
 def relative_errors(t, p, name):
