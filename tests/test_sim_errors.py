@@ -62,7 +62,7 @@ LIBRARY = [
     (_ktable, KsbValueError, "dm: more internal extinction"),
     (_noise, KsbValueError, "model: unknown noise model 'white'"),
     (_psf_stamp, KsbValueError, "n: a PSF stamp size must be odd"),
-    (_render, KsbValueError, "out: the output array must be C-contiguous"),
+    (_render, KsbValueError, "out: the output array must be 2-D with contiguous rows"),
     (lambda: shear_matrix(0.8, 0.7), KsbValueError, "g1, g2: |g| = 1.06 must be below 1"),
     (lambda: make_catalogue(StuffConfig(nx=10, ny=10), None, g1=1.0), KsbValueError,
      "g1, g2: |g| = 1 must be below 1"),

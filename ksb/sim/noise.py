@@ -72,3 +72,61 @@ def add_noise(image, sky, gain, ron, rng, model="poisson", sigma=None):
         s = noise_sigma(sky, gain, ron) if sigma is None else sigma
         image += rng.normal(0.0, s, image.shape)
     return image
+
+
+#: pixels per block of :func:`noisy_image` (a few float64 temporaries of this size)
+BLOCK = 1 << 16
+
+
+def noisy_image(image, sky, gain, ron, rng, model="poisson", sigma=None, add_sky=True,
+                saturate=None, dtype=np.float32, out=None):
+    """The final image of :func:`add_noise`, made in blocks of rows: a new array.
+
+    The same numbers as ``add_noise(image, ...)``, then ``- sky`` unless
+    ``add_sky``, the clip at ``saturate`` (None or 0: none) and the cast to
+    ``dtype``, bit for bit: the random streams are drawn in the same order
+    (every Poisson number before the first read-out one, each in C order),
+    so no whole-image temporary is needed.  ``image`` (noise-free, ADU, any
+    row stride) is used as scratch.
+
+    Parameters
+    ----------
+    out : ndarray, optional
+        Where to write the result (the shape of ``image``; default: a new
+        array of ``dtype``).  It may share memory with ``image`` if each of
+        its blocks of rows ends before the next block of ``image`` begins
+        (:meth:`ksb.sim.aureole.FFTCanvas.scratch`): block ``b`` of the
+        result is written when block ``b`` of ``image`` has been read.
+
+    Returns
+    -------
+    ndarray (dtype), the shape of ``image``
+    """
+    if model not in NOISE_MODELS:
+        raise KsbValueError(f"unknown noise model {model!r} (one of "
+                            f"{', '.join(NOISE_MODELS)})", "model")
+    ny, nx = image.shape
+    step = max(1, BLOCK // max(nx, 1))
+    blocks = [slice(a, min(a + step, ny)) for a in range(0, ny, step)]
+    if out is None:
+        out = np.empty(image.shape, dtype)
+    s = noise_sigma(sky, gain, ron) if sigma is None else sigma
+    for b in blocks:
+        x = image[b]
+        x += sky
+        if model == "poisson":
+            x[...] = rng.poisson(np.clip(x * gain, 0.0, None))
+        elif model == "gaussian":
+            x += rng.normal(0.0, s, x.shape)
+    for b in blocks:
+        x = image[b]
+        if model == "poisson":
+            if ron > 0:
+                x += rng.normal(0.0, ron, x.shape)
+            x /= gain
+        if not add_sky:
+            x -= sky
+        if saturate is not None and saturate > 0:
+            np.minimum(x, saturate, out=x)
+        out[b] = x
+    return out

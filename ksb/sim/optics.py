@@ -67,6 +67,8 @@ D80_CONSTANT = {
     "quad_0": 0.172, "quad_22": 0.172,
 }
 TERMS = tuple(D80_CONSTANT)
+#: pupil cells per block of rows when the pupil grid is built (memory)
+BLOCK = 1 << 16
 
 
 def term_polynomials(x, y, terms=TERMS):
@@ -180,24 +182,47 @@ class PupilGrid:
         self.du = du
         self.nb = nb = int(np.ceil(baseline_max / du)) + 4  # + margin for the spline
         self.m = m = sfft.next_fast_len(int(np.ceil((pupil.m1 + (nb + 2) * du) / du)) + 2)
-        u1 = (np.arange(m) - m // 2) * du
-        # only cells near the clear annulus can transmit light
-        r1 = np.hypot(u1[:, None], u1[None, :])
-        iy, ix = np.nonzero((r1 < 0.5 * pupil.m1 + du) & (r1 > 0.5 * pupil.m2 - du))
-        u, v = u1[ix], u1[iy]
-        trans = pupil.transmission(u, v, du)
-        lit = trans > 0
-        self.iy, self.ix, self.trans = iy[lit], ix[lit], trans[lit]
-        half = 0.5 * pupil.m1
-        self.x, self.y = u[lit] / half, v[lit] / half
-        self._w = self.trans ** 2 / (self.trans ** 2).sum()
+        self._u1 = u1 = (np.arange(m) - m // 2) * du
+        # only cells near the clear annulus can transmit light; in blocks of
+        # rows (the temporaries of a whole m x m grid would be ~100 MB)
+        cells = {"iy": [], "ix": [], "trans": []}
+        step = max(1, BLOCK // m)
+        for a in range(0, m, step):
+            r1 = np.hypot(u1[a:a + step, None], u1[None, :])
+            iy, ix = np.nonzero((r1 < 0.5 * pupil.m1 + du) & (r1 > 0.5 * pupil.m2 - du))
+            iy += a
+            trans = pupil.transmission(u1[ix], u1[iy], du)
+            lit = trans > 0
+            for name, part in zip(cells, (iy.astype(np.int32), ix.astype(np.int32), trans)):
+                cells[name].append(part[lit])
+        for name in list(cells):
+            setattr(self, name, np.concatenate(cells.pop(name)))
+        self._xy = None
         self._polys = {}
+
+    @property
+    def x(self):
+        """Normalised pupil coordinate x of the lit cells (made when first asked)."""
+        return self._coords()[0]
+
+    @property
+    def y(self):
+        """Normalised pupil coordinate y of the lit cells."""
+        return self._coords()[1]
+
+    def _coords(self):
+        # an unaberrated pupil never needs them: ~1e6 cells, 16 MB
+        if self._xy is None:
+            half = 0.5 * self.pupil.m1
+            self._xy = (self._u1[self.ix] / half, self._u1[self.iy] / half)
+        return self._xy
 
     def _poly(self, term):
         if term not in self._polys:
             p, px, py = term_polynomials(self.x, self.y, [term])[term]
             # the polynomial and its transmission-weighted mean gradient
-            self._polys[term] = (p, (self._w * px).sum(), (self._w * py).sum())
+            w = self.trans ** 2 / (self.trans ** 2).sum()
+            self._polys[term] = (p, (w * px).sum(), (w * py).sum())
         return self._polys[term]
 
     def phase(self, d80, wavelength):
@@ -216,6 +241,49 @@ class PupilGrid:
                 tx += amp[t] * gx
                 ty += amp[t] * gy
         return phi - tx * self.x - ty * self.y
+
+
+def power_ifft2_table(spec, nb):
+    """``ifft2(|spec|^2)[ix_(idx, idx)]``, ``idx = arange(-nb, nb + 1) % m``, in place.
+
+    The numbers of that expression bit for bit (the same one-dimensional
+    transforms, in the same order, as scipy.fft computes the inverse FFT of
+    a real array: a half-spectrum real FFT of each row, scaled by 1 / m^2,
+    then the columns, then the other half filled with the complex
+    conjugates), but only the 2 nb + 1 rows and columns of the table are
+    kept, and the row transforms overwrite ``spec`` (square, complex), so
+    that nothing of its size is allocated (m ~ 1300: 28 MB a complex
+    array).  Falls back to the whole computation when ``2 nb + 2 >= m``.
+    """
+    import scipy.fft as sfft
+    m = spec.shape[0]
+    idx = np.arange(-nb, nb + 1) % m
+    if 2 * nb + 2 >= m:
+        return sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=-1)[np.ix_(idx, idx)]
+    nh = m // 2 + 1
+    norm = np.float64(1 / np.longdouble(m * m))
+    step = max(1, BLOCK // m)
+    for a in range(0, m, step):
+        part = spec[a:a + step]
+        half = sfft.ihfft(part.real ** 2 + part.imag ** 2, axis=1, norm="forward",
+                          workers=-1)
+        half *= norm
+        spec[a:a + step, :nh] = half
+    # columns 0 .. nb of the half spectrum, at the rows of the table
+    cols = np.empty((len(idx), nb + 1), complex)
+    step = max(1, BLOCK // m)
+    for a in range(0, nb + 1, step):
+        b = min(a + step, nb + 1)
+        cols[:, a:b] = sfft.ifft(spec[:, a:b], axis=0, norm="forward", workers=-1)[idx]
+    # the other half: out[j, -i] = conj(out[-j, i]); column 0 as the in-order
+    # fill leaves it: out[j, 0] for 0 < j < m / 2, else conj(out[-j, 0])
+    flip = np.arange(len(idx))[::-1]  # row -j of the table
+    out = np.empty((len(idx), len(idx)), complex)
+    out[:, nb + 1:] = cols[:, 1:]
+    out[:, :nb] = np.conj(cols[flip, 1:][:, ::-1])
+    keep = (idx > 0) & (2 * idx < m)
+    out[:, nb] = np.where(keep, cols[:, 0], np.conj(cols[flip, 0]))
+    return out
 
 
 class OpticalOTF:
@@ -256,10 +324,11 @@ class OpticalOTF:
             field[g.iy, g.ix] = g.trans * np.exp(1j * g.phase(self.d80, wavelength))
         else:
             field[g.iy, g.ix] = g.trans
-        spec = sfft.fft2(field, workers=-1)
-        corr = sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=-1)
-        idx = np.arange(-nb, nb + 1) % m
-        table = corr[np.ix_(idx, idx)] / corr[0, 0].real
+        # C(b) = ifft2(|fft2(E)|^2) at the baselines of the table, in place
+        spec = sfft.fft2(field, workers=-1, overwrite_x=True)
+        del field
+        corr = power_ifft2_table(spec, nb)
+        table = corr / corr[nb, nb].real
         self.nb = nb
         self.table = table  # table[j, i] = OTF at baseline ((i - nb) du, (j - nb) du)
         self._re = ndimage.spline_filter(table.real, order=3, mode="mirror")

@@ -46,6 +46,10 @@ KOLMO_FWHM = 0.9758634299
 
 #: Alias the OTF into the stamp band when its envelope at Nyquist exceeds this
 ALIAS_TOL = 1e-3
+#: bytes of stamp OTFs kept (the renderer draws one stamp size after another)
+OTF_CACHE = 16 << 20
+#: frequencies per block when a stamp OTF is computed (memory)
+OTF_BLOCK = 1 << 16
 
 
 def _d80(what, first=False):
@@ -291,15 +295,25 @@ class PSFModel:
             ``[s, k, j, i]`` at frequency ``(rfftfreq(n)[i] + sx, fftfreq(n)[j] + sy)``.
         """
         import scipy.fft as sfft
-        if n not in self._cache:
-            fy = sfft.fftfreq(n)[:, None]
-            fx = sfft.rfftfreq(n)[None, :]
-            out = np.empty((len(self.shifts), self.nnodes, n, n // 2 + 1), complex)
-            for s, (sx, sy) in enumerate(self.shifts):
-                for k in range(self.nnodes):
-                    out[s, k] = self.otf(fx + sx, fy + sy, k)
-            self._cache[n] = out
-        return self._cache[n]
+        if n in self._cache:
+            self._cache[n] = self._cache.pop(n)  # the most recent last
+            return self._cache[n]
+        fy = sfft.fftfreq(n)[:, None]
+        fx = sfft.rfftfreq(n)[None, :]
+        out = np.empty((len(self.shifts), self.nnodes, n, n // 2 + 1), complex)
+        # in blocks of rows: the spline's coordinates and the partial products
+        # are ~10 arrays of the block's size (the OTF is pointwise: the same
+        # numbers as in one piece)
+        step = max(1, OTF_BLOCK // (n // 2 + 1))
+        for s, (sx, sy) in enumerate(self.shifts):
+            for k in range(self.nnodes):
+                for a in range(0, n, step):
+                    out[s, k, a:a + step] = self.otf(fx + sx, fy[a:a + step] + sy, k)
+        # keep the most recent sizes within OTF_CACHE bytes (and always this one)
+        self._cache[n] = out
+        while len(self._cache) > 1 and sum(v.nbytes for v in self._cache.values()) > OTF_CACHE:
+            self._cache.pop(next(iter(self._cache)))
+        return out
 
     def image(self, n, node=None, x=None, y=None):
         """The PSF sampled at pixel centres on an n x n stamp, n odd.

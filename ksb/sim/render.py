@@ -30,9 +30,10 @@ radius is the largest truncation radius (semi-major axis) plus the radius
 beyond which ``F`` times the PSF's azimuthal maximum stays below the
 threshold.
 
-Objects are grouped by stamp size, sorted by row, and processed in chunks of
-stacked stamps; a chunk is added into the image with one ``np.add.at``.
-There is no Python loop over objects or pixels.
+Objects are grouped by stamp size, sorted by row, and processed in small
+batches of stacked stamps (memory: :data:`CHUNK`); a batch is added into the
+image with one ``np.add.at``, in an order that does not depend on the batch
+size (:data:`ORDER`).  There is no Python loop over objects or pixels.
 """
 
 from dataclasses import dataclass, fields
@@ -63,8 +64,14 @@ GAUSS_C = (3.0, 6.0)
 #: (the PSF wings beyond fold back into the stamp: a smaller stamp of a
 #: faint, compact galaxy moves its adaptive size by 0.5 %, this one by 0.1 %)
 PSF_EE = 0.97
-#: complex elements per batch (memory: ~16 bytes each, a few arrays alive)
-CHUNK = 2_000_000
+#: complex elements per batch of stamps drawn at once: about 60 bytes each
+#: are alive at once (the spectra, the profile and its interpolation
+#: indices); larger batches are no faster, and each stamp is drawn
+#: independently, so the batch size does not change the image
+CHUNK = 1 << 16
+#: complex elements per block that fixes the order in which stamps are added
+#: (see :meth:`Renderer.render`; independent of CHUNK, so the image is too)
+ORDER = 2_000_000
 
 
 @dataclass
@@ -311,8 +318,13 @@ class Renderer:
                 o = np.tensordot(w, otf[s], axes=(1, 0))
             else:
                 o = otf[s, 0][None]
-            spec += (src.flux[idx, None, None] * prof) * phase * o
-        return sfft.irfft2(spec, s=(n, n), workers=-1), ix0, iy0
+            # (flux prof) phase o, in place: the same products in the same order
+            phase *= src.flux[idx, None, None] * prof
+            del prof
+            phase *= o
+            spec += phase
+            del phase
+        return sfft.irfft2(spec, s=(n, n), workers=-1, overwrite_x=True), ix0, iy0
 
     def render(self, src, out, origin=(0.0, 0.0), plan=None, progress=None):
         """Add the objects into the 2-D array ``out`` (in place).
@@ -322,6 +334,8 @@ class Renderer:
         src : Sources
             Positions in ``out``'s 0-based coordinates.
         out : ndarray (H, W)
+            Rows contiguous, not necessarily adjacent (the row-strided image
+            of an :class:`~ksb.sim.aureole.FFTCanvas` will do).
         origin : (float, float)
             Image coordinates (0-based) of ``out[0, 0]``, for the PSF's field
             position.
@@ -335,8 +349,8 @@ class Renderer:
         dict
             The plan used.
         """
-        if not out.flags.c_contiguous:
-            raise KsbValueError("the output array must be C-contiguous", "out")
+        if out.ndim != 2 or out.strides[1] != out.itemsize or out.strides[0] % out.itemsize:
+            raise KsbValueError("the output array must be 2-D with contiguous rows", "out")
         if plan is None:
             plan = self.plan(src)
         H, W = out.shape
@@ -351,12 +365,27 @@ class Renderer:
             group = group[keep]
             group = group[np.argsort(src.y[group], kind="stable")]
             per = max(1, CHUNK // (n * (n // 2 + 1)))
-            for start in range(0, len(group), per):
-                idx = group[start:start + per]
-                st, ix0, iy0 = self.stamps(src, plan, idx, int(n), origin)
-                _paste(out, st, ix0, iy0)
-                if progress is not None:
-                    progress(len(idx))
+            # the order of the additions (overlapping stamps round their sum)
+            # is that of blocks of ORDER elements: each block's stamps that lie
+            # wholly inside, in order, then those cut by the edge
+            block = max(1, ORDER // (n * (n // 2 + 1)))
+            for first in range(0, len(group), block):
+                cut = []
+                part = group[first:first + block]
+                for start in range(0, len(part), per):
+                    idx = part[start:start + per]
+                    st, ix0, iy0 = self.stamps(src, plan, idx, int(n), origin)
+                    inside = (ix0 >= 0) & (ix0 + n <= W) & (iy0 >= 0) & (iy0 + n <= H)
+                    if inside.all():
+                        _paste(out, st, ix0, iy0)
+                    else:
+                        _paste(out, st[inside], ix0[inside], iy0[inside])
+                        cut.append((st[~inside], ix0[~inside], iy0[~inside]))
+                    del st
+                    if progress is not None:
+                        progress(len(idx))
+                for st, ix0, iy0 in cut:
+                    _paste(out, st, ix0, iy0)
         return plan
 
 
@@ -364,21 +393,24 @@ def _paste(out, stamps, ix0, iy0):
     """Add stamps (m, n, n) with pixel (0, 0) at out[iy0, ix0]; clip at the edges.
 
     One unbuffered ``np.add.at`` over all the pixels (overlapping stamps add
-    up); ``out`` must be C-contiguous.
+    up, in the order of the stamps); ``out`` has contiguous rows, ``stride``
+    elements apart.
     """
     H, W = out.shape
+    stride = out.strides[0] // out.itemsize
     n = stamps.shape[1]
     off = np.arange(n)
     inside = (ix0 >= 0) & (ix0 + n <= W) & (iy0 >= 0) & (iy0 + n <= H)
-    flat_out = out.reshape(-1)
+    # the rows and the gaps between them, as one flat array (a view)
+    flat_out = np.lib.stride_tricks.as_strided(out, ((H - 1) * stride + W,), (out.itemsize,))
     # stamps wholly inside: one index per pixel, no mask
-    corner = iy0[inside] * W + ix0[inside]
-    flat = corner[:, None, None] + (off * W)[None, :, None] + off[None, None, :]
+    corner = iy0[inside] * stride + ix0[inside]
+    flat = corner[:, None, None] + (off * stride)[None, :, None] + off[None, None, :]
     np.add.at(flat_out, flat.ravel(), stamps[inside].ravel())
     if not inside.all():
         part = ~inside
         jj = iy0[part, None] + off
         ii = ix0[part, None] + off
         ok = ((jj >= 0) & (jj < H))[:, :, None] & ((ii >= 0) & (ii < W))[:, None, :]
-        pf = jj[:, :, None] * W + ii[:, None, :]
+        pf = jj[:, :, None] * stride + ii[:, None, :]
         np.add.at(flat_out, pf[ok], stamps[part][ok])

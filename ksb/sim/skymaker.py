@@ -25,11 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import schema
+from .. import memory, schema
 from ..config import Config, nested, param
 from ..errors import ConfigError, InputError
-from .aureole import apply_aureole, aureole_kernel
-from .noise import NOISE_MODELS, add_noise, noise_sigma, sky_level
+from .aureole import FFTCanvas, apply_aureole, aureole_kernel
+from .noise import NOISE_MODELS, noise_sigma, noisy_image, sky_level
 from .optics import TERMS
 from .psf import PSFConfig, PSFModel
 from .render import BULGE_DISK, GAUSSIAN, POINT, Renderer, Sources
@@ -226,7 +226,8 @@ class Simulation:
     Attributes
     ----------
     image : ndarray float32 (ny, nx)
-        The image (ADU).
+        The image (ADU); with an aureole, a view of the start of the
+        simulation's margined buffer (the rest of it is scratch).
     truth : structured ndarray
         ``truth`` table of :mod:`ksb.schema`: every rendered object.
     psf_image : ndarray (49, 49)
@@ -287,21 +288,18 @@ def simulate(table, cfg, seed=0, source="catalogue", progress=None):
                     kind=np.full(len(sx), POINT))
     first = int(ids.max()) + 1 if len(ids) else 1
     src = Sources.concat([cat, stars])
+    del cat, stars
     ids = np.concatenate([ids, first + np.arange(len(sx))])
     is_star = np.concatenate([is_star, np.ones(len(sx), bool)])
     mags = np.concatenate([mags, smag])
 
     sigma = cfg.sigma
     renderer = Renderer(psf, cfg.trunc * sigma, keep=cfg.trunc_keep)
-    buf = np.zeros((H, W))
+    # the plan first: it builds the PSF and profile tables, whose scratch
+    # memory is free again before the image exists (so are the truth table's
+    # and the PSF image's)
     plan = renderer.plan(src)
-    tick = None if progress is None else (lambda k: progress(k, len(src)))
-    renderer.render(src, buf, origin=(-m, -m), plan=plan, progress=tick)
     kernel = aureole_kernel(m, cfg.aureole_sb) if m > 0 else None
-    if kernel is not None:
-        buf = apply_aureole(buf, kernel)
-    img = buf[m:m + cfg.ny, m:m + cfg.nx].copy()
-
     # rendered = its stamp touches the image
     h = plan["size"] // 2
     ix, iy = np.rint(src.x).astype(int), np.rint(src.y).astype(int)
@@ -313,16 +311,32 @@ def simulate(table, cfg, seed=0, source="catalogue", progress=None):
     truth["mag"] = mags[drawn]
     truth["flux"] = src.flux[drawn]
     truth["is_star"] = is_star[drawn]
+    del h, ix, iy, ids, mags
+    psf_img = psf_image(psf, kernel)
+    memory.release()
 
-    add_noise(img, cfg.sky, cfg.gain, cfg.ron, rng_noise, cfg.noise,
-              sigma=cfg.noise_sigma)
-    if not cfg.add_sky:
-        img -= cfg.sky
-    if cfg.saturate is not None and cfg.saturate > 0:
-        np.minimum(img, cfg.saturate, out=img)
-    return Simulation(image=img.astype(np.float32), truth=truth,
-                      psf_image=psf_image(psf, kernel), psf=psf, sky=cfg.sky, sigma=sigma,
-                      nstars=int((is_star & drawn).sum()),
+    # the margined float64 image, in a buffer that also holds its own FFT
+    # (the aureole convolution in place: Erben et al. 2001, appendix)
+    canvas = FFTCanvas(H, W) if kernel is not None else None
+    buf = canvas.image if canvas is not None else np.zeros((H, W))
+    total = len(src)
+    tick = None if progress is None else (lambda k: progress(k, total))
+    renderer.render(src, buf, origin=(-m, -m), plan=plan, progress=tick)
+    del src, plan
+    memory.release()
+    if canvas is not None:
+        canvas.convolve(kernel, rows=(m, m + cfg.ny))
+    img = buf[m:m + cfg.ny, m:m + cfg.nx]
+
+    # sky, noise, clip, float32, in blocks of rows; the float32 image is
+    # written over the rows of the margined buffer already used
+    out = canvas.scratch((cfg.ny, cfg.nx), np.float32) if canvas is not None else None
+    image = noisy_image(img, cfg.sky, cfg.gain, cfg.ron, rng_noise, cfg.noise,
+                        sigma=cfg.noise_sigma, add_sky=cfg.add_sky, saturate=cfg.saturate,
+                        out=out)
+    del img, buf, canvas, out
+    return Simulation(image=image, truth=truth, psf_image=psf_img, psf=psf, sky=cfg.sky,
+                      sigma=sigma, nstars=int((is_star & drawn).sum()),
                       ngals=int((~is_star & drawn).sum()))
 
 
