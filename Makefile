@@ -19,6 +19,7 @@ help:
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
+	@echo "make bench-scaling - wall time and peak memory of skymaker/findpeaks/measure, 1k^2-8k^2"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -40,7 +41,7 @@ demo: $(STAMP)
 	@$(PY) bin/report.py $(DEMO)/psf1/s2/1 $(DEMO)/cat/s2/1/cat.fits
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker
+bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-scaling
 
 bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
@@ -57,6 +58,12 @@ bench-findpeaks: $(STAMP)
 # same galaxies, and the eight paper PSFs against table psfanisotab
 bench-skymaker: $(STAMP)
 	$(PY) bin/bench_skymaker.py
+
+# time and peak memory of ksb-skymaker, ksb-findpeaks and ksb-measure, whole
+# processes, on the paper's field at 1024^2 .. 8192^2 (a few minutes; not CI)
+bench-scaling: $(STAMP)
+	@mkdir -p $(WORK)/bench_scaling
+	$(PY) bin/bench_scaling.py --workdir $(WORK)/bench_scaling
 
 # shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
 bench-shear: $(STAMP)

@@ -154,7 +154,9 @@ def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fra
     KsbValueError
         If ``image`` is not 2-D or has no finite pixel.
     """
-    img = np.asarray(image, dtype=float)
+    img = np.asarray(image)
+    if img.dtype not in (np.float32, np.float64):  # float32 stays (no float64 copy)
+        img = img.astype(float)
     if img.ndim != 2:
         raise KsbValueError(f"must be 2-D, not {img.ndim}-D", "image")
     good = np.isfinite(img)
@@ -169,7 +171,8 @@ def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fra
     # every step-th pixel of every cell as a (cells, pixels) array: pad the
     # image to whole cells with NaN, subsample, reshape
     padded = np.full((ncy * hy, ncx * hx), np.nan, dtype=np.float32)
-    padded[:ny, :nx] = np.where(good, img, np.nan)
+    padded[:ny, :nx] = img
+    np.copyto(padded[:ny, :nx], np.nan, where=~good)
     off = (step - 1) // 2
     sub = padded[off::step, off::step]
     sy, sx = hy // step, hx // step
@@ -180,7 +183,8 @@ def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fra
     sigma = sigma.reshape(ncy, ncx)
     if not np.isfinite(level).any():
         # too few good pixels per cell everywhere: one global estimate
-        lev, sig, _ = clipped_stats(img[good][None, :], nsig=nsig, min_pixels=2)
+        lev, sig, _ = clipped_stats(img[good].astype(float)[None, :], nsig=nsig,
+                                    min_pixels=2)
         level = np.full((ncy, ncx), lev[0])
         sigma = np.full((ncy, ncx), sig[0])
     filled = _fill_and_filter(level, filter_size)

@@ -71,6 +71,9 @@ from .config import Config, param
 from .errors import ConfigError, InputError
 from .sky import robust_sigma
 
+#: pixels per block when the image is turned into the scale space's input (memory)
+BLOCK = 1 << 16
+
 
 @dataclass(frozen=True)
 class FindConfig(Config):
@@ -324,7 +327,11 @@ def detect(image, cfg=None, mask=None, progress=None):
     """
     import scipy.fft as sfft
     cfg = cfg or FindConfig()
-    img = np.asarray(image, dtype=float)
+    # float32 images stay float32 (no float64 copy); the arithmetic below is
+    # float64 all the same, block by block
+    img = np.asarray(image)
+    if img.dtype not in (np.float32, np.float64):
+        img = img.astype(float)
     if img.ndim != 2:
         raise InputError(f"image must be 2-D, not {img.ndim}-D")
     bad = ~np.isfinite(img)
@@ -339,7 +346,7 @@ def detect(image, cfg=None, mask=None, progress=None):
     saturated = np.zeros_like(bad)
     if cfg.saturate is not None:
         with np.errstate(invalid="ignore"):
-            saturated = np.isfinite(img) & (img >= cfg.saturate)
+            saturated = np.isfinite(img) & (img >= np.float64(cfg.saturate))
 
     # 1. background and noise
     back = None
@@ -348,19 +355,27 @@ def detect(image, cfg=None, mask=None, progress=None):
                             mask=bad | saturated)
     sky = back.level if cfg.sky is None else float(cfg.sky)
     sigma_sky = back.sigma if cfg.sigma_sky is None else float(cfg.sigma_sky)
-    work = img - sky
-    work[bad] = 0.0
     rf = ss.levels(cfg.rf_min, cfg.rf_max, cfg.dlnr)
+    # 2. scale space on a fast FFT size (zero padding = sky): the
+    # sky-subtracted image, bad pixels 0, made in float64 and stored as the
+    # scale space's float32, block by block (no image-sized float64 array)
+    py, px = sfft.next_fast_len(ny, real=True), sfft.next_fast_len(nx, real=True)
+    work = np.zeros((py, px), np.float32)
+    signal = False
+    step = max(1, BLOCK // nx)
+    for a in range(0, ny, step):
+        b = min(a + step, ny)
+        part = img[a:b].astype(np.float64)
+        part -= sky if np.ndim(sky) == 0 else sky[a:b]
+        part[bad[a:b]] = 0.0
+        signal = signal or bool(part.any())
+        work[a:b, :nx] = part
+    del part
     if not np.isfinite(sigma_sky) or sigma_sky <= 0:
-        if not np.any(work):  # a constant image: nothing to find
+        if not signal:  # a constant image: nothing to find
             return Detection(_empty(), sky, float(sigma_sky), rf, np.full(len(rf), np.nan),
                              int(bad.sum()), int(saturated.sum()))
         raise InputError("the sky noise is zero (a noise-free image?): give sigma_sky")
-
-    # 2. scale space on a fast FFT size (zero padding = sky)
-    py, px = sfft.next_fast_len(ny, real=True), sfft.next_fast_len(nx, real=True)
-    if (py, px) != (ny, nx):
-        work = np.pad(work, ((0, py - ny), (0, px - nx)))
     space = ss.ScaleSpace(work, ratio=cfg.ratio, zmax=cfg.zmax)
     del work
     floor = 0.6 * cfg.nu_min if cfg.nu_floor is None else cfg.nu_floor
@@ -371,6 +386,7 @@ def detect(image, cfg=None, mask=None, progress=None):
     prev_line = np.zeros(0, dtype=np.int64)
     next_line = 0
     for lev, r in enumerate(rf):
+        s = None  # the last level's image is freed before the next is made
         s, (hy, hx) = space.smooth(r)
         # grid rows/columns that lie inside the image (not in the padding)
         jv = int(np.floor((ny - 1) / hy)) + 1

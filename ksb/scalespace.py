@@ -50,6 +50,8 @@ from .errors import KsbValueError
 RATIO = 2.0
 #: Fourier-space cut: drop |k| where the filter is below exp(-ZMAX).
 ZMAX = 12.0
+#: complex elements per block of :meth:`ScaleSpace.smooth`'s transforms (memory)
+BLOCK = 1 << 16
 #: r_g = KSB_RG_PER_A * a for a circular Gaussian I ~ exp(-r^2 / a^2)
 #: (Erben et al. 2001, sect. 4: "r_g = 1.107 sqrt(2) a b / sqrt(a^2 + b^2)").
 KSB_RG_PER_A = 1.107
@@ -227,11 +229,29 @@ class ScaleSpace:
         dt = self.dtype
         a_y, a_x = sampled_gaussian(ky, r1).astype(dt), sampled_gaussian(kx, r1).astype(dt)
         b_y, b_x = sampled_gaussian(ky, r2).astype(dt), sampled_gaussian(kx, r2).astype(dt)
-        spec = self.spectrum[rows, :ncol]
-        filt = np.multiply.outer(a_y, a_x)
-        filt -= np.multiply.outer(b_y, b_x)
-        filt = spec * filt
-        out = sfft.irfft2(filt, s=(my, mx), workers=1, overwrite_x=True)
+        # spectrum x T(k), then irfft2 as its two passes (columns, then rows
+        # with the one normalisation), in blocks: one spectrum-sized array
+        # beside the result, not four (the same numbers: irfft2 does just this)
+        rows = np.arange(ny)[rows]
+        work = np.empty((my, ncol), self.spectrum.dtype)
+        step = max(1, BLOCK // ncol)
+        for a in range(0, my, step):
+            b = min(a + step, my)
+            filt = np.multiply.outer(a_y[a:b], a_x)
+            filt -= np.multiply.outer(b_y[a:b], b_x)
+            work[a:b] = self.spectrum[rows[a:b], :ncol] * filt
+        step = max(1, BLOCK // my)
+        for a in range(0, ncol, step):
+            work[:, a:a + step] = sfft.ifft(work[:, a:a + step], axis=0, norm="forward",
+                                            workers=1)
+        norm = dt.type(1 / np.longdouble(my * mx))
+        out = np.empty((my, mx), dt)
+        step = max(1, BLOCK // ncol)
+        for a in range(0, my, step):
+            row = sfft.irfft(work[a:a + step], n=mx, axis=1, norm="forward", workers=1)
+            row *= norm
+            out[a:a + step] = row
+        del work
         if (my, mx) != (ny, nx):
             out *= (my * mx) / (ny * nx)
         return out, (ny / my, nx / mx)

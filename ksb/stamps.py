@@ -49,9 +49,14 @@ class PaddedImage:
         # gathers); anything else is float64.  Stamps are float64 for the
         # arithmetic.  Off-image and bad pixels are NaN here, 0 in the stamps.
         dt = np.float32 if image.dtype == np.float32 else np.float64
-        data = np.where(bad, np.nan, image).astype(dt, copy=False)
-        self.data = np.pad(data, p, constant_values=np.nan)
-        self.status = np.pad(status, p, constant_values=OFF_IMAGE)
+        # the padded arrays made directly (no image-sized temporaries)
+        ny, nx = image.shape
+        self.data = np.full((ny + 2 * p, nx + 2 * p), np.nan, dt)
+        inner = self.data[p:p + ny, p:p + nx]
+        inner[...] = image
+        inner[bad] = np.nan
+        self.status = np.full(self.data.shape, OFF_IMAGE, np.uint8)
+        self.status[p:p + ny, p:p + nx] = status
 
     def stamps(self, ix0, iy0, half):
         """Square stamps of side ``2 half + 1`` centred on integer pixels.
