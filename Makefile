@@ -12,14 +12,23 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 WORK ?= work
 
 help:
+	@echo "make help   - this list"
+	@echo "make install - create .venv and install ksb with its test and plot extras"
 	@echo "make test   - install (if needed) and run the test suite"
 	@echo "make demo   - install (if needed) and run the chain on the default config"
+	@echo "make grid   - the paper's SkyMaker experiment: every field of PSFS x SHEARS x N"
+	@echo "make table  - grid, then the shear table (table.md, table.csv, figures) of it"
+	@echo "make table-pgsmooth - the table with ksb-shear --pg-smooth rg (P^g_smooth)"
+	@echo "make gauss  - the Gaussian experiment of sect. 4 (GAUSS_N=75000, minutes)"
+	@echo "make gauss-quick - the Gaussian experiment with 5000 galaxies (~25 s)"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+	@echo "make bench-measure - ksb-measure vs GalSim hsm: speed and agreement"
 	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
-	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
+	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, the paper's table 2"
 	@echo "make bench-scaling - wall time and peak memory of skymaker/findpeaks/measure, 1k^2-8k^2"
+	@echo "make clean  - remove $(WORK)/ (the demo, grids and benchmarks)"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -55,7 +64,7 @@ bench-findpeaks: $(STAMP)
 	$(PY) bin/bench_findpeaks.py --cache $(WORK)/bench_findpeaks
 
 # ksb-skymaker: a 2048^2 field end to end (target <= 7 s), GalSim drawing the
-# same galaxies, and the eight paper PSFs against table psfanisotab
+# same galaxies, and the eight paper PSFs against table 2 of Erben et al. 2001
 bench-skymaker: $(STAMP)
 	$(PY) bin/bench_skymaker.py
 
@@ -171,7 +180,7 @@ $(TABLES): $(GRID)/table%.md: $(GRID_FILES) $$(addsuffix /shear$$*.json,$$(FIELD
 
 .PHONY: grid table $(addprefix table-,$(TAGS))
 
-# ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
+# ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]
 #   -> $(GAUSS_DIR)/summary.md, *.csv, *.md, *.png   (~3-4 min at the paper's size)
 # make gauss-quick: 5000 galaxies, 50 bootstraps (~25 s) into $(WORK)/gauss_quick
