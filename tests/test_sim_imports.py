@@ -2,8 +2,8 @@
 
 Each module of ksb.sim, imported by itself in a fresh interpreter, may pull
 in ksb.sim and the shared core only (errors, config, schema, FITS I/O,
-flags, cache, provenance, progress, the WCS): the simulations that test the
-analysis must not share its code.
+flags, cache, provenance, progress, the WCS, memory housekeeping): the
+simulations that test the analysis must not share its code.
 """
 
 import json
@@ -14,7 +14,7 @@ import sys
 import ksb.sim
 
 CORE = {"ksb", "ksb.errors", "ksb.config", "ksb.schema", "ksb.fits", "ksb.flags", "ksb.cache",
-        "ksb.provenance", "ksb.progress", "ksb.wcs", "ksb._version"}
+        "ksb.provenance", "ksb.progress", "ksb.wcs", "ksb.memory", "ksb._version"}
 MODULES = ["ksb.sim"] + sorted(f"ksb.sim.{m.name}" for m in pkgutil.iter_modules(ksb.sim.__path__))
 PROBE = ("import json, sys; import {0}; "
          "print(json.dumps(sorted(m for m in sys.modules if m.startswith('ksb'))))")

@@ -69,15 +69,16 @@ RUNNER = (
 )
 
 
-def run(cmd):
+def run(cmd, env=None):
     """Run ``cmd`` as a whole process; (wall s, CPU s, peak RSS bytes) of that process.
 
     The peak is the process's own ``ru_maxrss`` (``os.wait4`` in a bare
     runner), not the maximum over all children as ``RUSAGE_CHILDREN`` has it;
-    ``cmd[0]`` must be a path to an executable.
+    ``cmd[0]`` must be a path to an executable; ``env``: its environment
+    (default: this one's).
     """
     out = subprocess.run([sys.executable, "-S", "-E", "-c", RUNNER, *cmd], check=True,
-                         capture_output=True, text=True).stdout
+                         capture_output=True, text=True, env=env).stdout
     wall, cpu, maxrss, code = json.loads(out)
     if code:
         raise subprocess.CalledProcessError(code, cmd)
