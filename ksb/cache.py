@@ -31,6 +31,13 @@ def source(name):
     return name
 
 
+def versions():
+    """numpy's and scipy's versions: a key part for tables their routines compute
+    (another version may round them differently)."""
+    import scipy
+    return [np.__version__, scipy.__version__]
+
+
 def arrays(kind, key, build):
     """The arrays built by ``build()`` for ``key``, from the cache when present.
 

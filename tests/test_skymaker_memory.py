@@ -120,3 +120,26 @@ def test_release_is_harmless():
     a = np.ones(1000)
     assert memory.release() in (True, False)
     assert a.sum() == 1000
+
+
+def test_cached_tables_are_the_computed_ones(tmp_path, monkeypatch):
+    from ksb.sim.optics import ARCSEC, OpticalOTF, Pupil
+    from ksb.sim.profiles import TruncatedProfileFT
+    pupil = Pupil()
+    lam = 0.8e-6
+    du = lam / (64 * 0.206 * ARCSEC)
+    d80 = {"defocus": 0.3, "coma_x": 0.1}
+
+    def tables():
+        otf = OpticalOTF(pupil, d80, lam, du, 0.5 * lam / (0.206 * ARCSEC))
+        prof = TruncatedProfileFT(1.0, 1.0, 4.0, 9.0, 30.0)
+        return otf.table, otf._re, prof._coef
+
+    monkeypatch.setenv("KSB_CACHE", "off")
+    fresh = tables()
+    monkeypatch.setenv("KSB_CACHE", str(tmp_path))
+    first, again = tables(), tables()   # computed and stored, then read back
+    assert len(list(tmp_path.iterdir())) == 2
+    for got in (first, again):
+        assert np.array_equal(got[0], fresh[0]) and np.array_equal(got[1], fresh[1])
+        assert all(np.array_equal(a, b) for a, b in zip(got[2], fresh[2]))

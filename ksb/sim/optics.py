@@ -52,10 +52,11 @@ the transmission samples).  The pupil-averaged wavefront tilt is removed, so
 the PSF's light centroid is the object position whatever the coma.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .. import cache
 from ..config import Config, param
 
 ARCSEC = np.pi / (180.0 * 3600.0)
@@ -69,6 +70,14 @@ D80_CONSTANT = {
 TERMS = tuple(D80_CONSTANT)
 #: pupil cells per block of rows when the pupil grid is built (memory)
 BLOCK = 1 << 16
+#: version of the OTF table's computation, part of its cache key (ksb.cache):
+#: bump it when OpticalOTF, PupilGrid or power_ifft2_table change their numbers
+OTF_TABLE_VERSION = 1
+
+
+def baseline_cells(du, baseline_max):
+    """Half-width (cells) of the OTF table: the largest baseline plus a spline margin."""
+    return int(np.ceil(baseline_max / du)) + 4
 
 
 def term_polynomials(x, y, terms=TERMS):
@@ -180,7 +189,7 @@ class PupilGrid:
         import scipy.fft as sfft
         self.pupil = pupil
         self.du = du
-        self.nb = nb = int(np.ceil(baseline_max / du)) + 4  # + margin for the spline
+        self.nb = nb = baseline_cells(du, baseline_max)
         self.m = m = sfft.next_fast_len(int(np.ceil((pupil.m1 + (nb + 2) * du) / du)) + 2)
         self._u1 = u1 = (np.arange(m) - m // 2) * du
         # only cells near the clear annulus can transmit light; in blocks of
@@ -302,8 +311,9 @@ class OpticalOTF:
         ``lambda / du`` radians.
     baseline_max : float
         Largest baseline (m) that will be asked for; the table covers it.
-    grid : PupilGrid, optional
-        The sampled pupil (made here if not given; share it across nodes).
+    grid : PupilGrid or callable() -> PupilGrid, optional
+        The sampled pupil (made here if not given; share it across nodes),
+        needed only when the table is not in the cache.
 
     Notes
     -----
@@ -311,28 +321,43 @@ class OpticalOTF:
     """
 
     def __init__(self, pupil, d80, wavelength, du, baseline_max, grid=None):
-        import scipy.fft as sfft
         from scipy import ndimage
         self.pupil = pupil
         self.d80 = dict(d80)
         self.wavelength = wavelength
         self.du = du
-        g = grid if grid is not None else PupilGrid(pupil, du, baseline_max)
+        self.nb = baseline_cells(du, baseline_max)
+        # the table depends on these alone: every field of a PSF shares it, so
+        # it is kept in the on-disk cache (the same numbers, 0.3-0.5 s less)
+        key = [OTF_TABLE_VERSION, cache.versions(),
+               {f.name: getattr(pupil, f.name) for f in fields(pupil)},
+               sorted((t, float(v)) for t, v in self.d80.items()), float(wavelength),
+               float(du), float(baseline_max)]
+
+        def build():
+            if grid is None:
+                return {"table": self._table(PupilGrid(pupil, du, baseline_max))}
+            return {"table": self._table(grid() if callable(grid) else grid)}
+
+        self.table = cache.arrays("pupil-otf", key, build)["table"]
+        # table[j, i] = OTF at baseline ((i - nb) du, (j - nb) du)
+        self._re = ndimage.spline_filter(self.table.real, order=3, mode="mirror")
+        self._im = ndimage.spline_filter(self.table.imag, order=3, mode="mirror")
+
+    def _table(self, g):
+        """The OTF table from the sampled pupil ``g`` (a PupilGrid)."""
+        import scipy.fft as sfft
         nb, m = g.nb, g.m
         field = np.zeros((m, m), complex)
         if any(self.d80.get(t, 0.0) for t in TERMS):
-            field[g.iy, g.ix] = g.trans * np.exp(1j * g.phase(self.d80, wavelength))
+            field[g.iy, g.ix] = g.trans * np.exp(1j * g.phase(self.d80, self.wavelength))
         else:
             field[g.iy, g.ix] = g.trans
         # C(b) = ifft2(|fft2(E)|^2) at the baselines of the table, in place
         spec = sfft.fft2(field, workers=-1, overwrite_x=True)
         del field
         corr = power_ifft2_table(spec, nb)
-        table = corr / corr[nb, nb].real
-        self.nb = nb
-        self.table = table  # table[j, i] = OTF at baseline ((i - nb) du, (j - nb) du)
-        self._re = ndimage.spline_filter(table.real, order=3, mode="mirror")
-        self._im = ndimage.spline_filter(table.imag, order=3, mode="mirror")
+        return corr / corr[nb, nb].real
 
     def __call__(self, bu, bv):
         """OTF at baselines (bu, bv) in metres (cubic spline of the table)."""

@@ -38,8 +38,13 @@ truncation; ``T(kappa) = exp(-kappa^2 / 4)``.
 
 import numpy as np
 
+from .. import cache
+
 #: geometric step of the truncation-radius ladder
 C_STEP = 1.05
+#: version of the tables' computation, part of their cache key (ksb.cache):
+#: bump it when _nodes or _build change their numbers
+TABLE_VERSION = 1
 
 
 def sersic_b(n):
@@ -92,7 +97,11 @@ class TruncatedProfileFT:
         self.ds = 0.5 * self.dk
         ns = int(np.ceil(np.sqrt(kappa_max) / self.ds)) + 1
         self.kappa = (self.ds * np.arange(ns + 2)) ** 2  # two guard nodes above
-        y = self._build(self.kappa)
+        # the quadrature (Gauss-Legendre nodes by eigenvalues, J0 on every
+        # node) costs 0.1-1 s; a catalogue's fields under every PSF share it
+        key = [TABLE_VERSION, cache.versions(), self.n, self.beta, float(c_min),
+               float(c_max), self.kappa_max]
+        y = cache.arrays("profile-ft", key, lambda: {"y": self._build(self.kappa)})["y"]
         y = np.concatenate([y[:, 1:2], y], axis=1)        # T(-s) = T(s)
         # cubic through nodes j-1 .. j+2 on [s_j, s_j+1], in t = s / ds - j
         ym, y0, y1, y2 = y[:, :-3], y[:, 1:-2], y[:, 2:-1], y[:, 3:]

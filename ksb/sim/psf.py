@@ -239,7 +239,13 @@ class PSFModel:
             prad = self.pixscale * ARCSEC
             du = lam / (c.optics_size * prad)
             bmax = lam * self.frequency_max() / prad
-            grid = PupilGrid(c.pupil, du, bmax)
+            grids = []
+
+            def grid():  # the sampled pupil, made once if a table is not cached
+                if not grids:
+                    grids.append(PupilGrid(c.pupil, du, bmax))
+                return grids[0]
+
             self._optics = []
             for v in self._vy:
                 for u in self._ux:
