@@ -20,17 +20,25 @@ help:
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
 
+ifdef NO_INSTALL
+# a cluster task (make slurm-grid) uses the venv, never installs it
+$(STAMP):
+	@echo "make: $(VENV) is missing or out of date (pyproject.toml changed): run make install," \
+	    "then submit again" >&2; exit 2
+else
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test,plot]'
 	@rm -f $(VENV)/.installed-*
 	@touch $@
+endif
 
 install: $(STAMP)
 
+# -rs: say why a test was skipped (the Slurm test, where Slurm cannot be started)
 test: $(STAMP)
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -rs tests
 
 # one field of the SkyMaker experiment (PSF_1, shear 2 = (0.03, 0.05) of
 # Erben et al. 2001, table 3) through the whole chain, then a short report
@@ -79,6 +87,15 @@ bench-shear: $(STAMP)
 # inputs and its config, so `make -j2 grid` runs fields in parallel, and an
 # interrupted run resumes where it stopped with identical results (every step
 # is seeded).
+#
+# Failures are isolated: a step that fails writes the field's failed.json
+# (the tool, its exit status, its one-line error; KSB_FAILURE_FILE in
+# ksb/cli/common.py), and make table makes every field it can (make -k),
+# then the table from the fields that finished, saying which were left out
+# and why (failures.csv).  The next make table retries the failed fields.
+# THREADS=N: --threads N for every tool (default: the CPUs each may use).
+# LOG=: the tools' timestamped start and end lines on stderr (default -q).
+# make grid FIELD=psf<P>/s<K>/<I>: that one field (a cluster task's job).
 N ?= 10
 PSFS ?= 1 2 3 4 5 6 7 8
 SHEARS ?= 1 2 3 4 5 6 7
@@ -87,12 +104,21 @@ NPIX ?= 2048
 GRID ?= $(WORK)/grid$(if $(filter-out 2048,$(NPIX)),$(NPIX))
 CHAIN := configs/chain.yaml
 KSB = $(VENV)/bin/ksb
+THREADS ?=
+LOG ?= -q
+# every tool's options for the grid: quiet or not, threads
+_opts = $(LOG)$(if $(THREADS), --threads $(THREADS))
+# before a step: clear its directory's failure record and name it for the tool
+# (failed.json; failed_TAG.json for a ksb-shear variant)
+_record = $(@D)/failed$(addprefix _,$(call _tag,$*)).json
+_step = rm -f $(_record); KSB_FAILURE_FILE=$(_record)
 _first = $(word 1,$(subst /, ,$(1)))
 _empty :=
 _space := $(_empty) $(_empty)
 _rest = $(subst $(_space),/,$(wordlist 2,9,$(subst /, ,$(1))))
 _reals := $(shell seq 1 $(N)) $(if $(filter 1,$(RING)),$(addsuffix r,$(shell seq 1 $(N))))
-FIELDS := $(foreach p,$(PSFS),$(foreach k,$(SHEARS),$(foreach i,$(_reals),$(GRID)/psf$(p)/s$(k)/$(i))))
+ALL_FIELDS := $(foreach p,$(PSFS),$(foreach k,$(SHEARS),$(foreach i,$(_reals),$(GRID)/psf$(p)/s$(k)/$(i))))
+FIELDS := $(if $(FIELD),$(GRID)/$(FIELD),$(ALL_FIELDS))
 GRID_JSON := $(addsuffix /shear.json,$(FIELDS))
 # every product is named, so none is an intermediate that make would skip
 GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shapes.fits \
@@ -112,20 +138,34 @@ _tag = $(patsubst shear_%,%,$(filter shear_%,$(notdir $(1))))
 SKYTABLE := bin/skytable.py ksb/cli/skytable.py ksb/experiments/skytable.py
 
 grid: $(GRID_FILES)
+$(addprefix grid-,$(TAGS)): grid-%: $(addsuffix /shear_%.json,$(FIELDS))
 
-table: $(GRID)/table.md
-$(addprefix table-,$(TAGS)): table-%: $(GRID)/table_%.md
+# make table[-TAG]: every field that can be made (make -k: a failing field is
+# recorded and skipped), then, in a second make that sees which fields
+# finished, the table from them.  make's own failure (status 2) lets the
+# table be written; an interrupt stops here.
+table $(addprefix table-,$(TAGS)): table%: | $(STAMP)
+	+@$(MAKE) --no-print-directory -k grid$* || [ $$? -eq 2 ]
+	+@$(MAKE) --no-print-directory $(GRID)/table$(subst -,_,$*).md
 
 $(GRID)/.started:
 	@mkdir -p $(@D) && date +%s > $@
 
 # catalogue K/I: shear K from ksb/paper.py, seed I (the ring twin Ir has the
-# same seed, turned by 90 deg)
+# same seed, turned by 90 deg).  With NO_CATALOGUES=1 (a cluster's field
+# task) a catalogue is never made, only used: their own tasks made them first,
+# so that no two tasks write one.
+ifdef NO_CATALOGUES
+$(GRID)/cat/s%/cat.fits:
+	@echo "make: $@: missing (its catalogue task failed?); a field task makes none" >&2; exit 2
+else
 $(GRID)/cat/s%/cat.fits: configs/stuff.yaml | $(STAMP) $(GRID)/.started
 	@mkdir -p $(@D)
 	@k=$(call _first,$*); i=$(word 2,$(subst /, ,$*)); g=$$($(PY) -m ksb.paper shear $$k); \
 	set -- $$g; rot=0; case $$i in *r) rot=90; i=$${i%r};; esac; \
-	$(KSB)-stuff -c $< -o $@ -q --seed $$i --g1 $$1 --g2 $$2 --rotate $$rot --nx $(NPIX) --ny $(NPIX)
+	$(_step) $(KSB)-stuff -c $< -o $@ $(_opts) --seed $$i --g1 $$1 --g2 $$2 --rotate $$rot \
+	    --nx $(NPIX) --ny $(NPIX)
+endif
 
 .SECONDEXPANSION:
 # image P/K/I: seed 100000 P + 1000 K + I (+ 500 for the ring twin)
@@ -134,35 +174,41 @@ $(GRID)/psf%/image.fits: $$(GRID)/cat/$$(call _rest,$$*)/cat.fits \
 	@mkdir -p $(@D)
 	@set -- $(subst /, ,$*); p=$$1; k=$${2#s}; i=$$3; off=0; \
 	case $$i in *r) off=500; i=$${i%r};; esac; \
-	$(KSB)-skymaker $< -c configs/skymaker.yaml -c configs/psf/psf$$p.yaml -o $@ -q \
+	$(_step) $(KSB)-skymaker $< -c configs/skymaker.yaml -c configs/psf/psf$$p.yaml -o $@ $(_opts) \
 	    --nx $(NPIX) --ny $(NPIX) \
 	    --seed $$((100000 * p + 1000 * k + i + off))
 
 $(GRID)/psf%/peaks.fits: $(GRID)/psf%/image.fits $(CHAIN)
-	$(KSB)-findpeaks $< -o $@ -c $(CHAIN) -q
+	$(_step) $(KSB)-findpeaks $< -o $@ -c $(CHAIN) $(_opts)
 
 $(GRID)/psf%/shapes.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits $(CHAIN)
-	$(KSB)-measure $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) -q
+	$(_step) $(KSB)-measure $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) $(_opts)
 
 $(GRID)/psf%/psf.fits: $(GRID)/psf%/shapes.fits $(GRID)/psf%/image.fits $(CHAIN)
-	$(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) -q
+	$(_step) $(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) $(_opts)
 
 # shear.json, or shear_TAG.json of a variant; the JSON summary is written to a
 # temporary file and renamed, like the FITS
 $(GRID_JSON) $(VARIANT_JSON): %.json: $$(@D)/shapes.fits $$(@D)/psf.fits $(CHAIN)
-	$(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits -c $(CHAIN) -q \
-	    --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > $@.tmp && mv $@.tmp $@
-	$(if $(call _tag,$*),,@$(PY) bin/gridprogress.py $(GRID) $(words $(GRID_JSON)))
+	$(_step) $(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits -c $(CHAIN) $(_opts) \
+	    --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
+	$(if $(call _tag,$*),,@$(PY) bin/gridprogress.py $(GRID) $(words $(ALL_FIELDS)))
 
-# table.md, or table_TAG.md (stem _TAG) from the fields' shear_TAG.json
-$(TABLES): $(GRID)/table%.md: $(GRID_FILES) $$(addsuffix /shear$$*.json,$$(FIELDS)) $(SKYTABLE)
+# table.md, or table_TAG.md (stem _TAG), from the fields that finished and
+# the failure records of those that did not: remade when a field finishes
+# (its shear_TAG.fits, written with shear_TAG.json: a file no rule makes, so
+# that this make never remakes a field) or fails
+_finished = $(wildcard $(addsuffix /shear$(1).fits,$(ALL_FIELDS)) \
+	$(addsuffix /failed$(1).json,$(ALL_FIELDS)) $(addsuffix /failed.json,$(ALL_FIELDS)) \
+	$(GRID)/cat/*/*/failed.json)
+$(TABLES): $(GRID)/table%.md: $$(call _finished,$$*) $(SKYTABLE)
 	$(PY) bin/skytable.py $(GRID) -o $@ $(if $*,--tag $(*:_%=%)) --psfs "$(PSFS)" \
-	    --shears "$(SHEARS)" --reals "$(_reals)"
+	    --shears "$(SHEARS)" --reals "$(_reals)" --skip-failed
 
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
 	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits
 
-.PHONY: grid table $(addprefix table-,$(TAGS))
+.PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS))
 
 # ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]

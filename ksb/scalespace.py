@@ -45,6 +45,7 @@ the same band-limited smoothed image sampled every N/M pixels, at a cost
 import numpy as np
 import scipy.fft as sfft
 
+from . import threads
 from .errors import KsbValueError
 
 #: Filter ratio r_f of the paper (IMCAT rfratio).
@@ -191,7 +192,7 @@ class ScaleSpace:
         self.ratio = float(ratio)
         self.zmax = float(zmax)
         self.dtype = np.dtype(dtype)
-        self.spectrum = sfft.rfft2(img, workers=1)
+        self.spectrum = sfft.rfft2(img, workers=threads.workers())
         self._ky = (2 * np.pi * sfft.fftfreq(self.shape[0])).astype(dtype)
         self._kx = (2 * np.pi * sfft.rfftfreq(self.shape[1])).astype(dtype)
 
@@ -228,7 +229,8 @@ class ScaleSpace:
         filt = np.multiply.outer(a_y, a_x)
         filt -= np.multiply.outer(b_y, b_x)
         filt = spec * filt
-        out = sfft.irfft2(filt, s=(my, mx), workers=1, overwrite_x=True)
+        out = sfft.irfft2(filt, s=(my, mx), workers=threads.workers(),
+                          overwrite_x=True)
         if (my, mx) != (ny, nx):
             out *= (my * mx) / (ny * nx)
         return out, (ny / my, nx / mx)

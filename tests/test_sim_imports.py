@@ -2,7 +2,7 @@
 
 Each module of ksb.sim, imported by itself in a fresh interpreter, may pull
 in ksb.sim and the shared core only (errors, config, schema, FITS I/O,
-flags, cache, provenance, progress): the simulations that test the
+flags, cache, provenance, progress, threads): the simulations that test the
 analysis must not share its code.
 """
 
@@ -14,7 +14,7 @@ import sys
 import ksb.sim
 
 CORE = {"ksb", "ksb.errors", "ksb.config", "ksb.schema", "ksb.fits", "ksb.flags", "ksb.cache",
-        "ksb.provenance", "ksb.progress"}
+        "ksb.provenance", "ksb.progress", "ksb.threads"}
 MODULES = ["ksb.sim"] + sorted(f"ksb.sim.{m.name}" for m in pkgutil.iter_modules(ksb.sim.__path__))
 PROBE = ("import json, sys; import {0}; "
          "print(json.dumps(sorted(m for m in sys.modules if m.startswith('ksb'))))")

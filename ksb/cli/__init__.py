@@ -9,3 +9,8 @@ lines (run by ``bin/``): :mod:`.skytable` and :mod:`.report` on the same
 :class:`~.common.Tool` frame, and :mod:`.gauss` (argparse: it writes a
 directory of tables).
 """
+
+from ..threads import preset_environment
+
+# before the tool modules import numpy: its BLAS reads its thread count once
+preset_environment()

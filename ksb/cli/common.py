@@ -9,16 +9,26 @@ and returns the exit status, so tests call it directly:
 * 1 an internal error (a bug): one line, or the traceback with
   ``KSB_DEBUG=1``;
 * 130 interrupted.
+
+Every tool also takes ``--threads N`` (FFT workers and BLAS threads,
+:mod:`ksb.threads`; default the CPUs this process may use), ``-v`` and
+``-q`` (:class:`ksb.progress.RunLog`: off a terminal, timestamped start and
+end lines).  With ``KSB_FAILURE_FILE`` set, a run that fails (status 1 or 2)
+writes there one JSON line: the tool, the status and its one-line error
+(how a grid records which step of a field failed and why).
 """
 
+import json
 import os
+import signal
 import sys
+import threading
 import traceback
 
 import click
 import numpy as np
 
-from .. import __version__, provenance
+from .. import __version__, progress, provenance, threads
 from .. import config as cfg
 from ..config import Option
 from ..errors import ConfigError, InputError, KsbError
@@ -47,16 +57,26 @@ def _click_option(o):
                         metavar=o.unit.upper() if o.unit and o.type in (float, int) else None)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM received."""
+
+
+def _terminate(signum, frame):
+    raise _Terminated()
+
+
 class Run:
     """What a tool's ``run`` function receives."""
 
-    def __init__(self, tool, inputs, output, config, quiet, argv):
+    def __init__(self, tool, inputs, output, config, quiet, argv, verbose=False, nthreads=1):
         self.tool = tool
         self.inputs = inputs      # role -> path
         self.output = output      # path of -o
         self.config = config      # option name -> value (every option)
         self.quiet = quiet
         self.argv = argv
+        self.threads = nthreads   # --threads
+        self.messages = progress.RunLog(tool.name, quiet, verbose)
 
     def cards(self, previous=()):
         """Provenance header cards for an output of this run."""
@@ -68,8 +88,13 @@ class Run:
         return cfg.from_values(cls, self.config, **overrides)
 
     def log(self, message):
-        if not self.quiet:
-            print(f"{self.tool.name}: {message}", file=sys.stderr)
+        """A message for people on stderr: counts, a warning (:class:`ksb.progress.RunLog`)."""
+        self.messages.message(message)
+
+    def detail(self, message):
+        """A message only with -v: how the work goes."""
+        if self.messages.verbose:
+            self.messages.message(message)
 
 
 class Tool:
@@ -147,8 +172,15 @@ class Tool:
                                    "repeat -c to layer files, later ones winning"))
         for o in self.options:
             params.append(_click_option(o))
+        params.append(click.option("--threads", "threads", type=click.IntRange(min=1),
+                                   default=None, metavar="N", help="threads for the FFTs and "
+                                   "BLAS [default: the CPUs this process may use (its affinity, "
+                                   f"as a batch system sets it), here {threads.available()}]"))
         params.append(click.option("-q", "--quiet", is_flag=True, default=False,
                                    help="no progress or messages on stderr"))
+        params.append(click.option("-v", "--verbose", is_flag=True, default=False,
+                                   help="more on stderr: messages as they come, and off a "
+                                   "terminal progress lines"))
         params.append(click.version_option(__version__, prog_name=self.name))
         f = callback
         for p in reversed(params):
@@ -159,10 +191,25 @@ class Tool:
 
     # -- entry point -----------------------------------------------------------
     def main(self, argv=None):
-        """Run the tool; return the exit status (never raises)."""
+        """Run the tool; return the exit status (never raises).
+
+        SIGTERM (how a batch system cancels a job) unwinds like Ctrl-C, so
+        that no temporary file is left: status 143.
+        """
         argv = sys.argv[1:] if argv is None else list(argv)
+        main_thread = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+        try:
+            return self._main_status(argv)
+        finally:
+            if main_thread:
+                signal.signal(signal.SIGTERM, previous)
+
+    def _main_status(self, argv):
         try:
             return self._main(argv)
+        except _Terminated:
+            return self._fail("terminated", 143)
         except KsbError as exc:
             return self._fail(exc.message, 2)
         except click.exceptions.Exit as exc:
@@ -182,6 +229,11 @@ class Tool:
 
     def _fail(self, message, status):
         print(f"{self.name}: error: {message}", file=sys.stderr)
+        record = os.environ.get("KSB_FAILURE_FILE")
+        if record and status in (1, 2):
+            with open(record, "w") as fh:
+                fh.write(json.dumps({"step": self.name, "status": status,
+                                     "error": message}) + "\n")
         return status
 
     def _check_outputs(self, output, extra, inputs):
@@ -218,7 +270,8 @@ class Tool:
             inputs[role] = path
         output = kw.pop("output")
         config_path = kw.pop("config") or ()
-        quiet = kw.pop("quiet")
+        quiet, verbose = kw.pop("quiet"), kw.pop("verbose")
+        nthreads = kw.pop("threads") or threads.available()
         from_cli = {}
         for o in self.options:
             raw = kw.pop(o.name.replace(".", "__"), None)
@@ -228,12 +281,21 @@ class Tool:
             from_file.update(cfg.load(path, self.options, self.section))
         config = cfg.resolve(self.options, from_file, from_cli)
         self._check_outputs(output, [config[o] for o in self.outputs if config[o]], inputs)
-        run = Run(self, inputs, output, config, quiet, [self.name, *argv])
+        run = Run(self, inputs, output, config, quiet, [self.name, *argv], verbose, nthreads)
         flags = {o.name: o.flag for o in self.options}
         try:
             self._check_configs(run)
         except ConfigError as exc:  # a cross-field check: name the flag the user knows
             raise ConfigError(exc.problem, flags.get(exc.source, exc.source)) from None
-        with np.errstate(all="ignore"):
-            self.run(run)
+        progress.set_verbose(verbose)
+        run.messages.start(" ".join([*inputs.values(), "->", output or "stdout"])
+                           + f", {nthreads} thread{'s' * (nthreads > 1)}"
+                           + (f" (BLAS via {threads.blas_control()})" if verbose else ""))
+        try:
+            with np.errstate(all="ignore"), threads.limit(nthreads):
+                self.run(run)
+        except BaseException:
+            run.messages.flush()
+            raise
+        run.messages.end()
         return 0

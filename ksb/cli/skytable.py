@@ -5,6 +5,7 @@ import os
 from ..config import Option
 from ..errors import InputError
 from ..experiments import skytable
+from ..experiments.grid import summarize
 from .common import Tool
 
 OPTIONS = (
@@ -20,6 +21,10 @@ OPTIONS = (
            ge=0),
     Option("tag", str, "", "", "read every field's shear_TAG.{json,fits} (a ksb-shear "
            "variant) instead of shear.*, and write cells_TAG.csv etc."),
+    Option("skip_failed", bool, False, "", "make the table from the fields that finished, "
+           "leaving out those that failed (their failed.json) or did not finish; the table "
+           "says how many and why, failures.csv lists them (without: a missing field is an "
+           "error)"),
 )
 
 DESCRIPTION = (
@@ -46,8 +51,11 @@ def run(r):
         if not v:
             raise InputError("empty list", f"--{k}")
     table = skytable.build(grid, names["psfs"], names["shears"], names["reals"],
-                           nboot=c["nboot"], seed=c["seed"], tag=c["tag"], log=r.log)
+                           nboot=c["nboot"], seed=c["seed"], tag=c["tag"], log=r.detail,
+                           skip_failed=c["skip_failed"])
     md = skytable.write(table, r.output, c["tag"], log=r.log)
+    if table.left_out:
+        r.log("warning: " + summarize(table.status))
     print("\n".join(md))
 
 

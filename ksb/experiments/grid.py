@@ -6,12 +6,24 @@ shapes.fits, psf.fits, shear.fits, shear.json), made from the catalogue
 (the shears of Erben et al. 2001, table 3), I = 1..N and, for ring pairs,
 ``<I>r``.  The catalogue's header holds the applied shear (G1, G2, written by
 ksb-stuff): the one record of the true shear that the table reads.
+
+A step of the grid that fails writes its directory's ``failed.json`` (one
+JSON line: the tool, its exit status, its one-line error; the tool frame
+writes it, ``KSB_FAILURE_FILE``), and every step that runs first removes
+it: a field has *finished* when it has its ``shear.json`` and no failure
+record, *failed* when it (or its catalogue) has a record, and is *missing*
+otherwise (not run yet, or stopped: interrupted, cancelled, killed).
+:func:`field_status` says which; make table and the cluster front end
+(:mod:`ksb.experiments.slurm`) use it to leave out, and to rerun, exactly
+the fields that did not finish.
 """
 
 import glob
+import json
 import os
 import sys
 import time
+from dataclasses import dataclass
 
 import fitsio
 
@@ -21,6 +33,11 @@ from ..errors import InputError
 def field_dir(grid, p, k, i):
     """The directory of field I of PSF P and shear K."""
     return os.path.join(grid, f"psf{p}", f"s{k}", str(i))
+
+
+def field_name(p, k, i):
+    """A field's name, its path in the grid: ``psf<P>/s<K>/<I>``."""
+    return f"psf{p}/s{k}/{i}"
 
 
 def catalogue_path(grid, k, i):
@@ -39,6 +56,107 @@ def catalogue_shear(path):
     if "G1" not in header or "G2" not in header:
         raise InputError("no G1/G2 header cards: not a ksb-stuff catalogue", path)
     return float(header["G1"]), float(header["G2"])
+
+
+@dataclass
+class FieldStatus:
+    """Where a field of the grid stands (:func:`field_status`).
+
+    Attributes
+    ----------
+    p, k, i : str
+        Its PSF, shear and realisation.
+    state : str
+        "finished", "failed" or "missing".
+    step, status, error : str, int, str
+        Of a failed field: the tool that failed, its exit status, its one-line
+        error ("" and 0 otherwise).
+    """
+
+    p: str
+    k: str
+    i: str
+    state: str
+    step: str = ""
+    status: int = 0
+    error: str = ""
+
+    @property
+    def name(self):
+        return field_name(self.p, self.k, self.i)
+
+    @property
+    def reason(self):
+        """The error without its leading file name (the same problem reads the
+        same in every field)."""
+        head, sep, rest = self.error.partition(": ")
+        return rest if sep and ("/" in head or head.endswith(".fits")) else self.error
+
+
+def read_failure(directory, name="failed.json"):
+    """The failure record in ``directory`` as a dict (step, status, error), or None."""
+    try:
+        with open(os.path.join(directory, name)) as fh:
+            text = fh.read().strip()
+    except OSError:
+        return None
+    try:
+        rec = json.loads(text.splitlines()[-1])
+        return {"step": str(rec["step"]), "status": int(rec["status"]),
+                "error": str(rec["error"])}
+    except (ValueError, IndexError, KeyError, TypeError):
+        return {"step": "?", "status": 0, "error": f"unreadable failure record: {text[:80]}"}
+
+
+def field_status(grid, p, k, i, tag=""):
+    """The :class:`FieldStatus` of field (P, K, I); ``tag`` a ksb-shear variant.
+
+    A variant's field finishes with its ``shear_TAG.json``; it fails by its
+    own record ``failed_TAG.json`` or by any of the field's chain.
+    """
+    d = field_dir(grid, p, k, i)
+    sfx = f"_{tag}" if tag else ""
+    records = [(d, f"failed{sfx}.json")] if tag else []
+    records += [(d, "failed.json"), (os.path.dirname(catalogue_path(grid, k, i)), "failed.json")]
+    for where, name in records:
+        rec = read_failure(where, name)
+        if rec is not None:
+            return FieldStatus(str(p), str(k), str(i), "failed", **rec)
+    if os.path.exists(os.path.join(d, f"shear{sfx}.json")):
+        return FieldStatus(str(p), str(k), str(i), "finished")
+    return FieldStatus(str(p), str(k), str(i), "missing")
+
+
+def grid_status(grid, psfs, shears, reals, tag=""):
+    """[:class:`FieldStatus`] of every field, PSFs outermost, then shears, then images."""
+    return [field_status(grid, p, k, i, tag) for p in psfs for k in shears for i in reals]
+
+
+def summarize(statuses, limit=10):
+    """What was left out of a grid, in one line: how many fields failed at
+    which step and why, how many did not finish, and up to ``limit`` of
+    their names.  "" when every field finished.
+
+    Parameters
+    ----------
+    statuses : list of FieldStatus
+        Every field of the grid (:func:`grid_status`).
+    """
+    out = [s for s in statuses if s.state != "finished"]
+    if not out:
+        return ""
+    groups = {}
+    for s in out:
+        key = (s.step, s.reason) if s.state == "failed" else ("", "")
+        groups.setdefault(key, []).append(s)
+    parts = []
+    for (step, reason), ss in sorted(groups.items(), key=lambda kv: (not kv[0][0], -len(kv[1]))):
+        parts.append(f"{len(ss)} failed at {step} ({reason})" if step else
+                     f"{len(ss)} did not finish (not run, or stopped)")
+    names = ", ".join(s.name for s in out[:limit])
+    more = f" and {len(out) - limit} more" if len(out) > limit else ""
+    return (f"{len(out)} of {len(statuses)} fields left out: {'; '.join(parts)}: "
+            f"{names}{more}")
 
 
 def true_shear(grid, k, reals):

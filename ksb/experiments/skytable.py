@@ -22,6 +22,11 @@ directory (``TAG`` the ksb-shear variant read, ``shear_TAG.{json,fits}``):
   angle (figure anglesfig), without the weakest shear.
 
 Without a tag the names have no suffix (table.md, ...).
+
+With ``skip_failed`` the table is made from the fields that finished
+(:func:`ksb.experiments.grid.field_status`): a cell pastes the images it
+has, a cell without any is "n/a", the note says how many fields were left
+out and why, and failures_TAG.csv lists them.
 """
 
 import csv
@@ -36,6 +41,7 @@ from ..errors import ConfigError, InputError
 from ..fits import atomic_output
 from ..plots import pyplot, save_figure
 from ..shear import bootstrap_error, bootstrap_means, weighted_mean
+from . import grid as layout
 from .grid import field_dir, true_shear
 
 ESTIMATORS = (("scalar", "g1_scalar", "g2_scalar", "weight_scalar"),
@@ -103,15 +109,20 @@ def ring_gain(cell_tables, reals):
     ----------
     cell_tables : dict (psf, shear) -> {real: table}
     """
-    if not {"1", "2", "1r", "2r"} <= set(reals):
+    pairs = {"1", "2", "1r", "2r"}
+    if not pairs <= set(reals):
         return None
     d_img, d_pair = {}, {}
     for tables in cell_tables.values():
+        if not pairs <= set(tables):  # a field of the cell left out
+            continue
         one, two = _pasted_mean(tables, ["1"]), _pasted_mean(tables, ["2"])
         p1, p2 = _pasted_mean(tables, ["1", "1r"]), _pasted_mean(tables, ["2", "2r"])
         for name, *_ in ESTIMATORS:
             d_img.setdefault(name, []).append(one[name] - two[name])
             d_pair.setdefault(name, []).append(p1[name] - p2[name])
+    if not d_img:
+        return None
     out = {}
     for name in d_img:
         v_img = np.mean(np.square(d_img[name])) / 2
@@ -131,10 +142,13 @@ class SkyTable:
     gtrue : dict K -> (g1, g2)
         The true shear of each K, from the catalogue headers.
     cells : dict (P, K) -> {estimator: (g1, g2, err1, err2), "ngal": int}
+        Only the cells with a finished field.
     density, rh_star : dict P -> float
         Galaxies used per arcmin^2 and the stars' r_h (pix), first shear.
     gain : dict or None
         :func:`ring_gain`.
+    status : list of ksb.experiments.grid.FieldStatus
+        Every field, in grid order (with ``skip_failed``; else empty).
     """
 
     psfs: list
@@ -145,9 +159,15 @@ class SkyTable:
     density: dict
     rh_star: dict
     gain: dict
+    status: list = ()
+
+    @property
+    def left_out(self):
+        """The fields that did not finish."""
+        return [s for s in self.status if s.state != "finished"]
 
 
-def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
+def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None, skip_failed=False):
     """Read the grid's fields and catalogues; return the :class:`SkyTable`.
 
     Parameters
@@ -162,20 +182,43 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
         Read ``shear_TAG.{json,fits}`` (a ksb-shear variant); "" reads shear.*.
     log : callable(str), optional
         Progress messages.
+    skip_failed : bool
+        Leave out the fields that did not finish (failed, or missing) instead
+        of raising InputError.
+
+    Raises
+    ------
+    InputError
+        A field's product is missing (without ``skip_failed``), or no field
+        finished.
     """
     psfs, shears, reals = list(psfs), list(shears), list(reals)
-    gtrue = {k: true_shear(grid, k, reals) for k in shears}
+    status = layout.grid_status(grid, psfs, shears, reals, tag) if skip_failed else []
+    done = {(s.p, s.k): [] for s in status}
+    for s in status:
+        if s.state == "finished":
+            done[s.p, s.k].append(s.i)
+    if skip_failed and not any(done.values()):
+        raise InputError(f"no field finished: {layout.summarize(status, limit=3)}", grid)
+    have = {(p, k): done[p, k] if skip_failed else reals for p in psfs for k in shears}
+    gtrue = {}
+    for k in shears:  # from every catalogue there is, whether its fields finished or not
+        used = [i for i in reals if not skip_failed
+                or os.path.exists(layout.catalogue_path(grid, k, i))]
+        gtrue[k] = true_shear(grid, k, used) if used else (np.nan, np.nan)
     rng = np.random.default_rng(seed)
     base = f"shear_{tag}" if tag else "shear"
     cells, cell_tables, density, rh_star = {}, {}, {}, {}
     for p in psfs:
         for k in shears:
-            tables, summ, rh = read_cell(grid, p, k, reals, base)
+            if not have[p, k]:
+                continue
+            tables, summ, rh = read_cell(grid, p, k, have[p, k], base)
             cell_tables[p, k] = tables
             table = np.concatenate(list(tables.values()))
             cells[p, k] = cell_estimates(table, rng, nboot) | {"ngal": len(table)}
             if k == shears[0]:
-                hdr = fitsio.read_header(os.path.join(field_dir(grid, p, k, reals[0]),
+                hdr = fitsio.read_header(os.path.join(field_dir(grid, p, k, have[p, k][0]),
                                                       "image.fits"))
                 area = hdr["NAXIS1"] * hdr["NAXIS2"] * hdr["PIXSCALE"] ** 2 / 3600.0
                 density[p] = np.mean([s["ngal"] for s in summ]) / area
@@ -183,10 +226,10 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
         if log:
             log(f"PSF_{p} done")
     return SkyTable(psfs, shears, reals, gtrue, cells, density, rh_star,
-                    ring_gain(cell_tables, reals))
+                    ring_gain(cell_tables, reals), status)
 
 
-def markdown(t):
+def markdown(t, tag=""):
     """(header, rows, note) of the paper's table: relative errors in per cent."""
     head = ["", *[f"g{j} {t.gtrue[k][j - 1]:g}" for k in t.shears for j in (1, 2)],
             "objects/arcmin^2", "r_h (stars)"]
@@ -195,14 +238,22 @@ def markdown(t):
         for name, *_ in ESTIMATORS:
             rel = []
             for k in t.shears:
+                if (p, k) not in t.cells:  # every field of the cell left out
+                    rel += ["n/a", "n/a"]
+                    continue
                 g1, g2 = t.cells[p, k][name][:2]
                 g1t, g2t = t.gtrue[k]
-                rel += [100 * (g1 - g1t) / g1t, 100 * (g2 - g2t) / g2t]
-            rows.append([f"PSF_{p} {name}", *(f"{v:.2f}" for v in rel),
-                         f"{t.density[p]:.0f}", f"{t.rh_star[p]:.2f}"])
-    note = (f"\nRelative error (g - g_true)/g_true in per cent; {len(t.reals)} images per "
-            f"cell pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
+                rel += [f"{100 * (g1 - g1t) / g1t:.2f}", f"{100 * (g2 - g2t) / g2t:.2f}"]
+            rows.append([f"PSF_{p} {name}", *rel, f"{t.density.get(p, np.nan):.0f}",
+                         f"{t.rh_star.get(p, np.nan):.2f}"])
+    images = f"{len(t.reals)} images per cell" if not t.left_out else \
+        f"up to {len(t.reals)} images per cell (cells.csv: ngal)"
+    note = (f"\nRelative error (g - g_true)/g_true in per cent; {images} "
+            f"pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
             f"shear's images.\n")
+    if t.left_out:
+        note += (f"\n{layout.summarize(t.status)} (listed in failures{'_' * bool(tag)}{tag}"
+                 ".csv).\n")
     if t.gain:
         note += ("\nRing pairs (from this grid: images 1, 2 and their 90-degree twins): "
                  + "; ".join(f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a "
@@ -213,6 +264,9 @@ def markdown(t):
 
 def write(t, md_path, tag="", log=None):
     """Write the table at ``md_path``, the CSVs and the figures beside it.
+
+    Also failures_TAG.csv, the fields left out, when any were (an older one
+    is removed when none were).
 
     Every file is written to a temporary name and renamed; the Markdown
     table (make's target) last, after the figures.  Figures are skipped,
@@ -234,7 +288,16 @@ def write(t, md_path, tag="", log=None):
                 for name, *_ in ESTIMATORS:
                     w.writerow([p, k, *t.gtrue[k], name, *(f"{v:.6f}" for v in c[name]),
                                 c["ngal"]])
-    head, rows, note = markdown(t)
+    failures = os.path.join(outdir, f"failures{sfx}.csv")
+    if t.left_out:
+        with atomic_output(failures) as tmp:
+            with open(tmp, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(["field", "state", "step", "status", "error"])
+                w.writerows([s.name, s.state, s.step, s.status, s.error] for s in t.left_out)
+    elif os.path.exists(failures):  # from an earlier run; every field has finished since
+        os.remove(failures)
+    head, rows, note = markdown(t, tag)
     with atomic_output(os.path.join(outdir, f"table{sfx}.csv")) as tmp:
         with open(tmp, "w", newline="") as fh:
             csv.writer(fh).writerows([head, *rows])
@@ -265,11 +328,12 @@ def figures(t, outdir, sfx=""):
     nrow = int(np.ceil(len(psfs) / ncol))
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 3.0 * nrow), squeeze=False)
     for ax, p in zip(axes.ravel(), psfs):
+        ks = [k for k in shears if (p, k) in cells]  # cells left out are not drawn
         for name, marker in (("tensor", "o"), ("scalar", "s")):
             for j, col in ((0, "C0"), (1, "C3")):
-                gt = [gtrue[k][j] for k in shears]
-                gm = [cells[p, k][name][j] for k in shears]
-                ge = [cells[p, k][name][2 + j] for k in shears]
+                gt = [gtrue[k][j] for k in ks]
+                gm = [cells[p, k][name][j] for k in ks]
+                ge = [cells[p, k][name][2 + j] for k in ks]
                 ax.errorbar(gt, np.subtract(gm, gt), ge, fmt=marker, color=col, ms=3,
                             mfc="none" if name == "scalar" else col,
                             label=f"g{j + 1} {name}")
@@ -290,8 +354,8 @@ def figures(t, outdir, sfx=""):
             tt, dt = [], []
             for k in shears:
                 g1, g2 = gtrue[k]
-                if np.hypot(g1, g2) < 0.02:  # the paper omits the weakest shear
-                    continue
+                if (p, k) not in cells or np.hypot(g1, g2) < 0.02:  # the paper omits the
+                    continue                                        # weakest shear
                 th_true = 0.5 * np.degrees(np.arctan2(g2, g1))
                 m1, m2 = cells[p, k][name][:2]
                 th = 0.5 * np.degrees(np.arctan2(m2, m1))

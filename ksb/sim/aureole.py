@@ -19,6 +19,8 @@ frame shine in) is convolved with this kernel by FFT.
 import numpy as np
 import scipy.fft as sfft
 
+from .. import threads
+
 
 def aureole_kernel(radius, sb=16.0):
     """The (2 radius + 1)^2 aureole kernel, unit sum.
@@ -56,5 +58,6 @@ def apply_aureole(image, kernel):
     # kernel centred on pixel (0, 0), wrapped
     idx = np.arange(-r, r + 1)
     pad[np.ix_(idx % sy, idx % sx)] = kernel
-    spec = sfft.rfft2(image, s=(sy, sx), workers=-1) * sfft.rfft2(pad, workers=-1)
-    return sfft.irfft2(spec, s=(sy, sx), workers=-1)[:ny, :nx]
+    nw = threads.workers()
+    spec = sfft.rfft2(image, s=(sy, sx), workers=nw) * sfft.rfft2(pad, workers=nw)
+    return sfft.irfft2(spec, s=(sy, sx), workers=nw)[:ny, :nx]

@@ -58,6 +58,7 @@ import numpy as np
 import scipy.fft as sfft
 from scipy import ndimage
 
+from .. import threads
 from ..config import Config, param
 
 ARCSEC = np.pi / (180.0 * 3600.0)
@@ -255,8 +256,9 @@ class OpticalOTF:
             field[g.iy, g.ix] = g.trans * np.exp(1j * g.phase(self.d80, wavelength))
         else:
             field[g.iy, g.ix] = g.trans
-        spec = sfft.fft2(field, workers=-1)
-        corr = sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=-1)
+        nw = threads.workers()
+        spec = sfft.fft2(field, workers=nw)
+        corr = sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=nw)
         idx = np.arange(-nb, nb + 1) % m
         table = corr[np.ix_(idx, idx)] / corr[0, 0].real
         self.nb = nb

@@ -40,6 +40,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import scipy.fft as sfft
 
+from .. import threads
 from ..errors import KsbValueError
 from .profiles import (
     TruncatedProfileFT,
@@ -312,7 +313,7 @@ class Renderer:
             else:
                 o = otf[s, 0][None]
             spec += (src.flux[idx, None, None] * prof) * phase * o
-        return sfft.irfft2(spec, s=(n, n), workers=-1), ix0, iy0
+        return sfft.irfft2(spec, s=(n, n), workers=threads.workers()), ix0, iy0
 
     def render(self, src, out, origin=(0.0, 0.0), plan=None, progress=None):
         """Add the objects into the 2-D array ``out`` (in place).

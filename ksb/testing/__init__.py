@@ -17,3 +17,14 @@ package itself imports nothing.
 * :mod:`.chain` -- image -> peaks -> shapes -> PSF -> shear through the
   console tools, and the fit of m and c.
 """
+
+import re
+
+# a tool's timestamped start or end line off a terminal (ksb.progress.RunLog)
+_RUN_LINE = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d \S+: (start|end) ")
+
+
+def stderr_lines(err):
+    """A tool's stderr as lines, without its start and end lines: what a
+    test of its messages (the one-line error) looks at."""
+    return [line for line in err.strip().splitlines() if not _RUN_LINE.match(line)]
