@@ -36,9 +36,8 @@ endif
 
 install: $(STAMP)
 
-# -rs: say why a test was skipped (the Slurm test, where Slurm cannot be started)
 test: $(STAMP)
-	$(PY) -m pytest -q -rs tests
+	$(PY) -m pytest -q tests
 
 # one field of the SkyMaker experiment (PSF_1, shear 2 = (0.03, 0.05) of
 # Erben et al. 2001, table 3) through the whole chain, then a short report
@@ -205,10 +204,29 @@ $(TABLES): $(GRID)/table%.md: $$(call _finished,$$*) $(SKYTABLE)
 	$(PY) bin/skytable.py $(GRID) -o $@ $(if $*,--tag $(*:_%=%)) --psfs "$(PSFS)" \
 	    --shears "$(SHEARS)" --reals "$(_reals)" --skip-failed
 
+# make slurm-grid: the same grid on a Slurm cluster (README, "On a cluster"):
+# an array of catalogue tasks, then an array of field tasks (each make grid
+# FIELD=..., ksb/experiments/slurm.py), then the table job, each after the one
+# before.  Submit it again to run only the fields that did not finish.
+# SLURM_CPUS: CPUs (threads) per task; SLURM_THROTTLE=K: at most K tasks at
+# once; SLURM_ARGS: further sbatch options (--partition=... --time=...);
+# SLURM_SUBMIT: further slurmgrid options (--all, --dry-run, --max-array N).
+SLURM_CPUS ?= 1
+SLURM_THROTTLE ?= 0
+SLURM_ARGS ?=
+SLURM_SUBMIT ?=
+_grid_vars = GRID='$(GRID)' PSFS='$(PSFS)' SHEARS='$(SHEARS)' N='$(N)' RING='$(RING)' \
+	NPIX='$(NPIX)' VENV='$(VENV)'
+slurm-grid: $(STAMP)
+	@mkdir -p $(GRID)
+	$(PY) bin/slurmgrid.py $(GRID) --psfs "$(PSFS)" --shears "$(SHEARS)" --reals "$(_reals)" \
+	    --cpus $(SLURM_CPUS) --throttle $(SLURM_THROTTLE) --sbatch-args "$(SLURM_ARGS)" \
+	    --repo "$(CURDIR)" --make-vars "$(_grid_vars)" $(SLURM_SUBMIT)
+
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
 	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits
 
-.PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS))
+.PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS)) slurm-grid
 
 # ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]
