@@ -24,7 +24,7 @@ import shlex
 import sys
 import time
 
-from .. import __version__
+from .. import __version__, threads
 from ..errors import ConfigError, InputError
 from ..progress import Progress
 from .stuff import stuff_config
@@ -61,6 +61,9 @@ def parse(argv):
     p.add_argument("--max-shift", type=float, default=d.max_shift,
                    help="largest centroid excursion from the start pixel, px")
     p.add_argument("--no-plots", action="store_true", help="tables only (no matplotlib)")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="threads for the FFTs and BLAS (default: the CPUs this process may "
+                   f"use, here {threads.available()})")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     return p.parse_args(argv)
 
@@ -74,6 +77,8 @@ def main(argv=None):
         print(f"{TOOL}: error: {msg}", file=sys.stderr)
         return 2
 
+    if args.threads is not None and args.threads < 1:
+        return fail(f"--threads: must be at least 1, not {args.threads}")
     try:
         cfg = gauss.GaussConfig(n=args.n, nboot=args.nboot, seed=args.seed, magzp=args.magzp,
                                 sigma_sky=args.sigma_sky, psf_a=args.psf_a,
@@ -99,7 +104,8 @@ def main(argv=None):
                 sys.stderr.write("\r\033[K")
             print(f"gauss: [{time.perf_counter() - t0:6.0f} s] {msg}", file=sys.stderr)
 
-        res = gauss.run(cfg, scfg, progress=bar.update, log=log)
+        with threads.limit(args.threads or threads.available()):
+            res = gauss.run(cfg, scfg, progress=bar.update, log=log)
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     provenance = [f"ksb {TOOL} {__version__} run {now}",
                   f"argv: {shlex.join([TOOL] + argv)}",
