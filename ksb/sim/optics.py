@@ -44,7 +44,7 @@ geometric-optics spot of one term alone on a clear pupil has an 80 %
 encircled-energy diameter (about the spot centroid) equal to ``d80_t``
 within 3 % (``tests/test_skymaker_optics.py`` traces the rays).  The
 polynomials are not orthogonal, so d80 values of several terms do not add
-in quadrature (the caption of the paper's figure psfsfig says so).
+in quadrature (the caption of the paper's fig. 13 says so).
 
 The phase is evaluated at the same sample points as the transmission, about
 the pupil centre (SkyMaker evaluates it at integer pupil pixels, offset from
@@ -55,8 +55,6 @@ the PSF's light centroid is the object position whatever the coma.
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft as sfft
-from scipy import ndimage
 
 from .. import threads
 from ..config import Config, param
@@ -178,6 +176,7 @@ class PupilGrid:
     """
 
     def __init__(self, pupil, du, baseline_max):
+        import scipy.fft as sfft
         self.pupil = pupil
         self.du = du
         self.nb = nb = int(np.ceil(baseline_max / du)) + 4  # + margin for the spline
@@ -245,6 +244,8 @@ class OpticalOTF:
     """
 
     def __init__(self, pupil, d80, wavelength, du, baseline_max, grid=None):
+        import scipy.fft as sfft
+        from scipy import ndimage
         self.pupil = pupil
         self.d80 = dict(d80)
         self.wavelength = wavelength
@@ -268,6 +269,7 @@ class OpticalOTF:
 
     def __call__(self, bu, bv):
         """OTF at baselines (bu, bv) in metres (cubic spline of the table)."""
+        from scipy import ndimage
         coords = np.array([np.asarray(bv) / self.du + self.nb,
                            np.asarray(bu) / self.du + self.nb])
         shape = np.shape(bu)
