@@ -6,9 +6,9 @@ those (``os.sched_getaffinity``), never the node's total
 (``os.cpu_count()``), so a task does not start more threads than it has
 CPUs.  :func:`limit` makes the work inside it follow a thread count:
 
-* scipy.fft: the library's transforms take ``workers=``:func:`workers`
-  (outside :func:`limit`, every available CPU), and the default of any
-  other transform follows too (``scipy.fft.set_workers``);
+* scipy.fft: the library's large transforms (simulation, scale space)
+  take ``workers=``:func:`workers` (outside :func:`limit`, every available
+  CPU); small ones (a PSF stamp) use one;
 * BLAS (numpy's OpenBLAS, or MKL): through threadpoolctl when it is
   installed; without it, through the environment variables
   (``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS``) that
@@ -95,13 +95,12 @@ def blas_control():
 
 @contextlib.contextmanager
 def limit(n):
-    """Run the block with ``n`` threads for scipy.fft and (with threadpoolctl) BLAS."""
-    import scipy.fft
-
+    """Run the block with ``n`` threads for the FFTs (:func:`workers`) and, with
+    threadpoolctl, BLAS.  Imports no numerical library (a tool's start-up
+    stays light)."""
     with contextlib.ExitStack() as stack:
         _current.append(int(n))
         stack.callback(_current.pop)
-        stack.enter_context(scipy.fft.set_workers(int(n)))
         try:
             from threadpoolctl import threadpool_limits
         except ImportError:

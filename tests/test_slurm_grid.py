@@ -6,8 +6,9 @@ arrays cut at MaxArraySize, the throttle, the dependencies (dry runs).
 Then against a real Slurm (Debian's slurm-wlm and munge: a one-node cluster
 started and stopped here, ksb.testing.slurm; installed with apt-get when
 missing and this is root, as in CI; skipped with the reason otherwise, or
-with KSB_SLURM_TEST=0): a grid of four 640^2 fields submitted as an array,
-one task cancelled mid-way (scancel on its array index), the table job
+with KSB_SLURM_TEST=0): a grid of four 640^2 fields submitted as arrays
+(MaxArraySize 3: two of them, for the catalogues and for the fields), one
+task cancelled mid-way (scancel on its array index), the table job
 writing the table from the fields that finished, the submission made again
 running only the fields that had not finished, and the table equal, byte
 for byte, to the one make table gives locally for the same grid.
@@ -141,6 +142,7 @@ def test_without_sbatch_one_line_error(tmp_path, capsys, monkeypatch):
 
 ARGS = ["NPIX=640", "PSFS=1", "SHEARS=1 2 3 5", "N=1"]
 CANCEL = "psf1/s3/1"
+MAX_ARRAY = 3  # the cluster's MaxArraySize: four fields make two arrays
 
 
 @pytest.fixture(scope="module")
@@ -152,7 +154,7 @@ def cluster(tmp_path_factory):
     why = local_slurm.ensure_installed(log=lambda m: print(f"slurm test: {m}"))
     if why:
         pytest.skip(why)
-    c = local_slurm.LocalSlurm(tmp_path_factory.mktemp("slurm"))
+    c = local_slurm.LocalSlurm(tmp_path_factory.mktemp("slurm"), max_array=MAX_ARRAY)
     try:
         c.start()
     except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
@@ -198,11 +200,13 @@ def test_slurm_array_cancel_rerun_equals_local_make(cluster, tmp_path):
     out, err = _make("slurm-grid", grid, env=cluster.env())
     jobs = _jobs(out)
     print("slurm test: submitted", jobs, "|", err.strip().splitlines()[-1])
-    assert [(r, n) for r, _, n in jobs] == [("catalogue", "4"), ("field", "4"), ("table", "1")]
+    assert [(r, n) for r, _, n in jobs] == [("catalogue", "3"), ("catalogue", "1"),
+                                            ("field", "3"), ("field", "1"), ("table", "1")]
     sub = grid / "slurm" / "1"
     fields = (sub / "fields.txt").read_text().splitlines()
-    index = fields.index(f"grid FIELD={CANCEL}")
-    task = f"{jobs[1][1]}_{index}"
+    line = fields.index(f"grid FIELD={CANCEL}")
+    job, index = jobs[2 + line // MAX_ARRAY][1], line % MAX_ARRAY
+    task = f"{job}_{index}"
     # cancel that field's task mid-way: running, its image made, its shear not yet
     victim = grid / CANCEL
     t1 = time.time()
@@ -213,7 +217,7 @@ def test_slurm_array_cancel_rerun_equals_local_make(cluster, tmp_path):
     subprocess.run(["scancel", task], check=True, env=cluster.env())
     _wait_idle(cluster, grid)
     print(f"slurm test: first submission, one task cancelled: {time.time() - t0:.1f} s")
-    log = (sub / "logs" / f"field_{jobs[1][1]}_{index}.log").read_text()
+    log = (sub / "logs" / f"field_{job}_{index}.log").read_text()
     print("slurm test: the cancelled task's log:\n  " + "\n  ".join(log.splitlines()[-4:]))
     assert "CANCELLED" in log
     assert not (victim / "shear.json").exists(), "the task finished before it was cancelled"

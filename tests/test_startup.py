@@ -13,7 +13,7 @@ import pytest
 
 HEAVY = ("scipy", "astropy", "matplotlib", "galsim")
 CLIS = ("stuff", "skymaker", "findpeaks", "measure", "psffit", "shear", "skytable", "report",
-        "gauss")
+        "gauss", "slurmgrid")
 
 PROBE = (
     "import sys, ksb.cli.{m} as c\n"

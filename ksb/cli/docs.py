@@ -46,6 +46,7 @@ TOOLS = {
     "ksb-shear": "shear",
     "skytable": "skytable",
     "report": "report",
+    "slurmgrid": "slurmgrid",
 }
 
 #: the repository (README.md, docs/) of this checkout
