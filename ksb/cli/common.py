@@ -8,7 +8,7 @@ and returns the exit status, so tests call it directly:
   and no output file;
 * 1 an internal error (a bug): one line, or the traceback with
   ``KSB_DEBUG=1``;
-* 130 interrupted.
+* 130 interrupted; 143 terminated (SIGTERM: a batch system cancelling it).
 
 Every tool also takes ``--threads N`` (FFT workers and BLAS threads,
 :mod:`ksb.threads`; default the CPUs this process may use), ``-v`` and
@@ -235,9 +235,12 @@ class Tool:
         print(f"{self.name}: error: {message}", file=sys.stderr)
         record = os.environ.get("KSB_FAILURE_FILE")
         if record and status in (1, 2):
-            with open(record, "w") as fh:
-                fh.write(json.dumps({"step": self.name, "status": status,
-                                     "error": message}) + "\n")
+            try:
+                with open(record, "w") as fh:
+                    fh.write(json.dumps({"step": self.name, "status": status,
+                                         "error": message}) + "\n")
+            except OSError:
+                pass  # the one-line error above says it all
         return status
 
     def _check_outputs(self, output, extra, inputs):
