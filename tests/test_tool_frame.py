@@ -2,6 +2,7 @@
 -v/-q, the failure record a grid reads, SIGTERM (ksb.cli.common, ksb.threads,
 ksb.progress)."""
 
+import io
 import json
 import os
 import re
@@ -13,7 +14,7 @@ import time
 
 import pytest
 
-from ksb import threads
+from ksb import progress, threads
 from ksb.cli.stuff import main as stuff
 
 SMALL = ["--nx", "300", "--ny", "200", "--mag-limits", "16,26"]
@@ -110,3 +111,17 @@ def test_threads_must_be_a_positive_integer(tmp_path, capsys, bad):
     assert stuff(SMALL + ["-o", str(tmp_path / "c.fits"), "--threads", bad]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ksb-stuff: error: ") and "--threads" in err[0]
+
+
+def test_progress_lines_off_a_terminal_only_with_verbose(monkeypatch):
+    monkeypatch.setattr(progress, "BATCH_INTERVAL", 0.0)
+    for verbose, expect in ((False, 0), (True, 3)):
+        progress.set_verbose(verbose)
+        stream = io.StringIO()  # not a terminal
+        with progress.Progress(3, "measure", stream=stream) as bar:
+            for _ in range(3):
+                bar.update()
+        lines = stream.getvalue().splitlines()
+        assert len(lines) == expect, lines
+        assert all(re.match(rf"{STAMP} measure: \d/3 ", line) for line in lines)
+    progress.set_verbose(False)

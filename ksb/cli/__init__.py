@@ -5,7 +5,7 @@ Each module is thin: parse options (``ksb.config``), read FITS
 Only this package imports click.
 
 Besides the six console scripts of the chain, the experiments' command
-lines (run by ``bin/``): :mod:`.skytable` and :mod:`.report` on the same
+lines (run by ``bin/``): :mod:`.skytable`, :mod:`.report` and :mod:`.slurmgrid` on the same
 :class:`~.common.Tool` frame, and :mod:`.gauss` (argparse: it writes a
 directory of tables).
 """
