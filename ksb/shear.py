@@ -35,6 +35,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from . import schema, tensors
+from ._modules import make_callable as _make_callable
 from .config import Config, param
 from .errors import KsbValueError
 from .psf.model import anisotropy_correction
@@ -411,3 +412,7 @@ def shear_table(rows, gal, fs):
     out["g1_scalar"], out["g2_scalar"] = gal.g_s[:, 0], gal.g_s[:, 1]
     out["weight"], out["weight_scalar"] = fs.w, fs.w_s
     return out
+
+
+# ksb.shear(shapes, model, ...) is the API function (ksb.api.shear)
+_make_callable(__name__, "shear")
