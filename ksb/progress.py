@@ -2,8 +2,9 @@
 
 On a terminal: a progress line that overwrites itself, and the tools'
 messages as ``TOOL: message``.  Off a terminal (a batch job's log, a pipe):
-no progress bar but timestamped lines, ``2026-01-31T12:00:00 TOOL: message``,
-so that a task's log says what ran when (:class:`RunLog`).  ``quiet``
+no progress bar but timestamped start and end lines,
+``2026-01-31T12:00:00 TOOL: end 4.2 s: ...``, so that a task's log says
+what ran when (:class:`RunLog`).  ``quiet``
 silences everything; ``verbose`` adds progress lines off a terminal.
 """
 
@@ -87,10 +88,16 @@ class RunLog:
 
     ``quiet``: nothing.  On a terminal: each message as ``TOOL: message``
     when it comes (with ``verbose`` also the start and end lines).  Off a
-    terminal: a timestamped start line; the messages (the tool's counts)
-    held and written with the timestamped end line, which gives the wall
-    time, ``TOOL: end 4.2 s: 1234 objects measured ...``; with ``verbose``
-    each message as it comes.
+    terminal, when the run ends: a timestamped start line (at its own time:
+    what was read and written, the threads) and an end line that gives the
+    wall time and the messages (the tool's counts),
+    ``TOOL: end 4.2 s: 1234 objects measured ...``.  With ``verbose`` the
+    start line and each message are written as they come.
+
+    A run that fails writes only its one-line error (and the messages
+    before it): bad input is one line.  One that is interrupted (Ctrl-C,
+    SIGTERM from a batch system) also writes its start line, so that a
+    cancelled task's log says what it was doing.
 
     Parameters
     ----------
@@ -108,18 +115,29 @@ class RunLog:
         self.verbose = verbose and not quiet
         self.batch = not is_terminal(self.stream)
         self.held = []
+        self._start = None   # (time, text) of a start line not yet written
         self._t0 = time.monotonic()
 
-    def _write(self, message):
-        prefix = f"{timestamp()} " if self.batch else ""
+    def _write(self, message, t=None):
+        prefix = f"{timestamp(t)} " if self.batch else ""
         print(f"{prefix}{self.name}: {message}", file=self.stream)
         self.stream.flush()
 
     def start(self, message):
         """The start line: what the run reads and writes."""
         self._t0 = time.monotonic()
-        if not self.quiet and (self.batch or self.verbose):
+        if self.quiet or not (self.batch or self.verbose):
+            return
+        if self.verbose:
             self._write(f"start {message}")
+        else:
+            self._start = (time.time(), f"start {message}")
+
+    def _write_start(self):
+        if self._start is not None:
+            t, text = self._start
+            self._start = None
+            self._write(text, t)
 
     def message(self, message):
         """A message: its counts, a warning."""
@@ -130,16 +148,22 @@ class RunLog:
         else:
             self._write(message)
 
-    def flush(self):
-        """Write the held messages (before an error line)."""
+    def flush(self, start=False):
+        """Write the held messages (before an error line); with ``start``
+        (an interrupted run) the start line first."""
+        if start:
+            self._write_start()
+        self._start = None
         held, self.held = self.held, []
         for m in held:
             self._write(m)
 
     def end(self):
-        """The end line: wall time and the held messages."""
+        """The start line if not yet written, and the end line: wall time and
+        the held messages."""
         if self.quiet or not (self.batch or self.verbose):
             return
+        self._write_start()
         text = f"end {time.monotonic() - self._t0:.1f} s"
         if self.held:
             text += ": " + "; ".join(self.held)

@@ -13,7 +13,6 @@ from ksb.cli.measure import main
 from ksb.fits import read_table
 from ksb.measure import MeasureConfig, measure
 from ksb.provenance import unwrap
-from ksb.testing import stderr_lines
 from ksb.testing.gaussians import Mixture, covariance
 
 
@@ -147,7 +146,7 @@ def test_every_bad_input_is_one_line_exit_2_no_output(field, capsys):
         status = main([*args, "-o", str(out)])
         err = capsys.readouterr().err
         assert status == 2, label
-        lines = stderr_lines(err)
+        lines = err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("ksb-measure: error: "), (label, err)
         assert "Traceback" not in err
         assert not out.exists(), label

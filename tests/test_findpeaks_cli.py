@@ -8,7 +8,6 @@ from ksb.cli.findpeaks import main
 from ksb.cli.measure import main as measure_main
 from ksb.detect import FindConfig, findpeaks
 from ksb.fits import read_table, write_image
-from ksb.testing import stderr_lines
 from ksb.testing.galsim_fields import gaussian_grid, random_field
 
 
@@ -102,7 +101,7 @@ def test_bad_input_one_line_exit_2_no_output(case, tmp_path, capsys):
         (tmp_path / "c.yaml").write_text("findpeaks:\n  nu_mni: 3\n")
         args += ["-c", str(tmp_path / "c.yaml")]
     assert main(args) == 2
-    err = stderr_lines(capsys.readouterr().err)
+    err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ksb-findpeaks: error: ")
     assert not out.exists()
 

@@ -17,7 +17,7 @@ from ksb.psf import FitConfig, StarSelectConfig, build
 from ksb.psf import file as psffile
 from ksb.selection import SelectionConfig
 from ksb.shear import ShearConfig, estimate
-from ksb.testing import chain, stderr_lines
+from ksb.testing import chain
 from ksb.testing import galsim_shear_fields as gf
 
 
@@ -104,7 +104,7 @@ def _fails(capsys, main, argv, out, match):
     status = main(argv)
     err = capsys.readouterr().err
     assert status == 2, err
-    assert len(stderr_lines(err)) == 1 and match in err, err
+    assert len(err.strip().splitlines()) == 1 and match in err, err
     assert not os.path.exists(out)
 
 

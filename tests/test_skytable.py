@@ -18,7 +18,6 @@ import pytest
 from ksb.cli import report, skytable
 from ksb.fits import write_image, write_table
 from ksb.paper import SHEARS_SKYMAKER
-from ksb.testing import stderr_lines
 
 SHEAR_COLUMNS = ("g1", "g2", "g1_scalar", "g2_scalar", "weight", "weight_scalar")
 
@@ -84,18 +83,18 @@ def test_table_errors_are_one_line(grid, capsys):
     args = ["--psfs", "1", "--shears", "2", "--nboot", "10"]
     # a realisation that is not in the grid
     assert skytable.main([grid, "-o", out, *args, "--reals", "1 3"]) == 2
-    err = stderr_lines(capsys.readouterr().err)
+    err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("skytable: error: ") and "cat.fits" in err[0]
     # two realisations of one shear with different catalogue shears
     make_field(grid, 1, 2, "2", (0.03, 0.06), MEAS)
     assert skytable.main([grid, "-o", out, *args, "--reals", "1 2"]) == 2
-    err = stderr_lines(capsys.readouterr().err)
+    err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "differs" in err[0]
     # a field without its shear table
     make_field(grid, 1, 2, "2", (0.03, 0.05), MEAS)
     os.remove(os.path.join(grid, "psf1", "s2", "2", "shear.fits"))
     assert skytable.main([grid, "-o", out, *args, "--reals", "1 2"]) == 2
-    err = stderr_lines(capsys.readouterr().err)
+    err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].endswith("shear.fits: no such file (is the grid complete? "
                                              "make grid)")
     assert not os.path.exists(out)
@@ -109,7 +108,7 @@ def test_report_reads_the_catalogue_shear(grid, capsys):
     assert "input       g = (+0.0300, +0.0500)" in text
     assert "relative error (-100.0 %, -100.0 %)" in text  # shear.json says g = 0
     assert report.main([field, os.path.join(field, "shear.fits")]) == 2
-    err = stderr_lines(capsys.readouterr().err)
+    err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no G1/G2 header cards" in err[0]
 
 

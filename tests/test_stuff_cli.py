@@ -7,7 +7,6 @@ import pytest
 from ksb.cli.stuff import TOOL, main, stuff_config
 from ksb.sim.skylist import read_skymaker_list
 from ksb.sim.stuff import StuffConfig, make_catalogue
-from ksb.testing import stderr_lines
 
 SMALL = ["--nx", "300", "--ny", "200", "--mag-limits", "16,26"]
 
@@ -71,8 +70,8 @@ def test_the_paper_config_runs(tmp_path):
 def test_bad_input_one_line_exit_2_no_output(tmp_path, capsys, args, words):
     out = tmp_path / "bad.fits"
     assert main(SMALL + ["-o", str(out)] + args) == 2
-    err = stderr_lines(capsys.readouterr().err)
-    assert len(err) == 1 and err[0].startswith("ksb-stuff: error:") and words in err[0]
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ksb-stuff: error:") and words in err and "\n" not in err
     assert not out.exists()
 
 

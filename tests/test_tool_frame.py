@@ -70,8 +70,11 @@ def test_a_failure_is_recorded_for_the_grid(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("KSB_FAILURE_FILE", str(record))
     assert stuff(SMALL + ["-o", str(tmp_path / "c.fits")]) == 0
     assert not record.exists()
+    capsys.readouterr()
     assert stuff(SMALL + ["-o", str(tmp_path / "c.fits"), "--g1", "0.8", "--g2", "0.7"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()[-1]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1  # off a terminal too, bad input is one line: no start line
+    err = err[0]
     rec = json.loads(record.read_text())
     assert rec["step"] == "ksb-stuff" and rec["status"] == 2
     assert err == f"ksb-stuff: error: {rec['error']}" and "below 1" in rec["error"]
@@ -103,6 +106,7 @@ def test_sigterm_unwinds_leaving_no_temporary_file(tmp_path):
     _, err = p.communicate(timeout=30)
     assert time.time() - t0 < 20
     assert p.returncode == 143 and "slow: error: terminated" in err
+    assert re.match(rf"{STAMP} slow: start -> ", err)  # a cancelled task says what it did
     assert os.listdir(tmp_path) == []
 
 

@@ -331,8 +331,8 @@ class Tool:
         try:
             with np.errstate(all="ignore"), threads.limit(nthreads):
                 self.run(run)
-        except BaseException:
-            run.messages.flush()
+        except BaseException as exc:
+            run.messages.flush(start=isinstance(exc, KeyboardInterrupt))
             raise
         run.messages.end()
         return 0

@@ -15,16 +15,7 @@ package itself imports nothing.
 * :mod:`.galsim_optics` -- GalSim's model of ksb.sim's telescope PSF (the
   oracle of the optics tests, the peer of ``make bench-skymaker``);
 * :mod:`.chain` -- image -> peaks -> shapes -> PSF -> shear through the
-  console tools, and the fit of m and c.
+  console tools, and the fit of m and c;
+* :mod:`.slurm` -- a one-node Slurm cluster on this machine, started and
+  stopped by the test of ``make slurm-grid``.
 """
-
-import re
-
-# a tool's timestamped start or end line off a terminal (ksb.progress.RunLog)
-_RUN_LINE = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d \S+: (start|end) ")
-
-
-def stderr_lines(err):
-    """A tool's stderr as lines, without its start and end lines: what a
-    test of its messages (the one-line error) looks at."""
-    return [line for line in err.strip().splitlines() if not _RUN_LINE.match(line)]
