@@ -44,6 +44,7 @@ the same band-limited smoothed image sampled every N/M pixels, at a cost
 
 import numpy as np
 
+from . import threads
 from .errors import KsbValueError
 
 #: Filter ratio r_f of the paper (IMCAT rfratio).
@@ -195,7 +196,7 @@ class ScaleSpace:
         self.ratio = float(ratio)
         self.zmax = float(zmax)
         self.dtype = np.dtype(dtype)
-        self.spectrum = sfft.rfft2(img, workers=1)
+        self.spectrum = sfft.rfft2(img, workers=threads.workers())
         self._ky = (2 * np.pi * sfft.fftfreq(self.shape[0])).astype(dtype)
         self._kx = (2 * np.pi * sfft.rfftfreq(self.shape[1])).astype(dtype)
 
@@ -233,6 +234,7 @@ class ScaleSpace:
         # with the one normalisation), in blocks: one spectrum-sized array
         # beside the result, not four (the same numbers: irfft2 does just this)
         rows = np.arange(ny)[rows]
+        nw = threads.workers()
         work = np.empty((my, ncol), self.spectrum.dtype)
         step = max(1, BLOCK // ncol)
         for a in range(0, my, step):
@@ -243,12 +245,12 @@ class ScaleSpace:
         step = max(1, BLOCK // my)
         for a in range(0, ncol, step):
             work[:, a:a + step] = sfft.ifft(work[:, a:a + step], axis=0, norm="forward",
-                                            workers=1)
+                                            workers=nw)
         norm = dt.type(1 / np.longdouble(my * mx))
         out = np.empty((my, mx), dt)
         step = max(1, BLOCK // ncol)
         for a in range(0, my, step):
-            row = sfft.irfft(work[a:a + step], n=mx, axis=1, norm="forward", workers=1)
+            row = sfft.irfft(work[a:a + step], n=mx, axis=1, norm="forward", workers=nw)
             row *= norm
             out[a:a + step] = row
         del work

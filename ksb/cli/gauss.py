@@ -24,7 +24,7 @@ import shlex
 import sys
 import time
 
-from .. import __version__
+from .. import __version__, threads
 from ..errors import ConfigError, InputError
 from ..progress import Progress
 from .stuff import stuff_config
@@ -50,6 +50,9 @@ def parse(argv):
         p.add_argument(o.flag, dest=o.name, default=None, metavar=o.unit.upper() or None,
                        help=f"{o.help} [{unit}default: {o.default_text()}]")
     p.add_argument("--no-plots", action="store_true", help="tables only (no matplotlib)")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="threads for the FFTs and BLAS (default: the CPUs this process may "
+                   f"use, here {threads.available()})")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     return p.parse_args(argv)
 
@@ -71,6 +74,8 @@ def main(argv=None):
         print(f"{TOOL}: error: {msg}", file=sys.stderr)
         return 2
 
+    if args.threads is not None and args.threads < 1:
+        return fail(f"--threads: must be at least 1, not {args.threads}")
     try:
         cfg = _config(args)
     except ValueError as exc:
@@ -91,7 +96,8 @@ def main(argv=None):
                 sys.stderr.write("\r\033[K")
             print(f"gauss: [{time.perf_counter() - t0:6.0f} s] {msg}", file=sys.stderr)
 
-        res = gauss.run(cfg, scfg, progress=bar.update, log=log)
+        with threads.limit(args.threads or threads.available()):
+            res = gauss.run(cfg, scfg, progress=bar.update, log=log)
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     provenance = [f"ksb {TOOL} {__version__} run {now}",
                   f"argv: {shlex.join([TOOL] + argv)}",

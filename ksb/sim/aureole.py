@@ -19,6 +19,8 @@ frame shine in) is convolved with this kernel by FFT, in place
 
 import numpy as np
 
+from .. import threads
+
 
 def aureole_kernel(radius, sb=16.0):
     """The (2 radius + 1)^2 aureole kernel, unit sum.
@@ -122,10 +124,11 @@ class FFTCanvas:
         sy, sx = self.fft_shape
         lo, hi = (0, ny) if rows is None else rows
         buf = self._buf
+        nw = threads.workers()
         spec = buf.view(complex)  # (sy, sx // 2 + 1)
         # rows: real FFT of each image row, in place (the padding rows are 0)
         for a, b in self._row_blocks(0, ny):
-            spec[a:b] = sfft.rfft(buf[a:b, :sx], axis=1, workers=-1)
+            spec[a:b] = sfft.rfft(buf[a:b, :sx], axis=1, workers=nw)
         # the kernel centred on pixel (0, 0), wrapped: its rows' transforms
         r = kernel.shape[0] // 2
         idx = np.arange(-r, r + 1)
@@ -134,7 +137,7 @@ class FFTCanvas:
         for a in range(0, len(idx), step):
             part = np.zeros((min(step, len(idx) - a), sx))
             part[:, idx % sx] = kernel[a:a + step]
-            krows[a:a + step] = sfft.rfft(part, axis=1, workers=-1)
+            krows[a:a + step] = sfft.rfft(part, axis=1, workers=nw)
         kidx = idx % sy
         # columns: forward, times the kernel's transform, back (unnormalised)
         nh = spec.shape[1]
@@ -143,15 +146,15 @@ class FFTCanvas:
             b = min(a + step, nh)
             k = np.zeros((sy, b - a), complex)
             k[kidx] = krows[:, a:b]
-            k = sfft.fft(k, axis=0, workers=-1, overwrite_x=True)
-            col = sfft.fft(spec[:, a:b], axis=0, workers=-1)
+            k = sfft.fft(k, axis=0, workers=nw, overwrite_x=True)
+            col = sfft.fft(spec[:, a:b], axis=0, workers=nw)
             col *= k
-            spec[:, a:b] = sfft.ifft(col, axis=0, norm="forward", workers=-1,
+            spec[:, a:b] = sfft.ifft(col, axis=0, norm="forward", workers=nw,
                                      overwrite_x=True)
         # rows back; irfft2's one normalisation, 1 / (sy sx) as it rounds it
         norm = np.float64(1 / np.longdouble(sy * sx))
         for a, b in self._row_blocks(lo, hi):
-            row = sfft.irfft(spec[a:b], n=sx, axis=1, norm="forward", workers=-1)
+            row = sfft.irfft(spec[a:b], n=sx, axis=1, norm="forward", workers=nw)
             row *= norm
             buf[a:b, :sx] = row
         return self.image

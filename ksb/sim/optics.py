@@ -56,7 +56,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .. import cache
+from .. import cache, threads
 from ..config import Config, param
 
 ARCSEC = np.pi / (180.0 * 3600.0)
@@ -266,16 +266,17 @@ def power_ifft2_table(spec, nb):
     """
     import scipy.fft as sfft
     m = spec.shape[0]
+    nw = threads.workers()
     idx = np.arange(-nb, nb + 1) % m
     if 2 * nb + 2 >= m:
-        return sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=-1)[np.ix_(idx, idx)]
+        return sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=nw)[np.ix_(idx, idx)]
     nh = m // 2 + 1
     norm = np.float64(1 / np.longdouble(m * m))
     step = max(1, BLOCK // m)
     for a in range(0, m, step):
         part = spec[a:a + step]
         half = sfft.ihfft(part.real ** 2 + part.imag ** 2, axis=1, norm="forward",
-                          workers=-1)
+                          workers=nw)
         half *= norm
         spec[a:a + step, :nh] = half
     # columns 0 .. nb of the half spectrum, at the rows of the table
@@ -283,7 +284,7 @@ def power_ifft2_table(spec, nb):
     step = max(1, BLOCK // m)
     for a in range(0, nb + 1, step):
         b = min(a + step, nb + 1)
-        cols[:, a:b] = sfft.ifft(spec[:, a:b], axis=0, norm="forward", workers=-1)[idx]
+        cols[:, a:b] = sfft.ifft(spec[:, a:b], axis=0, norm="forward", workers=nw)[idx]
     # the other half: out[j, -i] = conj(out[-j, i]); column 0 as the in-order
     # fill leaves it: out[j, 0] for 0 < j < m / 2, else conj(out[-j, 0])
     flip = np.arange(len(idx))[::-1]  # row -j of the table
@@ -354,7 +355,7 @@ class OpticalOTF:
         else:
             field[g.iy, g.ix] = g.trans
         # C(b) = ifft2(|fft2(E)|^2) at the baselines of the table, in place
-        spec = sfft.fft2(field, workers=-1, overwrite_x=True)
+        spec = sfft.fft2(field, workers=threads.workers(), overwrite_x=True)
         del field
         corr = power_ifft2_table(spec, nb)
         return corr / corr[nb, nb].real

@@ -40,6 +40,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .. import threads
 from ..errors import KsbValueError
 from .profiles import (
     TruncatedProfileFT,
@@ -324,7 +325,8 @@ class Renderer:
             phase *= o
             spec += phase
             del phase
-        return sfft.irfft2(spec, s=(n, n), workers=-1, overwrite_x=True), ix0, iy0
+        return (sfft.irfft2(spec, s=(n, n), workers=threads.workers(), overwrite_x=True),
+                ix0, iy0)
 
     def render(self, src, out, origin=(0.0, 0.0), plan=None, progress=None):
         """Add the objects into the 2-D array ``out`` (in place).
