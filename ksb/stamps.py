@@ -53,13 +53,20 @@ class PaddedImage:
         # gathers); anything else is float64.  Stamps are float64 for the
         # arithmetic.  Off-image and bad pixels are NaN here, 0 in the stamps.
         dt = np.float32 if image.dtype == np.float32 else np.float64
-        data = np.where(bad, np.nan, image).astype(dt, copy=False)
-        self.data = np.pad(data, p, constant_values=np.nan)
-        self.status = np.pad(status, p, constant_values=OFF_IMAGE)
+        # the padded arrays made directly (no image-sized temporaries)
+        ny, nx = image.shape
+        self.data = np.full((ny + 2 * p, nx + 2 * p), np.nan, dt)
+        inner = self.data[p:p + ny, p:p + nx]
+        inner[...] = image
+        inner[bad] = np.nan
+        self.status = np.full(self.data.shape, OFF_IMAGE, np.uint8)
+        self.status[p:p + ny, p:p + nx] = status
         self.variance = None
         if variance is not None:
-            var = np.where(bad, 0.0, np.asarray(variance, dtype=np.float64))
-            self.variance = np.pad(var, p, constant_values=0.0)
+            self.variance = np.zeros(self.data.shape)
+            inner = self.variance[p:p + ny, p:p + nx]
+            inner[...] = np.asarray(variance, dtype=np.float64)
+            inner[bad] = 0.0
 
     def variance_stamps(self, ix0, iy0, half):
         """The variance in the stamps of :meth:`stamps` (N, n, n), float64."""

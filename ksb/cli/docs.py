@@ -46,6 +46,7 @@ TOOLS = {
     "ksb-shear": "shear",
     "skytable": "skytable",
     "report": "report",
+    "slurmgrid": "slurmgrid",
     "posdiff": "posdiff",
     "validation": "validation",
 }

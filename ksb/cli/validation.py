@@ -23,8 +23,9 @@ OPTIONS = (
 )
 
 DESCRIPTION = (
-    "Reads the grid as make table does (each cell's images pasted, weighted means of the "
-    "per-galaxy estimates with ksb-shear's weights, bootstrap errors) and writes PAGE.md: "
+    "Reads the grid as make table does (each cell's finished images pasted, weighted means "
+    "of the per-galaxy estimates with ksb-shear's weights, bootstrap errors; the fields that "
+    "did not finish are listed on the page) and writes PAGE.md: "
     "the date, commit, grid and wall time (GRID/.started to the last shear.json); per PSF "
     "the galaxies per arcmin^2, the stars' r_h and the strong-shear medians of both "
     "estimators against the paper's (Erben et al. 2001, table 4) with the acceptance "
@@ -58,7 +59,7 @@ def run(r):
         if not v:
             raise InputError("empty list", f"--{k}")
     t = skytable.build(grid, names["psfs"], names["shears"], names["reals"],
-                       nboot=c["nboot"], seed=c["seed"], log=r.log)
+                       nboot=c["nboot"], seed=c["seed"], log=r.log, skip_failed=True)
     info = {"date": datetime.date.today().isoformat(), "commit": c["commit"],
             "command": c["command"], "wall": wall_time(grid)}
     validation.write(t, r.output, grid, info)

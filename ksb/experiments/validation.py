@@ -23,6 +23,7 @@ import numpy as np
 
 from .. import paper
 from ..fits import atomic_output
+from . import grid as layout
 from .skytable import ESTIMATORS
 
 #: acceptance bounds (issue: "the paper's table, cell by cell")
@@ -38,10 +39,11 @@ FIGURES = (("shear_psf.png", "Recovered minus input shear per PSF (figs. 14 and 
 
 
 def relative_errors(t, p, name):
-    """Our relative errors (per cent) and their bootstrap errors: two lists of 2 x shears."""
+    """Our relative errors (per cent) and their bootstrap errors: two lists of 2 x shears
+    (NaN for a cell none of whose fields finished)."""
     rel, err = [], []
     for k in t.shears:
-        g1, g2, e1, e2 = t.cells[p, k][name][:4]
+        g1, g2, e1, e2 = t.cells[p, k][name][:4] if (p, k) in t.cells else (np.nan,) * 4
         g1t, g2t = t.gtrue[k]
         rel += [100 * (g1 - g1t) / g1t, 100 * (g2 - g2t) / g2t]
         err += [100 * e1 / abs(g1t), 100 * e2 / abs(g2t)]
@@ -74,8 +76,9 @@ def checks(t):
     """Per PSF: dict of our and the paper's density, r_h and strong-shear medians."""
     out = {}
     for p in t.psfs:
-        c = {"density": t.density[p], "density_paper": paper.SKY_DENSITY.get(int(p), np.nan),
-             "rh": t.rh_star[p], "rh_paper": paper.SKY_RH_STAR.get(int(p), np.nan)}
+        c = {"density": t.density.get(p, np.nan),
+             "density_paper": paper.SKY_DENSITY.get(int(p), np.nan),
+             "rh": t.rh_star.get(p, np.nan), "rh_paper": paper.SKY_RH_STAR.get(int(p), np.nan)}
         for name, *_ in ESTIMATORS:
             rel, _ = relative_errors(t, p, name)
             c[name] = _strong(t, rel)
@@ -129,8 +132,8 @@ def page(t, run):
     for p, c in checks(t).items():
         dens_ok = abs(c["density"] / c["density_paper"] - 1) <= DENSITY_TOL
         rh_ok = abs(c["rh"] - c["rh_paper"]) <= RH_TOL
-        row = [f"PSF_{p}", f"{c['density']:.1f} ({c['density_paper']:g})", _mark(dens_ok),
-               f"{c['rh']:.2f} ({c['rh_paper']:.2f})", _mark(rh_ok)]
+        row = [f"PSF_{p}", f"{_f(c['density'])} ({c['density_paper']:g})", _mark(dens_ok),
+               f"{_f(c['rh'], '{:.2f}')} ({c['rh_paper']:.2f})", _mark(rh_ok)]
         for name, *_ in ESTIMATORS:
             ok = abs(c[name] - c[name + "_paper"]) <= MEDIAN_TOL
             row += [f"{_f(c[name])} ({_f(c[name + '_paper'])})", _mark(ok)]
@@ -151,11 +154,16 @@ def page(t, run):
         for name, *_ in ESTIMATORS:
             rel, err = relative_errors(t, p, name)
             lines.append(f"| PSF_{p} {name} | "
-                         + " | ".join(f"{v:.1f} +- {e:.1f}" for v, e in zip(rel, err)) + " |")
+                         + " | ".join(f"{v:.1f} +- {e:.1f}" if np.isfinite(v) else "n/a"
+                                      for v, e in zip(rel, err)) + " |")
             lines.append("| paper | " + " | ".join(_f(v) for v in paper_row(t, p, name))
                          + " |")
     lines += ["", (f"Galaxies per arcmin^2 and the stars' r_h (pix) are from shear "
                    f"{t.shears[0]}'s images, as the paper's (its shear 1)."), ""]
+    left = t.left_out
+    if left:
+        lines += [(f"Left out: {layout.summarize(t.status, limit=len(left))}.  The cells "
+                   "paste the images that finished."), ""]
     if t.gain:
         lines += ["Ring pairs (from this grid): " + "; ".join(
             f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a plain grid needs "

@@ -15,5 +15,7 @@ package itself imports nothing.
 * :mod:`.galsim_optics` -- GalSim's model of ksb.sim's telescope PSF (the
   oracle of the optics tests, the peer of ``make bench-skymaker``);
 * :mod:`.chain` -- image -> peaks -> shapes -> PSF -> shear through the
-  console tools, and the fit of m and c.
+  console tools, and the fit of m and c;
+* :mod:`.slurm` -- a one-node Slurm cluster on this machine, started and
+  stopped by the test of ``make slurm-grid``.
 """
