@@ -447,9 +447,13 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     if cfg.centroid == "imcat":
         # IMCAT getshape's d: the first moments about the PEAKS position over
         # the (unweighted) aperture flux -- not the centroid offset, which
-        # divides by sum W I instead
+        # divides by sum W I instead.  The reported position is x0 + d, the
+        # centroid estimate d points to, so that dpos is its distance from
+        # the PEAKS position (the moments stay about x0, as IMCAT's)
         with np.errstate(divide="ignore", invalid="ignore"):
-            extra["dpos"] = np.where(flux > 0, np.hypot(m[:, 1, 0], m[:, 0, 1]) / flux, np.nan)
+            d = np.where(flux > 0, 1.0 / flux, np.nan)[:, None] * m[:, [1, 0], [0, 1]]
+        extra["dpos"] = np.hypot(d[:, 0], d[:, 1])
+        xc, yc = xc + np.nan_to_num(d[:, 0]), yc + np.nan_to_num(d[:, 1])
     return extra | {
         "xc": xc, "yc": yc, "niter": niter, "flags": flag,
         "snr": snr, "flux": flux, "rh": rh,

@@ -232,7 +232,12 @@ def test_imcat_offset_is_the_first_moment_over_the_aperture_flux(dx, dy):
     delta = np.hypot(dx, dy)
     expected = delta * k**2 * np.exp(-0.5 * delta**2 / (s2 + rg**2))
     assert out["dpos"] == pytest.approx(expected, rel=1e-3, abs=1e-6)
-    assert (out["x"], out["y"], out["niter"]) == (x0, y0, 0)
+    # x, y = x0 + d: d points from the PEAKS position towards the light
+    scale = expected / delta if delta else 0.0
+    assert (out["x"], out["y"]) == (pytest.approx(x0 + dx * scale, abs=1e-4),
+                                    pytest.approx(y0 + dy * scale, abs=1e-4))
+    assert np.hypot(out["x"] - x0, out["y"] - y0) == pytest.approx(out["dpos"], abs=1e-12)
+    assert out["niter"] == 0
     assert out["flux"] == pytest.approx(flux, rel=1e-4)
     it = _one(img, x0, y0, rg, centroid="iterate")
     assert it["dpos"] == pytest.approx(delta, abs=1e-5)
