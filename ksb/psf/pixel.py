@@ -1,0 +1,451 @@
+"""A pixel-level PSF model: the PSF image itself, varying across the field.
+
+Beside KSB's q* and P*sh/P*sm (:mod:`ksb.psf.model`), which describe the PSF
+only through its effect on weighted moments, metacalibration
+(:mod:`ksb.metacal`) needs the PSF as an image to deconvolve by.  This is
+the model PSFEx (Bertin 2011) and PIFF's PixelGrid (Jarvis et al. 2021)
+fit: a small image of side ``side`` (odd, the pixel response included, unit
+sum, centred on its middle pixel) whose every pixel is a polynomial of
+order ``order`` in the normalised position (u, v) of :mod:`ksb.psf.model`::
+
+    P(x, y)[i, j] = sum_t C_t[i, j] u^a_t v^b_t,
+
+fitted by linear least squares to the selected stars:
+
+1. each star's stamp is cut around its centroid, sky-subtracted, and
+   shifted so that its centre falls on the stamp's middle pixel (exact
+   sub-pixel shift of the band-limited image by a Fourier phase, on a
+   stamp ``pad`` pixels larger than the model, cropped after);
+2. each star is normalised by its flux; its pixels are weighted by
+   flux^2 / (sigma_sky^2 + model / gain);
+3. every pixel's polynomial is an independent weighted least-squares fit
+   over the stars (one small normal system per pixel, all at once);
+4. the model is re-centred (its weighted centroid at the field centre is
+   put on the middle pixel: the centre is otherwise only as good as the
+   stars' measured centroids), and each star's flux and centre are refitted
+   to it (a linear fit of f, f dx, f dy with the model's gradient);
+   pixels deviating by more than ``pixel_clip`` sigma (a neighbour's light,
+   a cosmic ray) get zero weight, and stars whose reduced chi^2 lies more
+   than ``clip`` robust sigma above the median are rejected; steps 1-4 are
+   repeated ``niter`` times.
+
+A fraction ``reserve`` of the stars (chosen at random with the seed) is
+never fitted: on those the model's flux and centre are fitted, and the
+model's weighted ellipticity and size are compared with the star's
+(:func:`validate`) -- the residuals that bound the additive shear bias of
+a PSF model error, c ~ (T_psf / T_gal) de (Paulin-Henriksson et al. 2008).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft as sfft
+
+from ..config import Config, param
+from ..errors import ConfigError, InputError
+from ..moments import weighted_moments
+from ..sky import MAD_TO_SIGMA, clipped_stats
+from ..stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
+from .model import design_matrix, poly_terms
+
+#: role of a star in the fit (column ``role`` of the PIXSTARS table)
+UNUSED, FITTED, RESERVED, REJECTED = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class PixelConfig(Config):
+    """Parameters of the pixel PSF model (ksb-psffit's --pix-* options)."""
+
+    side: int = param(None, "pix", "side of the pixel PSF model (odd); default: 12 r_h of the "
+                      "stellar locus, odd, within 15..41", ge=5, le=101, name="pix_side")
+    order: int = param(2, "", "order of the polynomial in (x, y) of every model pixel "
+                       "(PSFEx: 2)", ge=0, le=4, name="pix_order")
+    reserve: float = param(0.2, "", "fraction of the stars reserved for validation (not "
+                           "fitted)", ge=0.0, lt=0.9, name="pix_reserve")
+    clip: float = param(4.0, "sigma", "reject stars whose reduced chi^2 lies more than this "
+                        "many robust sigma above the median (0 = none)", ge=0.0,
+                        name="pix_clip")
+    sky_width: float = param(12.0, "pix", "width of the sky annulus of the stars, which starts "
+                             "outside the star's stamp (the PSF's wings bias a closer one)",
+                             ge=2.0, name="pix_sky_width")
+    sky_inner: float = 0.0
+    pixel_clip: float = 5.0    # pixels deviating by more than this many sigma get no weight
+    niter: int = 3             # register / fit / re-centre rounds
+    pad: int = 6               # stamp margin for the sub-pixel shift
+
+    def check(self):
+        if self.side is not None and self.side % 2 == 0:
+            raise ConfigError(f"{self.side} must be odd", "pix_side")
+
+
+@dataclass
+class PixelPSF:
+    """The fitted pixel PSF model.
+
+    Attributes
+    ----------
+    coef : ndarray (nterm, side, side)
+        Coefficient images C_t.
+    terms : list of (a, b)
+        Exponents of u^a v^b, in the order of ``coef``.
+    norm : ksb.psf.model.Normalisation
+        x, y (1-based) -> u, v.
+    meta : dict
+        Diagnostics (counts, reserved-star residuals).
+    """
+
+    coef: np.ndarray
+    terms: list
+    norm: object
+    meta: dict
+
+    @property
+    def side(self):
+        return self.coef.shape[-1]
+
+    @property
+    def order(self):
+        return max((a + b for a, b in self.terms), default=0)
+
+    def image(self, x, y):
+        """PSF images (N, side, side) at 1-based (x, y): unit sum, centred."""
+        u, v = self.norm(np.atleast_1d(x), np.atleast_1d(y))
+        img = np.einsum("nt,tij->nij", design_matrix(u, v, self.terms), self.coef)
+        return img / img.sum(axis=(1, 2), keepdims=True)
+
+
+def psf_image(model, x, y):
+    """The pixel PSF of a :class:`ksb.psf.model.PSFModel` at 1-based (x, y).
+
+    Returns (N, side, side) images with unit sum, pixel response included,
+    centred on the middle pixel.  Raises InputError if the model has none.
+    """
+    if getattr(model, "pixel", None) is None:
+        raise InputError("PSF model has no pixel PSF (HDU PSFPIX); rerun ksb-psffit", "PSFMODEL")
+    return model.pixel.image(x, y)
+
+
+def default_side(rh):
+    """12 r_h rounded to an odd side within 15..41."""
+    s = int(np.ceil(12.0 * rh)) if np.isfinite(rh) else 25
+    s = min(max(s, 15), 41)
+    return s + (s % 2 == 0)
+
+
+def shift_stamps(stamps, dx, dy):
+    """Stamps (N, n, n) resampled so that content at (c + dx, c + dy) moves to c.
+
+    An exact shift of band-limited images (a Fourier phase); the stamps are
+    periodic in the transform, so cut them larger than needed and crop.
+    """
+    n = stamps.shape[-1]
+    ky = 2.0 * np.pi * np.fft.fftfreq(n)[:, None]
+    kx = 2.0 * np.pi * np.fft.rfftfreq(n)[None, :]
+    ph = np.exp(1j * (kx[None] * np.asarray(dx)[:, None, None]
+                      + ky[None] * np.asarray(dy)[:, None, None]))
+    if n % 2 == 0:  # the Nyquist column has no defined sub-pixel phase
+        ph[:, :, -1] = 1.0
+        ph[:, n // 2, :] = 1.0
+    return sfft.irfft2(sfft.rfft2(stamps) * ph, s=(n, n))
+
+
+def _crop(stamps, side):
+    n = stamps.shape[-1]
+    lo = n // 2 - side // 2
+    return stamps[..., lo:lo + side, lo:lo + side]
+
+
+def _gradient(img):
+    """d/dx and d/dy of band-limited images (N, n, n), by FFT."""
+    n = img.shape[-1]
+    ky = 2.0 * np.pi * np.fft.fftfreq(n)[:, None]
+    kx = 2.0 * np.pi * np.fft.rfftfreq(n)[None, :]
+    f = sfft.rfft2(img)
+    if n % 2 == 0:
+        f[..., n // 2, :] = 0.0
+        f[..., -1] = 0.0
+    return sfft.irfft2(1j * kx * f, s=(n, n)), sfft.irfft2(1j * ky * f, s=(n, n))
+
+
+def weighted_shape(img, sigma, iters=30):
+    """Weighted ellipticity chi and size T = Tr Q / M00 of images (N, m, m).
+
+    Gaussian weight of ``sigma`` about each image's weighted centroid
+    (iterated from the middle pixel), so that the comparison of a star with
+    the model (:func:`validate`) does not depend on where either is centred.
+    """
+    n, m = img.shape[0], img.shape[-1]
+    off = np.arange(m, dtype=float) - m // 2
+    sig = np.full(n, float(sigma))
+    hb = np.full(n, 10.0 * sigma)
+    cx = np.zeros(n)
+    cy = np.zeros(n)
+    for _ in range(iters):
+        mom = weighted_moments(img, off[None, :] - cx[:, None], off[None, :] - cy[:, None],
+                               sig, hb, order=2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sx, sy = mom[:, 1, 0] / mom[:, 0, 0], mom[:, 0, 1] / mom[:, 0, 0]
+        step = np.nan_to_num(np.hypot(sx, sy))
+        cx += np.clip(np.nan_to_num(sx), -1, 1)
+        cy += np.clip(np.nan_to_num(sy), -1, 1)
+        if step.max() < 1e-9:
+            break
+    q11, q12, q22, m00 = mom[:, 2, 0], mom[:, 1, 1], mom[:, 0, 2], mom[:, 0, 0]
+    tr = q11 + q22
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.stack([(q11 - q22) / tr, 2.0 * q12 / tr], axis=1), tr / m00
+
+
+def _recentre(coef, terms, sigma):
+    """Shift the coefficient images so that the model at u = v = 0 is centred."""
+    centre = coef[[k for k, t in enumerate(terms) if t == (0, 0)][0]]
+    m0 = centre / centre.sum()
+    n = m0.shape[-1]
+    off = np.arange(n, dtype=float) - n // 2
+    dx = dy = 0.0
+    for _ in range(10):   # the weighted centroid, iterated
+        w = np.exp(-0.5 * (((off - dy) ** 2)[:, None] + ((off - dx) ** 2)[None, :]) / sigma**2)
+        s = (m0 * w).sum()
+        sx = (m0 * w * (off - dx)[None, :]).sum() / s
+        sy = (m0 * w * (off - dy)[:, None]).sum() / s
+        dx, dy = dx + sx, dy + sy
+        if abs(sx) + abs(sy) < 1e-8:
+            break
+    shifted = shift_stamps(coef, np.full(len(coef), dx), np.full(len(coef), dy))
+    return shifted, (dx, dy)
+
+
+def _fit_pixels(r, w, a):
+    """Per-pixel weighted least squares: r (N, P) ~ a (N, T) @ c (T, P)."""
+    # normal matrices per pixel: sum_j w_jp a_jt a_js
+    ata = np.einsum("jp,jt,js->pts", w, a, a)
+    atb = np.einsum("jp,jt,jp->pt", w, a, r)
+    ridge = 1e-12 * np.trace(ata, axis1=1, axis2=2)[:, None, None] * np.eye(a.shape[1])
+    return np.linalg.solve(ata + ridge, atb[..., None])[..., 0].T
+
+
+def _flux_shift(stamps, model, var):
+    """Linear fit stamps ~ f M - f d . grad M per star: flux f and residual shift d."""
+    gx, gy = _gradient(model)
+    basis = np.stack([model, gx, gy], axis=1).reshape(len(model), 3, -1)
+    wt = 1.0 / var.reshape(len(model), -1)
+    ata = np.einsum("nkp,nlp,np->nkl", basis, basis, wt)
+    atb = np.einsum("nkp,np,np->nk", basis, stamps.reshape(len(model), -1), wt)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sol = np.linalg.solve(ata + 1e-30 * np.eye(3), atb[..., None])[..., 0]
+        f = sol[:, 0]
+        return f, -sol[:, 1] / f, -sol[:, 2] / f
+
+
+@dataclass
+class PixelFit:
+    """What :func:`fit` returns besides the model: per star, in input order."""
+
+    role: np.ndarray       # UNUSED / FITTED / RESERVED / REJECTED
+    flux: np.ndarray       # fitted flux
+    dx: np.ndarray         # fitted centre - pixel centre nearest the centroid (pix)
+    dy: np.ndarray
+    chi2: np.ndarray       # reduced chi^2 of star - f model
+    e_star: np.ndarray     # (N, 2) weighted chi of the star
+    e_model: np.ndarray    # (N, 2) of the model at the star
+    t_star: np.ndarray     # weighted size Tr Q / M00 of the star (pix^2)
+    t_model: np.ndarray
+    residual: np.ndarray   # (side, side) mean normalised residual of the fitted stars
+
+
+def star_sky(padded, ix, iy, r_in, width, max_pixels=512):
+    """Clipped sky level and sigma in the annulus r_in .. r_in + width of each star."""
+    off = annulus_offsets(r_in, r_in + width, max_pixels)
+    level, sigma, _ = clipped_stats(padded.pixels(ix, iy, off))
+    return level, sigma
+
+
+def wing_level(model, r1, r2):
+    """Mean of a unit-flux PSF's extrapolated wings over the annulus r1..r2.
+
+    The azimuthally averaged profile of ``model`` (side m) over its outer
+    third is fitted with a power law I = A r^-alpha (Kolmogorov seeing:
+    alpha = 11/3; diffraction: 3), whose mean over the annulus is returned
+    (0 if the profile does not fall off).
+    """
+    m = model.shape[-1]
+    off = np.arange(m, dtype=float) - m // 2
+    r = np.hypot(off[:, None], off[None, :])
+    sel = (r >= m / 3.0) & (r <= m // 2)
+    bins = np.round(r[sel]).astype(int)
+    prof = np.bincount(bins, weights=model[sel]) / np.maximum(np.bincount(bins), 1)
+    rr = np.arange(len(prof), dtype=float)
+    use = (np.bincount(bins, minlength=len(prof)) > 0) & (prof > 0)
+    if use.sum() < 3:
+        return 0.0
+    slope, lna = np.polyfit(np.log(rr[use]), np.log(prof[use]), 1)
+    alpha = -slope
+    if not alpha > 2.05:
+        return 0.0
+    # mean of A r^-alpha over the annulus: 2 A (r1^(2-a) - r2^(2-a)) / ((a - 2)(r2^2 - r1^2))
+    a = np.exp(lna)
+    return float(2.0 * a * (r1 ** (2 - alpha) - r2 ** (2 - alpha))
+                 / ((alpha - 2.0) * (r2 * r2 - r1 * r1)))
+
+
+def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=None, rng=None,
+        source="stars"):
+    """Fit the pixel PSF model to stars.
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+    x, y : ndarray (N,)
+        Star centroids, 1-based.
+    norm : ksb.psf.model.Normalisation
+    cfg : PixelConfig
+    gain : float, optional
+        e-/ADU for the stars' Poisson noise in the weights.
+    rh : float
+        Stellar r_h (pixels), for the default side and the moments' weight.
+    mask : ndarray of bool, optional
+    saturate : float, optional
+    rng : numpy.random.Generator
+        Chooses the reserved stars.
+    source : str
+        For error messages.
+
+    Returns
+    -------
+    PixelPSF, PixelFit
+
+    Raises
+    ------
+    InputError
+        Too few clean stars for the polynomial.
+    """
+    cfg = cfg or PixelConfig()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    side = cfg.side or default_side(rh)
+    terms = poly_terms(cfg.order)
+    nterm = len(terms)
+    n = len(x)
+    big = side + 2 * cfg.pad
+    half = big // 2
+    x0 = np.asarray(x, dtype=float) - 1.0
+    y0 = np.asarray(y, dtype=float) - 1.0
+    ok = np.isfinite(x0) & np.isfinite(y0)
+    ix = np.rint(np.where(ok, x0, 0.0)).astype(np.int64)
+    iy = np.rint(np.where(ok, y0, 0.0)).astype(np.int64)
+    r_in = float(max(half + 1, cfg.sky_inner))
+    padded = PaddedImage(image, int(np.ceil(r_in + cfg.sky_width)) + 2, mask=mask,
+                         saturate=saturate)
+    raw, status = padded.stamps(ix, iy, half)
+    # each star's sky from an annulus outside its stamp: the wings of the PSF
+    # (r^-11/3 for Kolmogorov seeing) bias ksb-measure's closer annulus high
+    # by enough to shrink the model by ~2e-3 in size
+    sky, sig = star_sky(padded, ix, iy, r_in, cfg.sky_width)
+    ok &= np.isfinite(sky)
+    sigma_sky = float(np.nanmedian(sig)) if np.isfinite(sig).any() else np.nan
+    sky = np.where(np.isfinite(sky), sky, 0.0)
+    raw0 = raw
+    raw = raw0 - sky[:, None, None]
+    core = _crop(status, side)
+    ok &= ~((core & (BAD | OFF_IMAGE | SATURATED)) != 0).any(axis=(1, 2))
+    raw[~np.isfinite(raw)] = 0.0
+    # the margin may hold bad pixels: they carry no light (the crop is clean)
+    role = np.full(n, UNUSED, dtype=np.int16)
+    role[ok] = FITTED
+    usable = np.flatnonzero(ok)
+    nres = int(round(cfg.reserve * len(usable)))
+    if nres:
+        role[rng.choice(usable, size=nres, replace=False)] = RESERVED
+    if (role == FITTED).sum() < nterm + 1:
+        raise InputError(f"{int((role == FITTED).sum())} clean stars to fit the pixel PSF of "
+                         f"order {cfg.order} (needs {nterm + 1}); lower --pix-order or "
+                         "--pix-reserve", source)
+    u, v = norm(x, y)
+    a = design_matrix(u, v, terms)
+    dx = np.where(ok, x0 - ix, 0.0)
+    dy = np.where(ok, y0 - iy, 0.0)
+    sig_w = max(np.sqrt(2.0) * rh / 1.1774, 1.0) if np.isfinite(rh) else 1.5
+    var0 = float(sigma_sky) ** 2
+    g = float(gain) if gain and gain > 0 else np.inf
+    flux = None
+    pixw = np.ones((n, side, side))
+    coef = None
+    for it in range(cfg.niter):
+        reg = _crop(shift_stamps(raw, dx, dy), side)
+        if flux is None:
+            flux = reg.sum(axis=(1, 2))
+            model_j = np.clip(reg, 0.0, None) / np.where(flux > 0, flux, 1.0)[:, None, None]
+        good = role == FITTED
+        good &= flux > 0
+        fl = np.where(flux > 0, flux, 1.0)
+        var = (var0 + np.clip(fl[:, None, None] * model_j, 0.0, None) / g) / fl[:, None, None]**2
+        w = pixw / var
+        sel = np.flatnonzero(good)
+        coef = _fit_pixels((reg / fl[:, None, None])[sel].reshape(len(sel), -1),
+                           w[sel].reshape(len(sel), -1), a[sel]).reshape(nterm, side, side)
+        coef, _ = _recentre(coef, terms, sig_w)
+        model_j = np.einsum("nt,tij->nij", a, coef)
+        model_j /= model_j.sum(axis=(1, 2), keepdims=True)
+        # refit each star's flux and centre to the model, clip pixels and stars
+        var_abs = var0 + np.clip(fl[:, None, None] * model_j, 0.0, None) / g
+        f, ex, ey = _flux_shift(reg, model_j, var_abs / pixw.clip(1e-12))
+        upd = ok & np.isfinite(f) & (f > 0) & (np.abs(ex) < 1.0) & (np.abs(ey) < 1.0)
+        flux = np.where(upd, f, flux)
+        dx = np.where(upd, dx + ex, dx)
+        dy = np.where(upd, dy + ey, dy)
+        # the star's own wings in its sky annulus, extrapolated from the model
+        wing = wing_level(coef[terms.index((0, 0))] / coef[terms.index((0, 0))].sum(), r_in,
+                          r_in + cfg.sky_width)
+        raw = raw0 - (sky - np.where(np.isfinite(flux), flux, 0.0) * wing)[:, None, None]
+        if it == cfg.niter - 1:
+            break
+        reg = _crop(shift_stamps(raw, dx, dy), side)
+        res = (reg - flux[:, None, None] * model_j) / np.sqrt(var_abs)
+        pixw = (np.abs(res) <= cfg.pixel_clip).astype(float)
+        chi2 = (res**2 * pixw).sum(axis=(1, 2)) / np.maximum(pixw.sum(axis=(1, 2)) - 3, 1)
+        if cfg.clip:
+            cur = role == FITTED
+            med = np.median(chi2[cur])
+            mad = MAD_TO_SIGMA * np.median(np.abs(chi2[cur] - med))
+            out = cur & (chi2 > med + cfg.clip * max(mad, 1e-3 * med))
+            if (cur & ~out).sum() >= nterm + 1:
+                role[out] = REJECTED
+
+    reg = _crop(shift_stamps(raw, dx, dy), side)
+    var_abs = var0 + np.clip(flux[:, None, None] * model_j, 0.0, None) / g
+    res = (reg - flux[:, None, None] * model_j) / np.sqrt(var_abs)
+    chi2 = (res**2).sum(axis=(1, 2)) / max(side * side - 3, 1)
+    e_star, t_star = weighted_shape(reg, sig_w)
+    e_model, t_model = weighted_shape(model_j, sig_w)
+    fitted = role == FITTED
+    norm_res = (reg / flux[:, None, None] - model_j)[fitted].mean(axis=0)
+    pf = PixelFit(role=role, flux=np.where(ok, flux, np.nan), dx=np.where(ok, dx, np.nan),
+                  dy=np.where(ok, dy, np.nan), chi2=np.where(ok, chi2, np.nan),
+                  e_star=np.where(ok[:, None], e_star, np.nan),
+                  e_model=np.where(ok[:, None], e_model, np.nan),
+                  t_star=np.where(ok, t_star, np.nan), t_model=np.where(ok, t_model, np.nan),
+                  residual=norm_res)
+    meta = validate(pf)
+    meta.update(weight_sigma=sig_w, sigma_sky=sigma_sky, wing=wing, nfit=int(fitted.sum()), nreserve=int((role == RESERVED).sum()),
+                nreject=int((role == REJECTED).sum()), side=side)
+    return PixelPSF(coef=coef, terms=terms, norm=norm, meta=meta), pf
+
+
+def validate(pf, role=RESERVED):
+    """Mean and scatter of model - star ellipticity and relative size.
+
+    Returns a dict: de1, de2, dt (means of e_model - e_star and of
+    (T_model - T_star) / T_star over the stars of ``role``), their standard
+    deviations (sde1, sde2, sdt) and errors of the means (ede1, ede2, edt),
+    and the median reduced chi^2 (chi2).
+    """
+    sel = (pf.role == role) & np.isfinite(pf.t_star) & np.isfinite(pf.t_model)
+    de = pf.e_model[sel] - pf.e_star[sel]
+    dt = (pf.t_model[sel] - pf.t_star[sel]) / pf.t_star[sel]
+    nsel = int(sel.sum())
+    out = {"n": nsel}
+    for key, vals in (("de1", de[:, 0]), ("de2", de[:, 1]), ("dt", dt)):
+        out[key] = float(vals.mean()) if nsel else np.nan
+        out["s" + key] = float(vals.std(ddof=1)) if nsel > 1 else np.nan
+        out["e" + key] = out["s" + key] / np.sqrt(nsel) if nsel > 1 else np.nan
+    out["chi2"] = float(np.median(pf.chi2[sel])) if nsel else np.nan
+    return out
