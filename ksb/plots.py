@@ -4,7 +4,10 @@
   rhmagfig) with the stellar locus box, the stars used, the stars rejected
   by the q* clipping and the saturated ones;
 * ``PREFIX_whiskers.png``: star ellipticities across the field before and
-  after the anisotropy correction chi - P*sm q*(x, y).
+  after the anisotropy correction chi - P*sm q*(x, y);
+* ``PREFIX_psfpix.png``: the pixel PSF model at the field centre, the mean
+  model - star residual of the fitted stars, and the model - star
+  ellipticity and size residuals of the reserved stars across the field.
 """
 
 import numpy as np
@@ -97,4 +100,65 @@ def psffit_plots(prefix, shapes, stars, locus, model):
         ax.set_xlabel("x [pix]")
     axes[0].set_ylabel("y [pix]")
     save_figure(fig, f"{prefix}_whiskers.png")
+    plt.close(fig)
+
+
+def psfpix_plots(prefix, model, pixstars):
+    """Write ``PREFIX_psfpix.png`` (the pixel PSF model and its residuals).
+
+    Parameters
+    ----------
+    prefix : str
+    model : ksb.psf.model.PSFModel (with ``pixel``)
+    pixstars : structured ndarray (PIXSTARS)
+    """
+    from .psf.pixel import FITTED, RESERVED
+
+    plt = pyplot()
+    pix = model.pixel
+    ny, nx = model.image_shape
+    centre = pix.image([0.5 * (nx + 1)], [0.5 * (ny + 1)])[0]
+    fig, axes = plt.subplots(2, 2, figsize=(10, 9))
+    ax = axes[0, 0]
+    im = ax.imshow(np.log10(np.clip(centre, centre.max() * 1e-5, None)), origin="lower",
+                   cmap="viridis")
+    fig.colorbar(im, ax=ax, shrink=0.8, label="log10 PSF")
+    ax.set_title(f"pixel PSF at the field centre ({pix.side}^2, order {pix.order})")
+    res = pix.meta.get("residual")
+    ax = axes[0, 1]
+    if res is not None:
+        lim = np.abs(res).max() or 1.0
+        im = ax.imshow(res / centre.max(), origin="lower", cmap="RdBu_r",
+                       vmin=-lim / centre.max(), vmax=lim / centre.max())
+        fig.colorbar(im, ax=ax, shrink=0.8, label="(star - model) / model peak")
+    ax.set_title("mean normalised residual, fitted stars")
+    role = pixstars["role"]
+    de1 = pixstars["e1model"] - pixstars["e1star"]
+    de2 = pixstars["e2model"] - pixstars["e2star"]
+    dt = (pixstars["tmodel"] - pixstars["tstar"]) / pixstars["tstar"]
+    ax = axes[1, 0]
+    scale = 0.08 * max(nx, ny) / 0.01   # a residual of 0.01 is 8 % of the field
+    for sel, colour in ((role == FITTED, "0.6"), (role == RESERVED, "C3")):
+        _whiskers(ax, pixstars["x"][sel], pixstars["y"][sel], de1[sel], de2[sel], scale,
+                  colors=colour, linewidths=1.0)
+    _whiskers(ax, np.array([0.1 * nx]), np.array([-0.04 * ny]), np.array([0.01]),
+              np.array([0.0]), scale, colors="k", linewidths=2)
+    ax.text(0.1 * nx, -0.07 * ny, "0.01", ha="center", va="top")
+    ax.set_xlim(0.5, nx + 0.5)
+    ax.set_ylim(-0.1 * ny, ny + 0.5)
+    ax.set_aspect("equal")
+    m = pix.meta
+    ax.set_title(f"e(model) - e(star); reserved (red): <de> = ({m['de1']:+.1e}, "
+                 f"{m['de2']:+.1e})", fontsize=9)
+    ax = axes[1, 1]
+    for sel, colour, label in ((role == FITTED, "0.6", "fitted"),
+                               (role == RESERVED, "C3", "reserved")):
+        vals = dt[sel & np.isfinite(dt)]
+        if vals.size:
+            ax.hist(vals, bins=30, color=colour, alpha=0.7, label=label)
+    ax.set_xlabel("(T(model) - T(star)) / T(star)")
+    ax.set_title(f"size residuals; reserved: <dT/T> = {m['dt']:+.1e}", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, f"{prefix}_psfpix.png")
     plt.close(fig)

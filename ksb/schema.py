@@ -194,6 +194,34 @@ TABLES["pshpsm"] = (
     Column("nstar", I4, "", "stars without problems at this scale"),
 )
 
+# ksb-psffit, HDU PSFPIX: the pixel PSF model (ksb.psf.pixel), one row per term:
+# P(x, y) = sum_rows image u^xpow v^ypow, u, v as for QPOLY (header keywords)
+TABLES["psfpix"] = (
+    _col("qpoly", "xpow"),
+    _col("qpoly", "ypow"),
+    Column("image", F8, "", "coefficient image of u^xpow v^ypow (PIXSIDE^2 pixels, centre "
+           "at the middle pixel)"),
+)
+
+# ksb-psffit, HDU PIXSTARS: the stars offered to the pixel PSF fit
+TABLES["pixstars"] = (
+    ID,
+    X,
+    Y,
+    Column("role", I2, "", "0 unusable (bad pixels), 1 fitted, 2 reserved for validation, "
+           "3 rejected (chi^2 outlier)"),
+    Column("pixflux", F8, "ADU", "flux fitted with the pixel model"),
+    Column("pixdx", F8, "pix", "fitted centre minus the nearest pixel centre, x"),
+    Column("pixdy", F8, "pix", "fitted centre minus the nearest pixel centre, y"),
+    Column("pixchi2", F8, "", "reduced chi^2 of star - flux * model"),
+    Column("e1star", F8, "", "weighted chi_1 of the star (Gaussian weight PIXWSIG)"),
+    Column("e2star", F8, "", "weighted chi_2 of the star"),
+    Column("e1model", F8, "", "weighted chi_1 of the model at the star"),
+    Column("e2model", F8, "", "weighted chi_2 of the model at the star"),
+    Column("tstar", F8, "pix2", "weighted size Tr Q / M00 of the star"),
+    Column("tmodel", F8, "pix2", "weighted size Tr Q / M00 of the model at the star"),
+)
+
 # ksb-shear: one row per selected galaxy
 TABLES["shear"] = (
     ID,

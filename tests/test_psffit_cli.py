@@ -48,7 +48,7 @@ def test_psffit_writes_the_model(field, tmp_path):
     assert status == 0 and stdout == ""
     with fitsio.FITS(out) as f:
         names = [h.get_extname() for h in f]
-    assert names[1:] == ["STARS", "QPOLY", "PSHPSM", "QPOLYRG"]
+    assert names[1:] == ["STARS", "QPOLY", "PSHPSM", "QPOLYRG", "PSFPIX", "PIXSTARS"]
     _model, stars, head = psffile.read(out)
     assert head["ORDER"] == 2 and head["NSTARS"] == (stars["used"] == 1).sum() >= 7
     assert head["RHSRC"] == "auto" and head["IMNAXIS1"] == 512

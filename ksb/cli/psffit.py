@@ -3,6 +3,8 @@
 import os
 from dataclasses import replace
 
+import numpy as np
+
 from .. import flags as F
 from .. import schema
 from ..config import Option, from_values
@@ -13,6 +15,7 @@ from ..plots import pyplot
 from ..provenance import config_from_history, wrap
 from ..psf import FitConfig, StarSelectConfig, build
 from ..psf.file import write as write_psfmodel
+from ..psf.pixel import PixelConfig
 from ..selection import REQUIRED, SelectionConfig
 from .common import Tool
 from .measure import MASK as MEASURE_MASK
@@ -27,11 +30,13 @@ REMEASURE_OPTIONS = tuple(
     for o in MeasureConfig.options(exclude=("saturate", "magzp")) + (MEASURE_MASK,))
 _REMEASURE = tuple(o.name for o in REMEASURE_OPTIONS)
 
-PLOT = Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
-              "(needs matplotlib: pip install 'ksb[plot]')")
+PLOT = Option("plot", str, None, "", "write PREFIX_rhmag.png, PREFIX_whiskers.png and "
+              "PREFIX_psfpix.png (needs matplotlib: pip install 'ksb[plot]')")
+GAIN = Option("gain", float, None, "e-/ADU", "gain for the stars' Poisson noise in the pixel "
+              "PSF fit; default: header GAIN (none: sky noise only)", gt=0.0)
 
 OPTIONS = (SelectionConfig.options(exclude=("snr_min",)) + StarSelectConfig.options()
-           + FitConfig.options() + (PLOT,) + REMEASURE_OPTIONS)
+           + FitConfig.options() + PixelConfig.options() + (GAIN, PLOT) + REMEASURE_OPTIONS)
 
 DESCRIPTION = (
     "Method (Erben et al. 2001, steps 3-6 of sect. 5): the cuts of step 3-4 "
@@ -46,12 +51,22 @@ DESCRIPTION = (
     "and the fit repeated; the kept stars remeasured on IMAGE at every filter scale "
     "(the stars with problems at a scale dropped) and the mean, scatter and count of "
     "tr[P*sh]/tr[P*sm] stored per scale. "
+    "The pixel PSF model (PSFEx-like, for ksb-metacal): a pix_side^2 image whose pixels are "
+    "polynomials of order pix_order in u, v, fitted by weighted least squares to the clean "
+    "locus stars after sub-pixel registration (Fourier shift), each star's sky from an "
+    "annulus outside its stamp corrected for its own extrapolated wings, flux and centre "
+    "refitted to the model, 5-sigma pixels and pix_clip-sigma chi^2 outliers rejected, "
+    "a fraction pix_reserve of the stars (chosen with --seed) not fitted but used to "
+    "validate: header PIXDE1 PIXDE2 PIXDT = mean model - star weighted ellipticity and "
+    "relative size on them. "
     "Output: HDU STARS (every object in the locus box: " + schema.help_columns("stars")
     + "; used = 1 for the final fit, flags with the reasons for the others: "
     + ", ".join(f"{f.name}={f.bit}" for f in F.FLAGS if f.bit >= F.SEL_BORDER)
     + "), HDU QPOLY (" + schema.help_columns("qpoly") + "), HDU PSHPSM ("
     + schema.help_columns("pshpsm") + "), HDU QPOLYRG (" + schema.help_columns("qpolyrg")
-    + "). The STARS header records ORDER, NSTARS, the locus bounds (RHMIN RHMAX "
+    + "), HDU PSFPIX (" + schema.help_columns("psfpix") + "), HDU PIXSTARS ("
+    + schema.help_columns("pixstars") + "; absent with the pixel model if too few clean "
+    "stars: a warning). The STARS header records ORDER, NSTARS, the locus bounds (RHMIN RHMAX "
     "MAGBRI MAGFNT MAGSAT) and how each was chosen, and the counts of every cut. "
     "Too few stars for the polynomial: one-line error, exit status 2."
 )
@@ -81,7 +96,8 @@ def run(r):
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "sky"),
                                nonempty=True)
     image, ihead = read_science_image(image_path)
-    saturate = image_meta(ihead, {"saturate": c["saturate"]})["saturate"]
+    meta = image_meta(ihead, {"saturate": c["saturate"], "gain": c["gain"]})
+    saturate = meta["saturate"]
     mcfg, mask_path = measure_config(c, shead.get("HISTORY", []), shapes_path, r.log,
                                      saturate)
     mask = None
@@ -93,11 +109,16 @@ def run(r):
     selcfg = r.make(SelectionConfig)
     starcfg = r.make(StarSelectConfig, saturate=saturate)
     fitcfg = r.make(FitConfig)
+    pixcfg = r.make(PixelConfig)
     model, stars, locus, info = build(shapes, image, selcfg, starcfg, fitcfg, mcfg,
-                                      mask=mask, source=shapes_path)
+                                      mask=mask, source=shapes_path, pixel_cfg=pixcfg,
+                                      gain=meta["gain"], log=r.log,
+                                      rng=np.random.default_rng(c["seed"]))
     if c["plot"]:
-        from ..plots import psffit_plots
+        from ..plots import psffit_plots, psfpix_plots
         psffit_plots(c["plot"], shapes, stars, locus, model)
+        if model.pixel is not None:
+            psfpix_plots(c["plot"], model, info["pixstars"])
     cards = r.cards(previous=shead.get("HISTORY", []))
     # the measurement actually used for the stars at every filter scale
     cards += [("HISTORY", line, "") for item in
@@ -105,11 +126,16 @@ def run(r):
               for line in wrap(f"ksb-psffit remeasure: {item}")]
     cards += [("HISTORY", line, "") for line in wrap(f"ksb-psffit remeasure: mask = "
                                                       f"{mask_path!r}")]
-    write_psfmodel(r.output, model, stars, cards, locus, info)
+    write_psfmodel(r.output, model, stars, cards, locus, info, info.get("pixstars"))
     r.log(f"{info['nstars']} stars kept of {info['ncand']} in the locus "
           f"(r_h {locus.rh_min:.3f}-{locus.rh_max:.3f} px, mag {locus.mag_bright:.2f}-"
           f"{locus.mag_faint:.2f}); sigma_q = {model.sigma_q[0]:.3g}, "
           f"{model.sigma_q[1]:.3g} pix^2 -> {r.output}")
+    if model.pixel is not None:
+        m = model.pixel.meta
+        r.log(f"pixel PSF {model.pixel.side}^2, order {model.pixel.order}: {m['nfit']} stars "
+              f"fitted, {m['nreject']} rejected; on {m['nreserve']} reserved stars model - star "
+              f"de = ({m['de1']:+.1e}, {m['de2']:+.1e}), dT/T = {m['dt']:+.1e}")
 
 
 TOOL = Tool(
@@ -120,8 +146,8 @@ TOOL = Tool(
     [("SHAPES", "FITS table from ksb-measure for the whole image."),
      ("IMAGE", ("The FITS image SHAPES was measured on (the stars are remeasured at "
                 "every filter scale)."))],
-    OPTIONS, run, DESCRIPTION,
-    configs=(SelectionConfig, StarSelectConfig, FitConfig))
+    OPTIONS, run, DESCRIPTION, seed=True,
+    configs=(SelectionConfig, StarSelectConfig, FitConfig, PixelConfig))
 
 
 def main(argv=None):

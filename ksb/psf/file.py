@@ -16,6 +16,17 @@ Layout (one FITS file, tables from :mod:`ksb.schema`)::
     HDU 4 QPOLYRG  the q* polynomials of the same stars measured at each
                    filter scale: rg, xpow, ypow, q1, q2 (for ksb-shear
                    --q-scale rg; NaN where a scale had too few stars).
+    HDU 5 PSFPIX   the pixel PSF model (:mod:`ksb.psf.pixel`), one row per
+                   term u^xpow v^ypow with its coefficient image (PSFEx's
+                   PSF_MASK layout); header PIXSIDE, PIXORDER, the same
+                   u, v normalisation as QPOLY, and the diagnostics of the
+                   fit and of the reserved stars (PIXDE1 PIXDE2 PIXDT ...).
+    HDU 6 PIXSTARS the stars offered to the pixel fit: role (fitted,
+                   reserved, rejected), fitted flux and centre, chi^2, and
+                   the weighted ellipticity and size of star and model.
+
+HDUs 5 and 6 are absent when the pixel model could not be fitted (too few
+clean stars); :func:`read` then gives ``model.pixel = None``.
 
 Keywords of the STARS header that ksb-shear uses: RHMAX (upper edge of
 the locus: galaxies lie above it), MAGSAT (saturation magnitude, when the
@@ -117,7 +128,67 @@ def qpolyrg_table(model):
     return t
 
 
-def write(path, model, stars, cards=(), locus=None, info=None):
+#: PSFPIX header keyword -> (key of PixelPSF.meta, comment)
+PIXEL_CARDS = (
+    ("NPIXFIT", "nfit", "stars fitted by the pixel PSF model"),
+    ("NPIXRES", "nreserve", "stars reserved for validation (not fitted)"),
+    ("NPIXREJ", "nreject", "stars rejected as chi^2 outliers"),
+    ("PIXWSIG", "weight_sigma", "sigma of the weight of e, T diagnostics [pix]"),
+    ("PIXDE1", "de1", "reserved stars: mean e1(model) - e1(star)"),
+    ("PIXDE2", "de2", "reserved stars: mean e2(model) - e2(star)"),
+    ("PIXDT", "dt", "reserved stars: mean (T(model) - T(star))/T(star)"),
+    ("PIXSDE1", "sde1", "reserved stars: scatter of e1 residuals"),
+    ("PIXSDE2", "sde2", "reserved stars: scatter of e2 residuals"),
+    ("PIXSDT", "sdt", "reserved stars: scatter of dT/T"),
+    ("PIXEDE1", "ede1", "error of PIXDE1"),
+    ("PIXEDE2", "ede2", "error of PIXDE2"),
+    ("PIXEDT", "edt", "error of PIXDT"),
+    ("PIXCHI2", "chi2", "reserved stars: median reduced chi^2"),
+    ("PIXSKYS", "sigma_sky", "sky sigma of the star stamps [ADU]"),
+    ("PIXWING", "wing", "own-wing level in the sky annulus / flux [pix-2]"),
+)
+
+
+def psfpix_table(pixel):
+    """The PSFPIX table of a :class:`ksb.psf.pixel.PixelPSF`."""
+    side = pixel.side
+    t = np.zeros(len(pixel.terms), dtype=[("xpow", "i4"), ("ypow", "i4"),
+                                         ("image", "f8", (side, side))])
+    t["xpow"] = [a for a, _ in pixel.terms]
+    t["ypow"] = [b for _, b in pixel.terms]
+    t["image"] = pixel.coef
+    return t
+
+
+def pixstars_table(rows, pf):
+    """The PIXSTARS table: the stars offered to the pixel fit and how they fared."""
+    t = schema.empty("pixstars", len(rows))
+    t["id"], t["x"], t["y"] = rows["id"], rows["x"], rows["y"]
+    t["role"] = pf.role
+    t["pixflux"], t["pixdx"], t["pixdy"], t["pixchi2"] = pf.flux, pf.dx, pf.dy, pf.chi2
+    t["e1star"], t["e2star"] = pf.e_star[:, 0], pf.e_star[:, 1]
+    t["e1model"], t["e2model"] = pf.e_model[:, 0], pf.e_model[:, 1]
+    t["tstar"], t["tmodel"] = pf.t_star, pf.t_model
+    return t
+
+
+def pixel_cards(pixel):
+    """Header cards of the PSFPIX HDU."""
+    norm, m = pixel.norm, pixel.meta
+    cards = [("PIXSIDE", int(pixel.side), "side of the model images [pix]"),
+             ("PIXORDER", int(pixel.order), "order of the polynomial of each pixel"),
+             ("XOFF", norm.xoff, "u = (x - XOFF) / XSCALE"),
+             ("XSCALE", norm.xscale, "u = (x - XOFF) / XSCALE"),
+             ("YOFF", norm.yoff, "v = (y - YOFF) / YSCALE"),
+             ("YSCALE", norm.yscale, "v = (y - YOFF) / YSCALE")]
+    cards += [(key, _f(m.get(name)) if name not in ("nfit", "nreserve", "nreject")
+               else int(m.get(name, 0)), text) for key, name, text in PIXEL_CARDS]
+    cards.append(("COMMENT", "PSF(x, y) = sum over rows of image u^xpow v^ypow, normalised "
+                  "to unit sum; pixel response included; centre at the middle pixel", ""))
+    return cards
+
+
+def write(path, model, stars, cards=(), locus=None, info=None, pixstars=None):
     """Write the PSF model file (atomically).
 
     Parameters
@@ -149,6 +220,10 @@ def write(path, model, stars, cards=(), locus=None, info=None):
         extra.append((qpolyrg_table(model), "QPOLYRG",
                       [("COMMENT", ("q* polynomials of the stars measured at each "
                                     "filter scale rg (same u, v as QPOLY)"), "")], "qpolyrg"))
+    if model.pixel is not None:
+        extra.append((psfpix_table(model.pixel), "PSFPIX", pixel_cards(model.pixel), "psfpix"))
+        if pixstars is not None:
+            extra.append((pixstars, "PIXSTARS", [], "pixstars"))
     write_table(path, stars, header=head, table_name="stars", extname="STARS",
                 extra_hdus=extra, primary=summary)
 
@@ -219,5 +294,29 @@ def read(path):
                 q_coef[si, k] = row["q1"], row["q2"]
     model = PSFModel(order=int(qhead.get("ORDER", max(i + j for i, j in terms))), terms=terms,
                      coef=coef, norm=norm, pshpsm=table, image_shape=shape, sigma_q=sigma_q,
-                     meta=meta, q_scales=q_scales, q_coef=q_coef)
+                     meta=meta, q_scales=q_scales, q_coef=q_coef, pixel=read_pixel(path))
     return model, stars, head
+
+
+def read_pixel(path):
+    """The pixel PSF model of a PSF model file (HDU PSFPIX), or None if it has none."""
+    from .pixel import PixelPSF
+
+    try:
+        tab, head = read_table(path, ext="PSFPIX", required=("xpow", "ypow", "image"),
+                               nonempty=True)
+    except InputError:
+        return None
+    coef = np.asarray(tab["image"], dtype=float)
+    if coef.ndim != 3 or coef.shape[1] != coef.shape[2] or coef.shape[1] % 2 == 0:
+        raise InputError(f"PSFPIX images have shape {coef.shape[1:]}, not odd squares", path)
+    norm = Normalisation(_key(head, "XOFF", path), _key(head, "XSCALE", path),
+                         _key(head, "YOFF", path), _key(head, "YSCALE", path))
+    meta = {}
+    for key, name, _ in PIXEL_CARDS:
+        try:
+            meta[name] = float(head.get(key, "nan"))
+        except (TypeError, ValueError):
+            meta[name] = float("nan")
+    terms = [(int(a), int(b)) for a, b in zip(tab["xpow"], tab["ypow"])]
+    return PixelPSF(coef=coef, terms=terms, norm=norm, meta=meta)

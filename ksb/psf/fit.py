@@ -238,7 +238,7 @@ class FitConfig(Config):
 
 
 def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=None,
-          source="SHAPES"):
+          source="SHAPES", pixel_cfg=None, gain=None, rng=None, log=None):
     """ksb-psffit's kernel: star selection, q* fit, P*sh/P*sm table.
 
     Parameters
@@ -257,6 +257,15 @@ def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=Non
         Bad pixels.
     source : str
         Name of SHAPES for error messages.
+    pixel_cfg : ksb.psf.pixel.PixelConfig, optional
+        Also fit the pixel PSF model (:mod:`ksb.psf.pixel`) to the clean
+        locus stars; None: no pixel model.
+    gain : float, optional
+        e-/ADU, for the stars' Poisson noise in the pixel fit.
+    rng : numpy.random.Generator, optional
+        Chooses the stars reserved for validating the pixel model.
+    log : callable(str), optional
+        Told when the pixel model cannot be fitted (the rest still is).
 
     Returns
     -------
@@ -266,7 +275,8 @@ def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=Non
     locus : ksb.psf.stars.Locus
     info : dict
         Counts and diagnostics (selection counts, candidates, saturated,
-        clipped, mean corrected star ellipticity and its error).
+        clipped, mean corrected star ellipticity and its error); with a
+        pixel model, ``pixstars``: the PIXSTARS table.
     """
     n = len(shapes)
     if n == 0:
@@ -323,8 +333,29 @@ def build(shapes, image, selection_cfg, star_cfg, fit_cfg, measure_cfg, mask=Non
     meta = {"rh_min": locus.rh_min, "rh_max": locus.rh_max, "rh_centre": locus.rh_centre,
             "mag_bright": locus.mag_bright, "mag_faint": locus.mag_faint,
             "mag_sat": locus.mag_sat, "sat_level": locus.sat_level, "nstars": nu}
+    pixel = None
+    if pixel_cfg is not None:
+        pixel, info["pixstars"] = _pixel_model(image, rows[usable], norm, pixel_cfg, gain,
+                                               locus, mask, star_cfg.saturate, rng, source,
+                                               log)
     model = PSFModel(order=fit_cfg.order, terms=fit.terms, coef=fit.coef, norm=norm,
                      pshpsm=table, image_shape=tuple(image.shape), sigma_q=fit.sigma,
                      meta=meta, q_scales=np.asarray(fit_cfg.scales, dtype=float),
-                     q_coef=q_coef)
+                     q_coef=q_coef, pixel=pixel)
     return model, stars, locus, info
+
+
+def _pixel_model(image, rows, norm, cfg, gain, locus, mask, saturate, rng, source, log):
+    """The pixel PSF model of the clean locus stars, or (None, None) with a warning."""
+    from .file import pixstars_table
+    from .pixel import fit as pixel_fit
+
+    try:
+        pixel, pf = pixel_fit(image, rows["x"], rows["y"], norm, cfg, gain=gain,
+                              rh=locus.rh_centre, mask=mask, saturate=saturate, rng=rng,
+                              source=source)
+    except InputError as exc:
+        if log is not None:
+            log(f"warning: no pixel PSF model: {exc.problem}")
+        return None, None
+    return pixel, pixstars_table(rows, pf)

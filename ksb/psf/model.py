@@ -112,6 +112,8 @@ class PSFModel:
     sigma_q : ndarray (2,)
     meta : dict
         Header keywords of the model (locus bounds, counts, ...).
+    pixel : ksb.psf.pixel.PixelPSF or None
+        The pixel-level PSF model (metacalibration deconvolves by it).
     """
 
     order: int
@@ -124,6 +126,7 @@ class PSFModel:
     meta: dict = field(default_factory=dict)
     q_scales: np.ndarray = None   # (S,) scales of the per-scale q* fits, or None
     q_coef: np.ndarray = None     # (S, nterm, 2); NaN rows where a scale had too few stars
+    pixel: object = None          # ksb.psf.pixel.PixelPSF (HDU PSFPIX), or None
 
     def q(self, x, y):
         """q*(x, y) at 1-based FITS positions, shape (N, 2), pix^2."""

@@ -425,7 +425,7 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
                   t_star=np.where(ok, t_star, np.nan), t_model=np.where(ok, t_model, np.nan),
                   residual=norm_res)
     meta = validate(pf)
-    meta.update(weight_sigma=sig_w, sigma_sky=sigma_sky, wing=wing, nfit=int(fitted.sum()), nreserve=int((role == RESERVED).sum()),
+    meta.update(residual=norm_res, weight_sigma=sig_w, sigma_sky=sigma_sky, wing=wing, nfit=int(fitted.sum()), nreserve=int((role == RESERVED).sum()),
                 nreject=int((role == REJECTED).sum()), side=side)
     return PixelPSF(coef=coef, terms=terms, norm=norm, meta=meta), pf
 
