@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from .errors import ConfigError
 
 #: Section names a shared config file may hold, one per tool.
-SECTIONS = ("stuff", "skymaker", "findpeaks", "measure", "psffit", "shear")
+SECTIONS = ("stuff", "skymaker", "findpeaks", "measure", "psffit", "metacal", "shear")
 
 _PARAM = "ksb.param"
 _NESTED = "ksb.nested"

@@ -318,6 +318,129 @@ def metacal_stamps(stamps, psf_hat, sigma, dg, half, noise=None, band=1e-4, p_fl
     return out
 
 
+# -- the production kernel: the shear expanded to second order in dg --------------------
+
+def moment_transforms(fields, n):
+    """Transforms of f, and their k-derivatives, on an n x n grid with origin n // 2.
+
+    Returns (..., 6, n, n // 2 + 1): F, dF/dkx, dF/dky, d2F/dkx2, d2F/dkxdky,
+    d2F/dky2, with F(k) = sum_x f(x) exp(-i k.x) (x from the centre pixel),
+    so that dF/dkx = FFT(-i x f) and d2F/dkx dky = FFT(-x y f): exact
+    derivatives of the transform of the finite stamp.
+    """
+    f = _centred(np.asarray(fields, dtype=float))
+    x = np.fft.fftfreq(n) * n
+    xx, yy = x[None, :], x[:, None]
+    stack = np.stack([f, xx * f, yy * f, xx * xx * f, xx * yy * f, yy * yy * f], axis=-3)
+    out = sfft.rfft2(stack)
+    out[..., 1:3, :, :] *= -1j
+    out[..., 3:, :, :] *= -1.0
+    return out
+
+
+def psf_moment_basis(coef, n, rotate=False):
+    """:func:`moment_transforms` of the pixel model's coefficient images (nterm, m, m).
+
+    With ``rotate`` the images are first turned by 90 degrees (the PSF of the
+    fixnoise field, see :func:`metacal_taylor`).  A PSF at (u, v) has the
+    moment transforms ``design(u, v) @ basis`` divided by its F(0).
+    """
+    c = embed(coef, n)
+    if rotate:
+        c = np.rot90(c, k=-1, axes=(-2, -1))
+    return moment_transforms(c, n)
+
+
+def _deconvolved_taylor(f, p):
+    """D = F/P and its first and second k-derivatives, from moment transforms."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = np.where(np.abs(p[:, 0]) > 0, 1.0 / p[:, 0], 0.0)
+        d = f[:, 0] * inv
+        dx = (f[:, 1] - d * p[:, 1]) * inv
+        dy = (f[:, 2] - d * p[:, 2]) * inv
+        dxx = (f[:, 3] - 2.0 * dx * p[:, 1] - d * p[:, 3]) * inv
+        dxy = (f[:, 4] - dx * p[:, 2] - dy * p[:, 1] - d * p[:, 4]) * inv
+        dyy = (f[:, 5] - 2.0 * dy * p[:, 2] - d * p[:, 5]) * inv
+    return d, dx, dy, dxx, dxy, dyy
+
+
+def _taylor_terms(parts, kx, ky):
+    """First- and second-order terms of D(S k) for the g1 and the g2 shears.
+
+    With GalSim's S = I + g1 s1 + g2 s2 + |g|^2 / 2 I + O(g^3)
+    (s1 = diag(1, -1), s2 = [[0, 1], [1, 0]]) and delta = S k - k:
+    D(Sk) = D + delta . grad D + 1/2 delta^T H delta + O(g^3).
+    Returns (a1, b1, a2, b2): D(S k) = D + g a + g^2 b for shear g along
+    component 1 or 2.
+    """
+    d, dx, dy, dxx, dxy, dyy = parts
+    radial = 0.5 * (kx * dx + ky * dy)
+    a1 = kx * dx - ky * dy
+    b1 = radial + 0.5 * (kx * kx * dxx - 2.0 * kx * ky * dxy + ky * ky * dyy)
+    a2 = ky * dx + kx * dy
+    b2 = radial + 0.5 * (ky * ky * dxx + 2.0 * kx * ky * dxy + kx * kx * dyy)
+    return a1, b1, a2, b2
+
+
+def metacal_taylor(f_mom, p_mom, sigma, dg, half, noise_mom=None, p_rot_mom=None, band=1e-4,
+                   p_floor=1e-6):
+    """The five metacalibration images, the shear expanded to O(dg^2) in Fourier space.
+
+    The output image of shear g has the transform T(k) D(S k) on the output
+    grid itself (no resampling); D(S k) is expanded about k to second
+    order in g with the exact k-derivatives of D = F / P, which come from
+    the transforms of x f, y f, x^2 f, ... (:func:`moment_transforms`).
+    The error is O(dg^3 (k r)^3) at distance r from the stamp centre, local
+    (the expansion is a differential operator in real space): below 1e-5
+    of the image for a galaxy at the centre.  Compared with the exact
+    resampling (:func:`metacal_stamps`) in the tests.
+
+    Parameters
+    ----------
+    f_mom : ndarray (N, 6, n, n // 2 + 1)
+        :func:`moment_transforms` of the sky-subtracted stamps.
+    p_mom : ndarray (N, 6, n, n // 2 + 1)
+        Of each stamp's PSF image (unit sum).
+    sigma, dg, half, band, p_floor
+        As :func:`metacal_stamps`.
+    noise_mom, p_rot_mom : ndarray, optional
+        fixnoise: the moment transforms of a noise field per stamp and of
+        its PSF turned by 90 degrees.  The noise is processed with the
+        turned PSF and the opposite shear, which is R^-1 M_g R n: the same
+        as shearing the noise turned by 90 degrees and turning the result
+        back (R^-1 S_g R = S_-g for a quarter turn), without the turns.
+
+    Returns
+    -------
+    ndarray (5, N, 2 half + 1, 2 half + 1), in the order of :data:`SHEARS`.
+    """
+    n = f_mom.shape[-2]
+    ky, kx = kgrid(n)
+    tk = gaussian_transform(kx * kx + ky * ky, sigma)
+    tk = np.where(tk >= band, tk, 0.0)
+    if n % 2 == 0:
+        tk[n // 2, :] = 0.0
+        tk[:, n // 2] = 0.0
+    small = np.abs(p_mom[:, 0]) <= p_floor
+    parts = _deconvolved_taylor(f_mom, p_mom)
+    a1, b1, a2, b2 = _taylor_terms(parts, kx, ky)
+    d0 = parts[0]
+    if noise_mom is not None:
+        nparts = _deconvolved_taylor(noise_mom, p_rot_mom)
+        na1, nb1, na2, nb2 = _taylor_terms(nparts, kx, ky)
+        small |= np.abs(p_rot_mom[:, 0]) <= p_floor
+        d0 = d0 + nparts[0]
+        a1, a2 = a1 - na1, a2 - na2   # the opposite shear: odd terms change sign
+        b1, b2 = b1 + nb1, b2 + nb2
+    keep = np.where(small, 0.0, tk)
+    side = 2 * half + 1
+    spec = np.stack([d0, d0 + dg * a1 + dg * dg * b1, d0 - dg * a1 + dg * dg * b1,
+                     d0 + dg * a2 + dg * dg * b2, d0 - dg * a2 + dg * dg * b2]) * keep
+    img = sfft.irfft2(spec, s=(n, n))
+    img = np.roll(img, (half, half), axis=(-2, -1))[..., :side, :side]
+    return img
+
+
 # -- measuring the images with the chain's own KSB code ---------------------------
 
 def measure_stamps(images, x, y, rg, measure_cfg, sigma_sky):
@@ -366,3 +489,184 @@ def measure_stamps(images, x, y, rg, measure_cfg, sigma_sky):
         out["snr"] *= out["sigsky"] / np.asarray(sigma_sky)
         out["sigsky"] = sigma_sky
     return out
+
+
+# -- the five catalogues of a field, one stamp per object -------------------------------
+
+#: measurement flags that come from the original pixels (the metacal images
+#: inherit them: masks and detector defects do not shear with the sky)
+PIXEL_FLAGS = ("EDGE", "MASKED", "SATURATED", "NOSKY")
+
+
+def field_centre(shape):
+    """0-based centre of an image of shape (ny, nx): the origin of the field's shear."""
+    ny, nx = shape
+    return np.array([0.5 * (nx - 1), 0.5 * (ny - 1)])
+
+
+def stamp_side(half, margin):
+    """An FFT-friendly stamp side holding the output box and the margin."""
+    return sfft.next_fast_len(2 * (half + margin) + 1, real=True)
+
+
+def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, mask=None,
+                    saturate=None, progress=None):
+    """The five metacalibration catalogues of the objects of a SHAPES table.
+
+    Every object gets its own stamp around its detection position (SHAPES'
+    xin, yin), sheared about the stamp's centre pixel, and is measured on
+    the five images with its own rg, starting at the detection position
+    sheared with the stamp (:func:`measure_stamps`).  Positions are then
+    put in the frame of the whole field sheared about its centre
+    (:func:`field_centre`), so that distances between objects (the
+    neighbour cut) and to the border respond to the shear as they would on
+    a sheared sky.
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+        The image SHAPES was measured on (sky not subtracted).
+    shapes : structured ndarray
+        ksb-measure output: xin, yin, rg, sky, sigsky, flags, id.
+    pixel : ksb.psf.pixel.PixelPSF
+        The pixel PSF model (its image at each object's detection position
+        is the PSF deconvolved).
+    sigma : float
+        Target sigma (pixels).
+    cfg : MetacalConfig
+    measure_cfg : ksb.measure.MeasureConfig
+        The measurement of SHAPES (box, centroid).
+    noise : ndarray (ny, nx), optional
+        Unit-variance noise field for fixnoise (scaled by each object's sky
+        sigma); None: no noise correction.
+    mask : ndarray of bool, optional
+    saturate : float, optional
+    progress : callable(int), optional
+
+    Returns
+    -------
+    dict name -> structured ndarray (shapes schema), rows in SHAPES' order.
+    """
+    from . import flags as F
+    from . import schema
+    from .measure import stamp_half_size
+    from .stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage
+
+    n = len(shapes)
+    out = {name: schema.empty("shapes", n) for name in SHEARS}
+    for t in out.values():
+        t["id"] = shapes["id"]
+        t["flags"] = 0
+    xin = np.asarray(shapes["xin"], dtype=float) - 1.0
+    yin = np.asarray(shapes["yin"], dtype=float) - 1.0
+    rg = np.asarray(shapes["rg"], dtype=float)
+    good = np.isfinite(xin) & np.isfinite(yin) & np.isfinite(rg) & (rg > 0)
+    sky = np.nan_to_num(np.asarray(shapes["sky"], dtype=float))
+    sig = np.asarray(shapes["sigsky"], dtype=float)
+    sig = np.where(np.isfinite(sig), sig, np.nanmedian(sig) if np.isfinite(sig).any() else 1.0)
+    det = np.asarray(shapes["flags"], dtype=np.int32) & F.mask("DET_EDGE", "DET_MASKED",
+                                                                "DET_SATURATED", "NOSKY")
+    for t in out.values():
+        t["flags"] = np.where(good, det, F.EDGE | F.NOCONVERGE)
+    if not good.any():
+        return out
+    ny, nx = image.shape
+    ix = np.rint(np.where(good, xin, 0.0)).astype(np.int64)
+    iy = np.rint(np.where(good, yin, 0.0)).astype(np.int64)
+    far = (ix < -1) | (ix > nx) | (iy < -1) | (iy > ny)
+    good &= ~far
+    # output box: ksb-measure's stamp for the object's rg plus a pixel; objects
+    # are grouped by the FFT-friendly stamp side, each group with the box of
+    # its largest object (a bigger tile only adds pixels the measurement ignores)
+    need = np.where(good, stamp_half_size(np.where(good, rg, 1.0), measure_cfg) + 1, 0)
+    sides = np.array([stamp_side(int(h), cfg.margin) for h in need])
+    pad = int(sides[good].max()) // 2 + 2 if good.any() else 8
+    padded = PaddedImage(image, pad, mask=mask, saturate=saturate)
+    noisy = None if noise is None else PaddedImage(noise, pad)
+    centre = field_centre(image.shape)
+    steps = shear_steps(cfg.dg)
+    for side in np.unique(sides[good]):
+        side = int(side)
+        sel = np.flatnonzero(good & (sides == side))
+        h = int(need[sel].max())
+        nchunk = max(1, int(np.ceil(len(sel) * side * side / 4e5)))
+        for chunk in np.array_split(sel, nchunk):
+            st, status = _cut(padded, ix[chunk], iy[chunk], side)
+            st -= sky[chunk, None, None]
+            bad = (status & (OFF_IMAGE | BAD)) != 0
+            st[bad] = 0.0
+            nz = None
+            if noisy is not None:
+                nz, _ = _cut(noisy, ix[chunk], iy[chunk], side)
+                nz *= sig[chunk, None, None]
+            p_mom, p_rot = psf_moments(pixel, xin[chunk] + 1.0, yin[chunk] + 1.0, side,
+                                       rotated=nz is not None)
+            imgs = metacal_taylor(moment_transforms(st, side), p_mom, sigma, cfg.dg, h,
+                                  noise_mom=None if nz is None else moment_transforms(nz, side),
+                                  p_rot_mom=p_rot, band=cfg.band, p_floor=cfg.p_floor)
+            # pixels of the original that the whole stamp sees (the kernel
+            # spreads a hole or a clipped star over the margin)
+            seen = np.bitwise_or.reduce(status.reshape(len(chunk), -1), axis=1)
+            pixflag = (np.where(seen & OFF_IMAGE, F.EDGE, 0) | np.where(seen & BAD, F.MASKED, 0)
+                       | np.where(seen & SATURATED, F.SATURATED, 0))
+            d = np.column_stack([xin[chunk] - ix[chunk], yin[chunk] - iy[chunk]])
+            c = np.column_stack([ix[chunk], iy[chunk]]).astype(float)
+            for k, name in enumerate(SHEARS):
+                smat = shear_matrix(*steps[name])
+                start = d @ smat.T
+                res = measure_stamps(imgs[k], start[:, 0], start[:, 1], rg[chunk], measure_cfg,
+                                     sig[chunk])
+                # the stamp centre in the field sheared about its centre
+                base = centre + (c - centre) @ smat.T + 1.0
+                t = out[name]
+                for col in res.dtype.names:
+                    if col in ("id", "flags"):
+                        continue
+                    t[col][chunk] = res[col]
+                for col, a in (("x", 0), ("xin", 0), ("y", 1), ("yin", 1)):
+                    t[col][chunk] = res[col] + base[:, a]
+                t["sky"][chunk] = sky[chunk]
+                t["flags"][chunk] |= res["flags"] | pixflag
+            if progress is not None:
+                progress(len(chunk))
+    for t in out.values():
+        if "nu" in shapes.dtype.names:
+            t["nu"] = shapes["nu"]
+    return out
+
+
+@lru_cache(maxsize=16)
+def _psf_basis(coef_bytes, shape, n, rotate):
+    coef = np.frombuffer(coef_bytes).reshape(shape)
+    return psf_moment_basis(coef, n, rotate)
+
+
+def psf_moments(pixel, x, y, n, rotated=False):
+    """Moment transforms of the pixel PSF model at 1-based (x, y) on an n x n grid.
+
+    Linear in the model's coefficient images, so the transforms of the
+    coefficient images are made once per grid size and combined per object;
+    each PSF is normalised to unit sum.  Returns (p_mom, p_rot_mom), the
+    second (the PSF turned by 90 degrees, for fixnoise) None unless ``rotated``.
+    """
+    from .psf.model import design_matrix
+
+    coef = np.ascontiguousarray(pixel.coef, dtype=float)
+    u, v = pixel.norm(np.atleast_1d(x), np.atleast_1d(y))
+    a = design_matrix(u, v, pixel.terms)
+    out = []
+    for rot in ((False, True) if rotated else (False,)):
+        basis = _psf_basis(coef.tobytes(), coef.shape, int(n), rot)
+        mom = np.tensordot(a, basis, axes=(1, 0))
+        mom /= mom[:, :1, :1, :1].real
+        out.append(mom)
+    return out[0], (out[1] if rotated else None)
+
+
+def _cut(padded, ix, iy, side):
+    """Stamps of an even or odd ``side`` whose pixel side // 2 is (ix, iy)."""
+    h = side // 2
+    st, status = padded.stamps(ix, iy, h)
+    if side % 2 == 0:   # the odd stamp of half h is one pixel too big: drop the last
+        st, status = st[:, :side, :side], status[:, :side, :side]
+    return st, status

@@ -252,6 +252,27 @@ TABLES["shear"] = (
     FLAGS,
 )
 
+# ksb-shear --calibration metacal: one row per galaxy selected on the noshear image
+TABLES["shear_mcal"] = (
+    ID,
+    X,
+    Y,
+    _col("shear", "rg"),
+    _col("stars", "snr"),
+    MAG,
+    _col("stars", "rh"),
+    Column("e1", F8, "", "chi_1 measured on the noshear metacalibration image"),
+    Column("e2", F8, "", "chi_2 measured on the noshear metacalibration image"),
+    Column("r11", F8, "", "the galaxy's shear response d chi_1 / d g1 (matched catalogues)"),
+    Column("r12", F8, "", "d chi_1 / d g2"),
+    Column("r21", F8, "", "d chi_2 / d g1"),
+    Column("r22", F8, "", "d chi_2 / d g2"),
+    Column("g1", F8, "", "(R^-1 chi)_1 with the field's total response R"),
+    Column("g2", F8, "", "(R^-1 chi)_2"),
+    Column("weight", F8, "", "weight of the calibrated mean (from the S/N)"),
+    FLAGS,
+)
+
 # ksb-skymaker --truth: every object whose stamp touches the image
 TABLES["truth"] = (
     Column("id", I8, "", "catalogue id (internal stars: numbered after the catalogue)"),

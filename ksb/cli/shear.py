@@ -6,6 +6,9 @@ import math
 import numpy as np
 
 from .. import schema
+from ..calibration import SHEARS as MCAL_SHEARS
+from ..calibration import CalibrationConfig, metacal_shear
+from ..calibration import shear_table as mcal_table
 from ..errors import InputError
 from ..fits import read_table, write_table
 from ..psf.file import read as read_psfmodel
@@ -13,7 +16,7 @@ from ..selection import REQUIRED, SelectionConfig
 from ..shear import ShearConfig, estimate
 from .common import Tool
 
-OPTIONS = SelectionConfig.options() + ShearConfig.options()
+OPTIONS = SelectionConfig.options() + ShearConfig.options() + CalibrationConfig.options()
 
 #: header keyword -> (FieldShear attribute, component)
 SUMMARY = (("G1", "g", 0), ("G2", "g", 1), ("G1ERR", "g_err", 0), ("G2ERR", "g_err", 1),
@@ -35,7 +38,19 @@ DESCRIPTION = (
     "Output: one row per galaxy: " + schema.help_columns("shear") + ", then SHAPES' other "
     "columns; header G1 G2 G1ERR G2ERR (tensor), G1S G2S G1SERR G2SERR (scalar), NGAL and the "
     "counts removed by each cut (NCUT...). stdout: the same summary as one JSON line "
-    "(keys in lower case: g1 g2 g1err ... ngal, and cuts)."
+    "(keys in lower case: g1 g2 g1err ... ngal, and cuts). "
+    "With --calibration metacal (SHAPES from ksb-metacal: HDUs NOSHEAR 1P 1M 2P 2M): the "
+    "cuts above (border, eigenvalues, flux, dpos, neighbours, flags, S/N) and the galaxy "
+    "cuts (r_h above the target PSF's stellar locus, RHCUT of SHAPES unless --rh-min; "
+    "fainter than MAGSAT unless --mag-min) are applied to each catalogue with its own "
+    "measurements; R_ij = (<chi_i>_{j+} - <chi_i>_{j-}) / (2 dg) from the weighted means of "
+    "each catalogue's own selection (shear and selection response together), g = R^-1 "
+    "<chi>_noshear, errors from nboot resamplings of spatial cells of mcal_cell pixels "
+    "(--seed). Output: one row per galaxy of the noshear selection: "
+    + schema.help_columns("shear_mcal") + ", then SHAPES' other columns; header G1 G2 "
+    "G1ERR G2ERR, R11 R12 R21 R22 (total response), RG11 .. RG22 (shear response of the "
+    "noshear selection; the selection response is R - RG), NGAL and NGAL1P .. NGAL2M; the "
+    "same on stdout as one JSON line, with calibration = metacal."
 )
 
 
@@ -46,6 +61,8 @@ def _num(v):
 
 def run(r):
     c = r.config
+    if c["calibration"] == "metacal":
+        return run_metacal(r)
     shapes_path, model_path = r.inputs["SHAPES"], r.inputs["PSFMODEL"]
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "id"))
     model, _, mhead = read_psfmodel(model_path)
@@ -85,6 +102,90 @@ def run(r):
           f"{fs.g_s_err[0]:.4f}, {fs.g_s[1]:+.4f} +- {fs.g_s_err[1]:.4f}) -> {r.output}")
 
 
+def read_metacal(path):
+    """The five catalogues of a ksb-metacal file and the NOSHEAR header."""
+    tables, head = {}, None
+    for name in MCAL_SHEARS:
+        try:
+            tables[name], h = read_table(path, ext=name.upper(),
+                                         required=REQUIRED + ("rh", "mag", "snr", "id"))
+        except InputError as exc:
+            raise InputError(f"{exc.problem} (--calibration metacal needs ksb-metacal's "
+                             "output: HDUs NOSHEAR 1P 1M 2P 2M)", path) from None
+        head = h if head is None else head
+    for key in ("MCALDG", "IMNAXIS1", "IMNAXIS2"):
+        if key not in head:
+            raise InputError(f"NOSHEAR header has no {key} (not written by ksb-metacal?)", path)
+    return tables, head
+
+
+def _card(head, key):
+    try:
+        return float(head.get(key, "nan"))
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def run_metacal(r):
+    """ksb-shear --calibration metacal: the calibrated estimate g = <chi> / <R>."""
+    c = r.config
+    shapes_path, model_path = r.inputs["SHAPES"], r.inputs["PSFMODEL"]
+    tables, head = read_metacal(shapes_path)
+    _, _, mhead = read_psfmodel(model_path)
+    selcfg = r.make(SelectionConfig)
+    cfg = r.make(ShearConfig, seed=c["seed"])
+    ccfg = r.make(CalibrationConfig)
+    rh_min = cfg.rh_min if cfg.rh_min is not None else _card(head, "RHCUT")
+    mag_min = cfg.mag_min if cfg.mag_min is not None else _card(head, "MAGSAT")
+    shape = (int(head["IMNAXIS2"]), int(head["IMNAXIS1"]))
+    dg = float(head["MCALDG"])
+    cs = metacal_shear(tables, shape, dg, selcfg, ccfg, rh_min, mag_min, cfg.nboot,
+                       np.random.default_rng(cfg.seed))
+    table = schema.carry(mcal_table(tables, cs, dg), tables["noshear"][cs.keep["noshear"]])
+    ngal = cs.ngal["noshear"]
+    if ngal == 0:
+        r.log("warning: no galaxy survived the cuts; the field means are NaN")
+    summary = {"calibration": "metacal", "g1": _num(cs.g[0]), "g2": _num(cs.g[1]),
+               "g1err": _num(cs.g_err[0]), "g2err": _num(cs.g_err[1])}
+    for i in range(2):
+        for j in range(2):
+            summary[f"r{i + 1}{j + 1}"] = _num(cs.r[i, j])
+            summary[f"rg{i + 1}{j + 1}"] = _num(cs.r_gamma[i, j])
+            summary[f"r{i + 1}{j + 1}err"] = _num(cs.r_err[i, j])
+    summary["ngal"] = ngal
+    summary.update({f"ngal_{k}": v for k, v in cs.ngal.items() if k != "noshear"})
+    summary["nobj"] = len(tables["noshear"])
+    summary["nboot"] = int(cfg.nboot)
+    summary["rh_min"] = _num(rh_min)
+    summary["cuts"] = cs.counts
+    cards = r.cards(previous=mhead.get("HISTORY") or head.get("HISTORY", []))
+    cards += [("CALIB", "metacal", "g = R^-1 <chi>, response measured on the data"),
+              ("G1", float(cs.g[0]), "calibrated mean shear g1"),
+              ("G2", float(cs.g[1]), "calibrated mean shear g2"),
+              ("G1ERR", float(cs.g_err[0]), "bootstrap error of G1 (spatial cells)"),
+              ("G2ERR", float(cs.g_err[1]), "bootstrap error of G2 (spatial cells)")]
+    for i in range(2):
+        for j in range(2):
+            cards += [(f"R{i + 1}{j + 1}", float(cs.r[i, j]), "total response R_ij"),
+                      (f"RG{i + 1}{j + 1}", float(cs.r_gamma[i, j]),
+                       "shear response of the noshear selection")]
+    cards += [("MCALDG", dg, "shear step of the metacal images"),
+              ("RHMIN", float(rh_min), "galaxies have r_h above this [pix]"),
+              ("NGAL", ngal, "galaxies on the noshear image")]
+    cards += [(f"NGAL{k.upper()}", v, f"galaxies on the {k} image")
+              for k, v in cs.ngal.items() if k != "noshear"]
+    cards += [("NOBJ", len(tables["noshear"]), "objects in SHAPES"),
+              ("NBOOT", int(cfg.nboot), "bootstrap resamplings")]
+    for name, count in cs.counts.items():
+        cards.append((f"NCUT{name[:4].upper()}", int(count),
+                      f"objects removed by '{name}' (noshear)"))
+    write_table(r.output, table, header=cards, table_name="shear_mcal")
+    print(json.dumps(summary), flush=True)
+    r.log(f"{ngal} galaxies; calibrated g = ({cs.g[0]:+.4f} +- {cs.g_err[0]:.4f}, "
+          f"{cs.g[1]:+.4f} +- {cs.g_err[1]:.4f}), R = [[{cs.r[0, 0]:.3f}, {cs.r[0, 1]:+.3f}], "
+          f"[{cs.r[1, 0]:+.3f}, {cs.r[1, 1]:.3f}]] -> {r.output}")
+
+
 TOOL = Tool(
     "ksb-shear", "shear",
     "Correct the galaxies of SHAPES for the PSF with PSFMODEL and estimate the shear "
@@ -93,7 +194,7 @@ TOOL = Tool(
     [("SHAPES", "FITS table from ksb-measure."),
      ("PSFMODEL", "PSF model from ksb-psffit for the same image.")],
     OPTIONS, run, DESCRIPTION, seed=True,
-    configs=(SelectionConfig, ShearConfig))
+    configs=(SelectionConfig, ShearConfig, CalibrationConfig))
 
 
 def main(argv=None):

@@ -1,0 +1,237 @@
+"""The calibrated shear: g = <chi> / <R> with the response measured on the data.
+
+ksb-shear ``--calibration metacal`` reads the five catalogues of ksb-metacal
+(:mod:`ksb.metacal`: the same objects measured on the images sheared by
+nothing, +-dg in g1 and +-dg in g2, all through the same round target PSF)
+and estimates (Sheldon & Huff 2017, eqs. 8-12; Sheldon et al. 2020)::
+
+    R_ij = (<chi_i>_{j+} - <chi_i>_{j-}) / (2 dg),     g = R^-1 <chi>_noshear,
+
+where every mean <.>_s is over the galaxies that pass the cuts **on
+catalogue s, with catalogue s's own measurements**: the paper's cuts of
+:mod:`ksb.selection` (border, eigenvalues, flux, dpos, neighbours, flags,
+S/N) and the galaxy cuts (r_h above the stellar locus of the target PSF,
+fainter than saturation).  The mean of each catalogue over its own
+selection makes R the total response, shear plus selection (the matched
+rows also give the shear part alone, R_gamma = <chi(j+) - chi(j-)>_noshear
+/ (2 dg), and the selection part R_S = R - R_gamma, reported).
+
+Weights: ``weight="snr"`` gives each galaxy w = 1 / (s_e^2 + (a / snr)^2)
+from the S/N measured on *its own* catalogue, so the weights respond to the
+shear and that response is part of R; ``"none"`` weighs all alike.
+
+No per-galaxy inverse, no P^g: the paper's estimators (:mod:`ksb.shear`)
+stay as they are; this is the estimator beside them.
+
+Errors: a bootstrap of spatial cells (``cell`` pixels square): the five
+catalogues are not matched row by row in general (metadetect), but a cell
+holds the same sky in all five, so resampling cells resamples the galaxies
+of all five together; R is recomputed for every resampling.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import schema
+from .config import Config, param
+from .errors import InputError
+from .selection import select
+
+SHEARS = ("noshear", "1p", "1m", "2p", "2m")
+
+
+@dataclass(frozen=True)
+class CalibrationConfig(Config):
+    """ksb-shear's options for the calibrated estimate."""
+
+    calibration: str = param("none", "", "'none': the paper's tensor and scalar estimators "
+                             "(SHAPES from ksb-measure); 'metacal': g = <chi> / <R> with the "
+                             "response measured on the data (SHAPES from ksb-metacal)",
+                             choices=("none", "metacal"))
+    mcal_weight: str = param("snr", "", "weights of the calibrated mean: 'snr' = 1 / (s_e^2 + "
+                             "(2 / snr)^2) with each catalogue's own S/N (the response "
+                             "includes theirs), 'none' = equal", choices=("snr", "none"))
+    mcal_shape_noise: float = param(0.35, "", "s_e of the 'snr' weights (scatter of chi per "
+                                    "component)", gt=0.0)
+    mcal_cell: float = param(128.0, "pix", "cell size of the spatial bootstrap of the "
+                             "calibrated estimate", gt=0.0)
+
+
+@dataclass
+class CalibratedShear:
+    """Result of :func:`metacal_shear`."""
+
+    g: np.ndarray            # (2,) calibrated shear
+    g_err: np.ndarray        # (2,) bootstrap error
+    r: np.ndarray            # (2, 2) total response (shear + selection)
+    r_gamma: np.ndarray      # (2, 2) shear response of the noshear selection (matched rows)
+    r_err: np.ndarray        # (2, 2) bootstrap error of r
+    mean_e: np.ndarray       # (2,) weighted <chi> of the noshear selection
+    ngal: dict               # catalogue -> galaxies selected
+    keep: dict               # catalogue -> bool array of the selection
+    weights: dict            # catalogue -> weights (0 outside the selection)
+    counts: dict             # cut -> objects removed (noshear catalogue)
+
+
+def galaxy_cuts(table, image_shape, selection_cfg, rh_min, mag_min, snr_weights):
+    """The paper's cuts and the galaxy cuts on one catalogue, with its own values.
+
+    Returns (keep, counts) as :func:`ksb.selection.select` does, with
+    ``locus`` (r_h <= rh_min), ``saturated`` (mag <= mag_min) and ``nosnr``
+    (no S/N for the weights) added.
+    """
+    sel = select(table, image_shape, selection_cfg)
+    keep = sel.keep.copy()
+    counts = dict(sel.counts)
+    with np.errstate(invalid="ignore"):
+        rh = np.asarray(table["rh"], dtype=float)
+        cut = ~(rh > rh_min) if np.isfinite(rh_min) else ~np.isfinite(rh)
+        counts["locus"] = int((keep & cut).sum())
+        keep &= ~cut
+        if mag_min is not None and np.isfinite(mag_min):
+            cut = ~(np.asarray(table["mag"], dtype=float) > mag_min)
+            counts["saturated"] = int((keep & cut).sum())
+            keep &= ~cut
+        if snr_weights:
+            cut = ~(np.asarray(table["snr"], dtype=float) > 0)
+            counts["nosnr"] = int((keep & cut).sum())
+            keep &= ~cut
+    return keep, counts
+
+
+def weights(table, keep, cfg):
+    """Per-object weights (0 outside ``keep``) from the catalogue's own S/N."""
+    if cfg.mcal_weight == "none":
+        return keep.astype(float)
+    snr = np.asarray(table["snr"], dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = 1.0 / (cfg.mcal_shape_noise**2 + (2.0 / snr) ** 2)
+    return np.where(keep & np.isfinite(w), w, 0.0)
+
+
+def _cell_sums(table, w, image_shape, cell):
+    """Per spatial cell: sum w, sum w chi_1, sum w chi_2 (ncell, 3), cells by position."""
+    ny, nx = image_shape
+    ncx = max(1, int(np.ceil(nx / cell)))
+    ncy = max(1, int(np.ceil(ny / cell)))
+    x = np.nan_to_num(np.asarray(table["x"], dtype=float) - 0.5)
+    y = np.nan_to_num(np.asarray(table["y"], dtype=float) - 0.5)
+    cx = np.clip((x // cell).astype(int), 0, ncx - 1)
+    cy = np.clip((y // cell).astype(int), 0, ncy - 1)
+    idx = cy * ncx + cx
+    e1 = np.where(w > 0, np.asarray(table["e1"], dtype=float), 0.0)
+    e2 = np.where(w > 0, np.asarray(table["e2"], dtype=float), 0.0)
+    ncell = ncx * ncy
+    return np.stack([np.bincount(idx, w, ncell), np.bincount(idx, w * e1, ncell),
+                     np.bincount(idx, w * e2, ncell)], axis=1)
+
+
+def _estimate(sums, dg):
+    """g, R, <chi> from the summed (..., 5, 3) [sum w, sum w e1, sum w e2] per catalogue."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = sums[..., 1:] / sums[..., :1]                 # (..., 5, 2)
+    r = np.stack([(mean[..., 1, :] - mean[..., 2, :]), (mean[..., 3, :] - mean[..., 4, :])],
+                 axis=-1) / (2.0 * dg)                       # (..., 2 [i], 2 [j])
+    e0 = mean[..., 0, :]
+    det = r[..., 0, 0] * r[..., 1, 1] - r[..., 0, 1] * r[..., 1, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g1 = (r[..., 1, 1] * e0[..., 0] - r[..., 0, 1] * e0[..., 1]) / det
+        g2 = (r[..., 0, 0] * e0[..., 1] - r[..., 1, 0] * e0[..., 0]) / det
+    return np.stack([g1, g2], axis=-1), r, e0
+
+
+def metacal_shear(tables, image_shape, dg, selection_cfg, cfg, rh_min, mag_min=None,
+                  nboot=200, rng=None):
+    """The calibrated field shear from the five metacalibration catalogues.
+
+    Parameters
+    ----------
+    tables : dict name -> structured ndarray
+        The catalogues of :data:`SHEARS` (ksb-metacal's HDUs).
+    image_shape : (ny, nx)
+    dg : float
+        Shear step of the sheared images.
+    selection_cfg : ksb.selection.SelectionConfig
+    cfg : CalibrationConfig
+    rh_min : float
+        Galaxies have r_h above this on their catalogue (the stellar locus
+        edge for the target PSF).
+    mag_min : float, optional
+        Galaxies are fainter than this (saturation).
+    nboot : int
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    CalibratedShear
+    """
+    missing = [s for s in SHEARS if s not in tables]
+    if missing:
+        raise InputError(f"no catalogue for {', '.join(missing)}", "SHAPES")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    keep, w, counts, ngal, sums = {}, {}, None, {}, []
+    for name in SHEARS:
+        t = tables[name]
+        k, c = galaxy_cuts(t, image_shape, selection_cfg, rh_min, mag_min,
+                           cfg.mcal_weight == "snr")
+        keep[name] = k
+        w[name] = weights(t, k, cfg)
+        ngal[name] = int(k.sum())
+        if name == "noshear":
+            counts = c
+        sums.append(_cell_sums(t, w[name], image_shape, cfg.mcal_cell))
+    sums = np.stack(sums, axis=1)                        # (ncell, 5, 3)
+    g, r, e0 = _estimate(sums.sum(axis=0), dg)
+    # the shear response alone: the same (noshear-selected) rows in the sheared images
+    r_gamma = np.full((2, 2), np.nan)
+    t0 = tables["noshear"]
+    if all(len(tables[s]) == len(t0) for s in SHEARS) and w["noshear"].sum() > 0:
+        w0 = w["noshear"]
+        for j, (p, m) in enumerate((("1p", "1m"), ("2p", "2m"))):
+            for i, col in enumerate(("e1", "e2")):
+                d = (np.asarray(tables[p][col], float) - np.asarray(tables[m][col], float))
+                d = np.where(w0 > 0, d, 0.0)
+                r_gamma[i, j] = np.nansum(w0 * d) / w0.sum() / (2.0 * dg)
+    g_err = np.full(2, np.nan)
+    r_err = np.full((2, 2), np.nan)
+    ncell = len(sums)
+    if nboot and ncell > 1:
+        draws = rng.integers(0, ncell, size=(nboot, ncell))
+        counts_per = np.stack([np.bincount(d, minlength=ncell) for d in draws]).astype(float)
+        boot = np.einsum("bc,cst->bst", counts_per, sums)
+        gb, rb, _ = _estimate(boot, dg)
+        g_err = np.nanstd(gb, axis=0)
+        r_err = np.nanstd(rb, axis=0)
+    return CalibratedShear(g=g, g_err=g_err, r=r, r_gamma=r_gamma, r_err=r_err, mean_e=e0,
+                           ngal=ngal, keep=keep, weights=w, counts=counts)
+
+
+def shear_table(tables, cs, dg):
+    """The ``shear_mcal`` table: the noshear galaxies and their calibrated estimates.
+
+    g1, g2 are R^-1 chi with the field's total response R (their weighted
+    mean is the field's g); r11 .. r22 the galaxy's own shear response
+    (chi(j+) - chi(j-)) / (2 dg) where the catalogues are matched row by
+    row (NaN otherwise).
+    """
+    t0 = tables["noshear"]
+    sel = np.flatnonzero(cs.keep["noshear"])
+    rows = t0[sel]
+    out = schema.empty("shear_mcal", len(rows))
+    for name in ("id", "x", "y", "rg", "snr", "mag", "rh", "e1", "e2", "flags"):
+        out[name] = rows[name]
+    e = np.column_stack([rows["e1"], rows["e2"]]).astype(float)
+    if np.isfinite(cs.r).all() and np.linalg.det(cs.r) != 0:
+        g = e @ np.linalg.inv(cs.r).T
+    else:
+        g = np.full_like(e, np.nan)
+    out["g1"], out["g2"] = g[:, 0], g[:, 1]
+    out["weight"] = cs.weights["noshear"][sel]
+    if all(len(tables[s]) == len(t0) for s in SHEARS):
+        for j, (p, m) in enumerate((("1p", "1m"), ("2p", "2m"))):
+            for i, col in enumerate(("e1", "e2")):
+                d = np.asarray(tables[p][col][sel], float) - np.asarray(tables[m][col][sel],
+                                                                        float)
+                out[f"r{i + 1}{j + 1}"] = d / (2.0 * dg)
+    return out
