@@ -56,6 +56,16 @@ class CalibrationConfig(Config):
                                     "component)", gt=0.0)
     mcal_cell: float = param(128.0, "pix", "cell size of the spatial bootstrap of the "
                              "calibrated estimate", gt=0.0)
+    mcal_soft: float = param(1.0, "", "softening of the cuts on measured values (dpos, "
+                             "neighbour, border, S/N, r_h) in the calibrated estimate: the "
+                             "weight rises smoothly across each threshold (see "
+                             "galaxy_weights); 0 = hard cuts as the paper's", ge=0.0, le=1.0)
+    mcal_emax: float = param(1.0, "", "galaxies with |chi| above this are cut (softened below "
+                             "it): failed measurements", gt=0.0)
+    mcal_snr_min: float = param(10.0, "", "S/N cut of the calibrated estimate (softened; "
+                                "--snr-min overrides): objects near the detection threshold "
+                                "must carry no weight, since whether they are detected jumps "
+                                "between the sheared images", ge=0.0)
 
 
 @dataclass
@@ -74,40 +84,107 @@ class CalibratedShear:
     counts: dict             # cut -> objects removed (noshear catalogue)
 
 
-def galaxy_cuts(table, image_shape, selection_cfg, rh_min, mag_min, snr_weights):
-    """The paper's cuts and the galaxy cuts on one catalogue, with its own values.
+def smoothstep(z):
+    """0 below 0, 1 above 1, 3 z^2 - 2 z^3 between (continuous with its derivative)."""
+    z = np.clip(np.nan_to_num(np.asarray(z, dtype=float), nan=-1.0), 0.0, 1.0)
+    return z * z * (3.0 - 2.0 * z)
 
-    Returns (keep, counts) as :func:`ksb.selection.select` does, with
-    ``locus`` (r_h <= rh_min), ``saturated`` (mag <= mag_min) and ``nosnr``
-    (no S/N for the weights) added.
+
+def ramp(value, lo, hi):
+    """Weight of a cut value > threshold softened over [lo, hi] (hard if lo == hi).
+
+    NaN values get weight 0.
     """
-    sel = select(table, image_shape, selection_cfg)
-    keep = sel.keep.copy()
-    counts = dict(sel.counts)
-    with np.errstate(invalid="ignore"):
+    v = np.asarray(value, dtype=float)
+    if hi <= lo:
+        with np.errstate(invalid="ignore"):
+            return (v > lo).astype(float)
+    return np.where(np.isfinite(v), smoothstep((v - lo) / (hi - lo)), 0.0)
+
+
+def galaxy_weights(table, image_shape, selection_cfg, cfg, rh_min, mag_min):
+    """The cuts of the calibrated estimate on one catalogue, with its own values.
+
+    The paper's cuts (:mod:`ksb.selection`) and the galaxy cuts, each a
+    factor of the galaxy's weight.  Binary ones stay binary (flags,
+    eigenvalues, flux, finite values, saturation: magnitude above
+    ``mag_min``).  The cuts on continuous measured values are softened by
+    ``cfg.mcal_soft`` (0: hard, as the paper): the weight rises smoothly
+    (:func:`smoothstep`) across the threshold over
+    dpos in max_dpos (1 -+ 0.5 s), the neighbour distance and the border
+    distance in rg * threshold (1 -+ 0.25 s), S/N in snr_min (1 -+ 0.3 s),
+    r_h in rh_min (1 .. 1 + 0.1 s) (above the locus edge: stars stay
+    out), and |chi| below emax (1 - 0.2 s .. 1) (failed measurements; the
+    NEGEIG flag is |chi| >= 1).  A hard cut on a noisy value makes each object near the threshold
+    jump in or out between the sheared catalogues, which the response
+    measures only as the noise of a few jumps; a soft one changes each
+    weight a little (Sheldon & Huff 2017 note the selection response is
+    measurable for any cut; its noise is what the softening reduces).
+
+    Returns
+    -------
+    w : ndarray (N,)
+        The selection factor in [0, 1].
+    counts : dict
+        Cut -> objects whose weight it set to 0 (sequential).
+    """
+    from dataclasses import replace
+
+    from .selection import border_distance, nearest_neighbour, positions
+
+    hard = select(table, image_shape, replace(selection_cfg, border=0.0, max_dpos=0.0,
+                                              neighbour=0.0, snr_min=None))
+    w = hard.keep.astype(float)
+    counts = {k: v for k, v in hard.counts.items()}
+    f = float(cfg.mcal_soft)
+    x, y = positions(table)
+    rg = np.asarray(table["rg"], dtype=float)
+    snr_min = selection_cfg.snr_min if selection_cfg.snr_min is not None else cfg.mcal_snr_min
+    with np.errstate(invalid="ignore", divide="ignore"):
+        factors = []
+        if selection_cfg.border:
+            b = border_distance(x, y, image_shape) / rg
+            factors.append(("border", ramp(b, selection_cfg.border * (1 - 0.25 * f),
+                                           selection_cfg.border * (1 + 0.25 * f))))
+        if selection_cfg.max_dpos:
+            d = np.asarray(table["dpos"], dtype=float)
+            t = selection_cfg.max_dpos
+            factors.append(("dpos", 1.0 - ramp(d, t * (1 - 0.5 * f), t * (1 + 0.5 * f))
+                            if f else (d <= t).astype(float)))
+        if selection_cfg.neighbour:
+            nb = nearest_neighbour(x, y) / rg
+            t = selection_cfg.neighbour
+            factors.append(("neighbour", ramp(nb, t * (1 - 0.25 * f), t * (1 + 0.25 * f))))
+        if snr_min:
+            factors.append(("snr", ramp(table["snr"], snr_min * (1 - 0.3 * f),
+                                        snr_min * (1 + 0.3 * f))))
+        # |chi| near or above 1 (a weighted Q with a vanishing eigenvalue: a
+        # failed measurement); cut softly so that the NEGEIG flag, which
+        # flips between the sheared images for such objects, carries no weight
+        emod = np.hypot(np.asarray(table["e1"], dtype=float), np.asarray(table["e2"], dtype=float))
+        emax = cfg.mcal_emax
+        factors.append(("emax", 1.0 - ramp(emod, emax * (1 - 0.2 * f), emax) if f
+                        else (emod < emax).astype(float)))
         rh = np.asarray(table["rh"], dtype=float)
-        cut = ~(rh > rh_min) if np.isfinite(rh_min) else ~np.isfinite(rh)
-        counts["locus"] = int((keep & cut).sum())
-        keep &= ~cut
+        factors.append(("locus", ramp(rh, rh_min, rh_min * (1 + 0.1 * f))
+                        if np.isfinite(rh_min) else np.isfinite(rh).astype(float)))
         if mag_min is not None and np.isfinite(mag_min):
-            cut = ~(np.asarray(table["mag"], dtype=float) > mag_min)
-            counts["saturated"] = int((keep & cut).sum())
-            keep &= ~cut
-        if snr_weights:
-            cut = ~(np.asarray(table["snr"], dtype=float) > 0)
-            counts["nosnr"] = int((keep & cut).sum())
-            keep &= ~cut
-    return keep, counts
+            factors.append(("saturated", (np.asarray(table["mag"], dtype=float) > mag_min)
+                            .astype(float)))
+    for name, fac in factors:
+        counts[name] = int(((w > 0) & ~(fac > 0)).sum())
+        w = w * fac
+    return w, counts
 
 
-def weights(table, keep, cfg):
-    """Per-object weights (0 outside ``keep``) from the catalogue's own S/N."""
+def weights(table, w_sel, cfg):
+    """Per-object weights: the selection factor times the S/N weight (own S/N)."""
     if cfg.mcal_weight == "none":
-        return keep.astype(float)
+        return w_sel
     snr = np.asarray(table["snr"], dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         w = 1.0 / (cfg.mcal_shape_noise**2 + (2.0 / snr) ** 2)
-    return np.where(keep & np.isfinite(w), w, 0.0)
+    return np.where((w_sel > 0) & np.isfinite(w) & (snr > 0), w * w_sel, 0.0)
 
 
 def _cell_sums(table, w, image_shape, cell):
@@ -173,11 +250,10 @@ def metacal_shear(tables, image_shape, dg, selection_cfg, cfg, rh_min, mag_min=N
     keep, w, counts, ngal, sums = {}, {}, None, {}, []
     for name in SHEARS:
         t = tables[name]
-        k, c = galaxy_cuts(t, image_shape, selection_cfg, rh_min, mag_min,
-                           cfg.mcal_weight == "snr")
-        keep[name] = k
-        w[name] = weights(t, k, cfg)
-        ngal[name] = int(k.sum())
+        w_sel, c = galaxy_weights(t, image_shape, selection_cfg, cfg, rh_min, mag_min)
+        w[name] = weights(t, w_sel, cfg)
+        keep[name] = w[name] > 0
+        ngal[name] = int(keep[name].sum())
         if name == "noshear":
             counts = c
         sums.append(_cell_sums(t, w[name], image_shape, cfg.mcal_cell))

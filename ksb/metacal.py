@@ -99,7 +99,14 @@ class MetacalConfig(Config):
                            "by 90 degrees (cancels the anisotropy of the sheared noise; "
                            "doubles the noise variance)")
     margin: int = param(8, "pix", "stamp margin around the measurement box (the reach of "
-                        "the deconvolution kernel)", ge=2)
+                        "the deconvolution kernel; with --mode image also the taper of the "
+                        "tiles)", ge=2)
+    mode: str = param("stamp", "", "'stamp': one stamp per SHAPES object, its detection "
+                      "(position, rg) kept from SHAPES and its peak re-found on each image; "
+                      "'image': the whole image sheared in tiles and the objects detected and "
+                      "measured on each sheared image (metadetect)", choices=("stamp", "image"))
+    tile: int = param(256, "pix", "--mode image: side of the tiles over which the PSF is "
+                      "taken as constant", ge=32)
     band: float = 1e-4    # frequencies where T(S^-1 k) < band are dropped
     p_floor: float = 1e-6  # the target stays below |P| down to this level
 
@@ -338,14 +345,18 @@ def moment_transforms(fields, n):
     return out
 
 
-def psf_moment_basis(coef, n, rotate=False):
+def psf_moment_basis(coef, n, rotate=False, wings=None, const=0):
     """:func:`moment_transforms` of the pixel model's coefficient images (nterm, m, m).
 
     With ``rotate`` the images are first turned by 90 degrees (the PSF of the
-    fixnoise field, see :func:`metacal_taylor`).  A PSF at (u, v) has the
-    moment transforms ``design(u, v) @ basis`` divided by its F(0).
+    fixnoise field, see :func:`metacal_taylor`).  ``wings`` (n, n), the
+    model's extrapolated wings, is added to the constant term ``const``.
+    A PSF at (u, v) has the moment transforms ``design(u, v) @ basis``
+    divided by its F(0).
     """
     c = embed(coef, n)
+    if wings is not None:
+        c[const] += wings
     if rotate:
         c = np.rot90(c, k=-1, axes=(-2, -1))
     return moment_transforms(c, n)
@@ -510,7 +521,7 @@ def stamp_side(half, margin):
 
 
 def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, mask=None,
-                    saturate=None, progress=None):
+                    saturate=None, progress=None, background=None):
     """The five metacalibration catalogues of the objects of a SHAPES table.
 
     Every object gets its own stamp around its detection position (SHAPES'
@@ -542,6 +553,14 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
     mask : ndarray of bool, optional
     saturate : float, optional
     progress : callable(int), optional
+    background : ksb.background.Background, optional
+        The sky subtracted from the stamps (its level at every pixel) and
+        its sigma; default: SHAPES' sky and sigsky of each object.  The
+        smooth mesh background is the better choice: ksb-measure's local
+        annulus sky, a clipped mode of a few hundred pixels, moves by a
+        fraction of the noise when a neighbour's wings in the annulus
+        change (e.g. between images of opposite shear), and with it the
+        flux and S/N of faint objects.
 
     Returns
     -------
@@ -561,9 +580,16 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
     yin = np.asarray(shapes["yin"], dtype=float) - 1.0
     rg = np.asarray(shapes["rg"], dtype=float)
     good = np.isfinite(xin) & np.isfinite(yin) & np.isfinite(rg) & (rg > 0)
+    from .scalespace import rg_per_rf
+
+    rf = np.asarray(shapes["rf"], dtype=float) if "rf" in shapes.dtype.names else \
+        rg / rg_per_rf()
+    rf = np.where(np.isfinite(rf) & (rf > 0), rf, rg / rg_per_rf())
     sky = np.nan_to_num(np.asarray(shapes["sky"], dtype=float))
     sig = np.asarray(shapes["sigsky"], dtype=float)
     sig = np.where(np.isfinite(sig), sig, np.nanmedian(sig) if np.isfinite(sig).any() else 1.0)
+    if background is not None:
+        sig = np.full(n, float(background.sigma))
     det = np.asarray(shapes["flags"], dtype=np.int32) & F.mask("DET_EDGE", "DET_MASKED",
                                                                 "DET_SATURATED", "NOSKY")
     for t in out.values():
@@ -583,6 +609,7 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
     pad = int(sides[good].max()) // 2 + 2 if good.any() else 8
     padded = PaddedImage(image, pad, mask=mask, saturate=saturate)
     noisy = None if noise is None else PaddedImage(noise, pad)
+    backs = None if background is None else PaddedImage(background.level, pad)
     centre = field_centre(image.shape)
     steps = shear_steps(cfg.dg)
     for side in np.unique(sides[good]):
@@ -592,7 +619,10 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
         nchunk = max(1, int(np.ceil(len(sel) * side * side / 4e5)))
         for chunk in np.array_split(sel, nchunk):
             st, status = _cut(padded, ix[chunk], iy[chunk], side)
-            st -= sky[chunk, None, None]
+            if backs is None:
+                st -= sky[chunk, None, None]
+            else:
+                st -= np.nan_to_num(_cut(backs, ix[chunk], iy[chunk], side)[0])
             bad = (status & (OFF_IMAGE | BAD)) != 0
             st[bad] = 0.0
             nz = None
@@ -613,7 +643,10 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
             c = np.column_stack([ix[chunk], iy[chunk]]).astype(float)
             for k, name in enumerate(SHEARS):
                 smat = shear_matrix(*steps[name])
-                start = d @ smat.T
+                # the detection position on this image: the peak of the image
+                # smoothed with ksb-findpeaks' filter at the object's scale
+                # (so that dpos compares two positions of the same image)
+                start = redetect(imgs[k], d @ smat.T, rf[chunk])
                 res = measure_stamps(imgs[k], start[:, 0], start[:, 1], rg[chunk], measure_cfg,
                                      sig[chunk])
                 # the stamp centre in the field sheared about its centre
@@ -625,7 +658,8 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
                     t[col][chunk] = res[col]
                 for col, a in (("x", 0), ("xin", 0), ("y", 1), ("yin", 1)):
                     t[col][chunk] = res[col] + base[:, a]
-                t["sky"][chunk] = sky[chunk]
+                t["sky"][chunk] = sky[chunk] if backs is None else \
+                    background.level[np.clip(iy[chunk], 0, ny - 1), np.clip(ix[chunk], 0, nx - 1)]
                 t["flags"][chunk] |= res["flags"] | pixflag
             if progress is not None:
                 progress(len(chunk))
@@ -636,9 +670,13 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
 
 
 @lru_cache(maxsize=16)
-def _psf_basis(coef_bytes, shape, n, rotate):
+def _psf_basis(coef_bytes, shape, n, rotate, terms):
+    from .psf.pixel import wing_image
+
     coef = np.frombuffer(coef_bytes).reshape(shape)
-    return psf_moment_basis(coef, n, rotate)
+    const = terms.index((0, 0))
+    wings = wing_image(coef[const] / coef[const].sum(), n) * coef[const].sum()
+    return psf_moment_basis(coef, n, rotate, wings=wings, const=const)
 
 
 def psf_moments(pixel, x, y, n, rotated=False):
@@ -646,7 +684,9 @@ def psf_moments(pixel, x, y, n, rotated=False):
 
     Linear in the model's coefficient images, so the transforms of the
     coefficient images are made once per grid size and combined per object;
-    each PSF is normalised to unit sum.  Returns (p_mom, p_rot_mom), the
+    each PSF is normalised to unit sum.  The model's extrapolated wings
+    (:func:`ksb.psf.pixel.wing_image`) continue it to the stamp's edge.
+    Returns (p_mom, p_rot_mom), the
     second (the PSF turned by 90 degrees, for fixnoise) None unless ``rotated``.
     """
     from .psf.model import design_matrix
@@ -656,11 +696,58 @@ def psf_moments(pixel, x, y, n, rotated=False):
     a = design_matrix(u, v, pixel.terms)
     out = []
     for rot in ((False, True) if rotated else (False,)):
-        basis = _psf_basis(coef.tobytes(), coef.shape, int(n), rot)
+        basis = _psf_basis(coef.tobytes(), coef.shape, int(n), rot, tuple(pixel.terms))
         mom = np.tensordot(a, basis, axes=(1, 0))
         mom /= mom[:, :1, :1, :1].real
         out.append(mom)
     return out[0], (out[1] if rotated else None)
+
+
+def redetect(images, start, rf):
+    """The peak of each image smoothed with ksb-findpeaks' filter W_d at scale rf.
+
+    ksb-findpeaks' position of an object is the peak of the image smoothed
+    at its best scale, refined by a Newton step on the 3x3 neighbourhood
+    (:func:`ksb.detect.newton_step`); on a metacalibration image the same
+    is done at the object's rf (from SHAPES), starting from the pixel
+    nearest ``start`` (offsets from the box centre) and climbing to the
+    local maximum.  Returns offsets (N, 2) from the box centre; the start
+    where no peak is found inside the box.
+    """
+    from .detect import newton_step
+    from .scalespace import transfer
+
+    nobj, m, _ = images.shape
+    c = m // 2
+    ky = 2.0 * np.pi * np.fft.fftfreq(m)[:, None]
+    kx = 2.0 * np.pi * np.fft.rfftfreq(m)[None, :]
+    k2 = (kx * kx + ky * ky)[None]
+    sm = sfft.irfft2(sfft.rfft2(images) * transfer(k2, np.asarray(rf)[:, None, None]),
+                     s=(m, m))
+    rows = np.arange(nobj)
+    j = np.clip(np.rint(start[:, 1]).astype(int) + c, 1, m - 2)
+    i = np.clip(np.rint(start[:, 0]).astype(int) + c, 1, m - 2)
+    for _ in range(4):   # climb to the local maximum of the 3x3 neighbourhood
+        patch = np.stack([sm[rows, j + a, i + b] for a in (-1, 0, 1) for b in (-1, 0, 1)])
+        best = np.argmax(patch, axis=0)
+        j = np.clip(j + best // 3 - 1, 1, m - 2)
+        i = np.clip(i + best % 3 - 1, 1, m - 2)
+    dy, dx, _ = newton_step(_Index(sm), j, i)
+    out = np.column_stack([i - c + dx, j - c + dy])
+    far = ~np.isfinite(out).all(axis=1) | (np.abs(out - start) > 2.0).any(axis=1)
+    return np.where(far[:, None], start, out)
+
+
+class _Index:
+    """``s[j + a, i + b]`` on a stack: the a, b neighbour of each object's (j, i)."""
+
+    def __init__(self, stack):
+        self.stack = stack
+        self.rows = np.arange(len(stack))
+
+    def __getitem__(self, key):
+        j, i = key
+        return self.stack[self.rows, j, i]
 
 
 def _cut(padded, ix, iy, side):

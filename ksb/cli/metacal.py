@@ -1,5 +1,7 @@
 """ksb-metacal IMAGE SHAPES PSFMODEL -o MCAL: the five metacalibration catalogues."""
 
+from dataclasses import replace
+
 import numpy as np
 
 from .. import flags as F
@@ -7,18 +9,27 @@ from .. import schema
 from ..config import Option, from_values
 from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
+from ..background import estimate as estimate_background
+from ..detect import FindConfig
 from ..measure import MeasureConfig
 from ..metacal import SHEARS, MetacalConfig, metacal_objects, shear_steps, target_sigma
+from ..metadetect import metadetect
 from ..progress import Progress
 from ..provenance import config_from_history
 from ..psf.file import read as read_psfmodel
+from ..sky import robust_sigma
 from .common import Tool
 
 MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
 SATURATE = Option("saturate", float, None, "ADU", "saturation level; default: header "
                   "SATURATE")
 
-OPTIONS = MetacalConfig.options() + (MASK, SATURATE)
+#: ksb-findpeaks' options for the detection on each sheared image (--mode image);
+#: their noise is correlated, so sigma_d is measured by default
+FIND_OPTIONS = tuple(replace(o, default="measured") if o.name == "noise" else o
+                     for o in FindConfig.options(exclude=("saturate", "sky", "sigma_sky")))
+
+OPTIONS = MetacalConfig.options() + (MASK, SATURATE) + FIND_OPTIONS
 
 #: EXTNAME of each image's catalogue
 EXTNAMES = {name: name.upper() for name in SHEARS}
@@ -43,9 +54,9 @@ DESCRIPTION = (
     "Output: five table HDUs NOSHEAR, 1P, 1M, 2P, 2M, one row per SHAPES row in the same "
     "order, columns " + schema.help_columns("shapes") + "; headers G1STEP, G2STEP (the "
     "shear of that image), MCALDG, MCALSIG (target sigma, pix), FIXNOISE, RHTARGET (median "
-    "r_h of the PSF stars on the NOSHEAR image) and RHCUT = RHTARGET * RHMAX / RHLOCUS (the "
-    "stellar locus edge for the target PSF: ksb-shear --calibration metacal takes galaxies "
-    "above it), MAGSAT, IMNAXIS1, IMNAXIS2."
+    "r_h of the PSF stars on the NOSHEAR image), RHSIG (their robust scatter) and RHCUT = "
+    "RHTARGET + 3 RHSIG (the stellar locus edge for the target PSF, as ksb-psffit's 3-sigma "
+    "band: ksb-shear --calibration metacal takes galaxies above it), MAGSAT, IMNAXIS1, IMNAXIS2."
 )
 
 
@@ -63,6 +74,20 @@ def psf_grid(model, n=5):
     ny, nx = model.image_shape
     gx, gy = np.meshgrid(np.linspace(1, nx, n), np.linspace(1, ny, n))
     return model.pixel.image(gx.ravel(), gy.ravel())
+
+
+def _near(table, stars, radius):
+    """Rows of ``table`` within ``radius`` pixels of one of ``stars`` (the PSF stars)."""
+    from scipy.spatial import cKDTree
+
+    ok = np.isfinite(table["x"]) & np.isfinite(table["y"])
+    out = np.zeros(len(table), dtype=bool)
+    if not len(stars) or not ok.any():
+        return out
+    d, _ = cKDTree(np.column_stack([stars["x"], stars["y"]])).query(
+        np.column_stack([table["x"][ok], table["y"][ok]]))
+    out[np.flatnonzero(ok)] = d < radius
+    return out
 
 
 def run(r):
@@ -84,25 +109,45 @@ def run(r):
                           shead.get("MAGZP"))
     mask = read_mask(c["mask"], image.shape) if c["mask"] else None
     cfg = r.make(MetacalConfig)
-    sigma = cfg.target_sigma or target_sigma(psf_grid(model), cfg.dg, cfg.p_max, cfg.p_floor)
+    # the criterion stops where the model's transform falls to the band limit:
+    # below it the model's own noise would set the target
+    sigma = cfg.target_sigma or target_sigma(psf_grid(model), cfg.dg, cfg.p_max, cfg.band)
     rng = np.random.default_rng(c["seed"])
     noise = rng.standard_normal(image.shape).astype(np.float32) if cfg.fixnoise else None
-    with Progress(len(shapes), "ksb-metacal", quiet=r.quiet) as bar:
-        tables = metacal_objects(image, shapes, model.pixel, sigma, cfg, mcfg,
-                                 noise=noise, mask=mask, saturate=meta["saturate"],
-                                 progress=bar.update)
-    used = np.isin(tables["noshear"]["id"], stars["id"][stars["used"] == 1])
+    if cfg.mode == "stamp":
+        fcfg = from_values(FindConfig, {o.name: c[o.name] for o in FIND_OPTIONS})
+        bad = ~np.isfinite(image) if mask is None else (mask | ~np.isfinite(image))
+        if meta["saturate"] is not None:
+            bad |= np.nan_to_num(image) >= meta["saturate"]
+        back = estimate_background(image, mesh=fcfg.back_size, filter_size=fcfg.back_filter,
+                                   mask=bad)
+        with Progress(len(shapes), "ksb-metacal", quiet=r.quiet) as bar:
+            tables = metacal_objects(image, shapes, model.pixel, sigma, cfg, mcfg,
+                                     noise=noise, mask=mask, saturate=meta["saturate"],
+                                     progress=bar.update, background=back)
+        used = np.isin(tables["noshear"]["id"], stars["id"][stars["used"] == 1])
+    else:
+        fcfg = from_values(FindConfig, {o.name: c[o.name] for o in FIND_OPTIONS},
+                           saturate=None)
+        with Progress(len(SHEARS), "ksb-metacal", quiet=r.quiet) as bar:
+            tables = metadetect(image, model.pixel, sigma, cfg, fcfg, mcfg, noise=noise,
+                                mask=mask, saturate=meta["saturate"], tile=cfg.tile,
+                                progress=bar.update)
+        used = _near(tables["noshear"], stars[stars["used"] == 1], 1.5)
     rh_stars = tables["noshear"]["rh"][used]
-    rh_target = float(np.nanmedian(rh_stars)) if np.isfinite(rh_stars).any() else np.nan
-    ratio = model.meta.get("rh_max", np.nan) / model.meta.get("rh_centre", np.nan)
+    rh_stars = rh_stars[np.isfinite(rh_stars)]
+    rh_target = float(np.median(rh_stars)) if rh_stars.size else np.nan
+    rh_sig = robust_sigma(rh_stars) if rh_stars.size > 2 else np.nan
     ny, nx = image.shape
     common = [
-        ("MCALMODE", "stamp", "one stamp per SHAPES object"),
+        ("MCALMODE", cfg.mode, "image: metadetect; stamp: one stamp per object"),
+        ("MCALTILE", int(cfg.tile), "tile side of --mode image [pix]"),
         ("MCALDG", float(cfg.dg), "shear step dg"),
         ("MCALSIG", float(sigma), "sigma of the round Gaussian target PSF [pix]"),
         ("FIXNOISE", bool(cfg.fixnoise), "rotated noise image added"),
         ("RHTARGET", rh_target, "median r_h of the PSF stars, NOSHEAR image [pix]"),
-        ("RHCUT", rh_target * ratio, "RHTARGET * RHMAX / RHLOCUS: galaxies above [pix]"),
+        ("RHSIG", rh_sig, "robust scatter of the PSF stars' r_h [pix]"),
+        ("RHCUT", rh_target + 3.0 * rh_sig, "RHTARGET + 3 RHSIG: galaxies above [pix]"),
         ("MAGSAT", float(model.meta.get("mag_sat", np.nan)), "saturation mag (PSFMODEL)"),
         ("IMNAXIS1", int(nx), "NAXIS1 of the image"),
         ("IMNAXIS2", int(ny), "NAXIS2 of the image"),

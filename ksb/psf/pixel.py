@@ -107,6 +107,16 @@ class PixelPSF:
     def order(self):
         return max((a + b for a, b in self.terms), default=0)
 
+    def centre_image(self):
+        """The model at u = v = 0 (the field centre), unit sum."""
+        c = self.coef[self.terms.index((0, 0))]
+        return c / c.sum()
+
+    def wings(self, n):
+        """Extrapolated wings beyond the model on an n x n grid (:func:`wing_image`),
+        for unit total flux of the model at the field centre."""
+        return wing_image(self.centre_image(), n)
+
     def image(self, x, y):
         """PSF images (N, side, side) at 1-based (x, y): unit sum, centred."""
         u, v = self.norm(np.atleast_1d(x), np.atleast_1d(y))
@@ -260,13 +270,12 @@ def star_sky(padded, ix, iy, r_in, width, max_pixels=512):
     return level, sigma
 
 
-def wing_level(model, r1, r2):
-    """Mean of a unit-flux PSF's extrapolated wings over the annulus r1..r2.
+def wing_fit(model):
+    """Power-law wings I = A r^-alpha fitted to a PSF image's outer third.
 
-    The azimuthally averaged profile of ``model`` (side m) over its outer
-    third is fitted with a power law I = A r^-alpha (Kolmogorov seeing:
-    alpha = 11/3; diffraction: 3), whose mean over the annulus is returned
-    (0 if the profile does not fall off).
+    The azimuthally averaged profile of ``model`` (side m) between m / 3
+    and m / 2 (Kolmogorov seeing has alpha = 11/3, diffraction 3).
+    Returns (A, alpha); A = 0 if the profile does not fall off like wings.
     """
     m = model.shape[-1]
     off = np.arange(m, dtype=float) - m // 2
@@ -275,17 +284,43 @@ def wing_level(model, r1, r2):
     bins = np.round(r[sel]).astype(int)
     prof = np.bincount(bins, weights=model[sel]) / np.maximum(np.bincount(bins), 1)
     rr = np.arange(len(prof), dtype=float)
-    use = (np.bincount(bins, minlength=len(prof)) > 0) & (prof > 0)
+    use = (np.bincount(bins, minlength=len(prof)) > 0) & (prof > 0) & (rr > 0)
     if use.sum() < 3:
-        return 0.0
+        return 0.0, 0.0
     slope, lna = np.polyfit(np.log(rr[use]), np.log(prof[use]), 1)
-    alpha = -slope
-    if not alpha > 2.05:
+    if not -slope > 2.05:
+        return 0.0, 0.0
+    return float(np.exp(lna)), float(-slope)
+
+
+def wing_level(model, r1, r2):
+    """Mean of a unit-flux PSF's extrapolated wings (:func:`wing_fit`) over r1..r2."""
+    a, alpha = wing_fit(model)
+    if a == 0.0:
         return 0.0
     # mean of A r^-alpha over the annulus: 2 A (r1^(2-a) - r2^(2-a)) / ((a - 2)(r2^2 - r1^2))
-    a = np.exp(lna)
     return float(2.0 * a * (r1 ** (2 - alpha) - r2 ** (2 - alpha))
                  / ((alpha - 2.0) * (r2 * r2 - r1 * r1)))
+
+
+def wing_image(model, n):
+    """The wings of :func:`wing_fit` on an n x n grid (centre n // 2), outside the model.
+
+    Zero on the model's own m x m square: added to the model embedded in a
+    larger stamp, it continues the PSF's wings that the model's finite size
+    cuts off (a Kolmogorov PSF holds a few per cent of its light beyond
+    3.5 FWHM; a deconvolution by the cut PSF leaves a faint ring around
+    every object).
+    """
+    a, alpha = wing_fit(model)
+    m = model.shape[-1]
+    out = np.zeros((n, n))
+    if a == 0.0 or n <= m:
+        return out
+    off = np.arange(n, dtype=float) - n // 2
+    r = np.hypot(off[:, None], off[None, :])
+    inside = (np.abs(off)[:, None] <= m // 2) & (np.abs(off)[None, :] <= m // 2)
+    return np.where(inside, 0.0, a * np.maximum(r, 1.0) ** -alpha)
 
 
 def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=None, rng=None,
@@ -336,6 +371,8 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
     padded = PaddedImage(image, int(np.ceil(r_in + cfg.sky_width)) + 2, mask=mask,
                          saturate=saturate)
     raw, status = padded.stamps(ix, iy, half)
+    # the margin may hold bad pixels: they carry no light (the crop is clean)
+    raw[~np.isfinite(raw)] = 0.0
     # each star's sky from an annulus outside its stamp: the wings of the PSF
     # (r^-11/3 for Kolmogorov seeing) bias ksb-measure's closer annulus high
     # by enough to shrink the model by ~2e-3 in size
@@ -347,8 +384,6 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
     raw = raw0 - sky[:, None, None]
     core = _crop(status, side)
     ok &= ~((core & (BAD | OFF_IMAGE | SATURATED)) != 0).any(axis=(1, 2))
-    raw[~np.isfinite(raw)] = 0.0
-    # the margin may hold bad pixels: they carry no light (the crop is clean)
     role = np.full(n, UNUSED, dtype=np.int16)
     role[ok] = FITTED
     usable = np.flatnonzero(ok)

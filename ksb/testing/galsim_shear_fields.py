@@ -62,6 +62,15 @@ class FieldSpec:
     cell: int = 26                    # grid cell size (one object per cell)
     nsat_stars: int = 0               # extra bright stars (star_mag[0] - 3 .. - 1.5)
     seed: int = 1
+    layout: str = "grid"              # "grid": one object per cell; "random": uniform
+                                      # positions, objects overlap (blends); "groups":
+                                      # the galaxies in groups of group_size within
+                                      # group_radius of a group centre on the grid
+                                      # (blends sheared about their group centre)
+    group_size: int = 3
+    group_radius: float = 7.0         # pixels
+    shear_positions: bool = False     # positions sheared about the image centre too
+                                      # (the lensed sky: blends change with the shear)
 
 
 def _psf_at(spec, x, y):
@@ -81,18 +90,49 @@ def render(spec):
     rng = np.random.default_rng(spec.seed)
     grng = galsim.BaseDeviate(spec.seed + 1000)
     n, ps = spec.n, spec.pixscale
-    ncell = n // spec.cell
-    margin = 1 if ncell > 4 else 0
-    cells = [(i, j) for i in range(margin, ncell - margin) for j in range(margin, ncell - margin)]
     nstar_all = spec.nstars + spec.nsat_stars
     need = 2 * spec.npairs + nstar_all
-    if need > len(cells):
-        raise ConfigError(f"{need} objects do not fit in {len(cells)} cells: raise n or "
-                          "lower cell")
-    order = rng.permutation(len(cells))[:need]
-    jit = spec.cell / 2 - 6
-    xy = np.array([cells[k] for k in order], dtype=float) * spec.cell + spec.cell / 2 + 0.5
-    xy += rng.uniform(-jit, jit, size=xy.shape)
+    centres = None
+    if spec.layout == "random":
+        xy = rng.uniform(0.5 + 8.0, n + 0.5 - 8.0, size=(need, 2))
+    elif spec.layout == "groups":
+        ngal = 2 * spec.npairs
+        ngroup = -(-ngal // spec.group_size)
+        ncell = n // spec.cell
+        cells = [(i, j) for i in range(1, ncell - 1) for j in range(1, ncell - 1)]
+        if ngroup + nstar_all > len(cells):
+            raise ConfigError(f"{ngroup} groups and {nstar_all} stars do not fit in "
+                              f"{len(cells)} cells: raise n or lower cell")
+        order = rng.permutation(len(cells))[:ngroup + nstar_all]
+        base = np.array([cells[k] for k in order], dtype=float) * spec.cell + spec.cell / 2 + 0.5
+        jit = max(spec.cell / 2 - spec.group_radius - 6, 0.0)
+        base += rng.uniform(-jit, jit, size=base.shape)
+        centres = np.repeat(base[:ngroup], spec.group_size, axis=0)[:ngal]
+        ang = rng.uniform(0, 2 * np.pi, ngal)
+        rad = spec.group_radius * np.sqrt(rng.uniform(0.15, 1.0, ngal))
+        gxy = centres + np.column_stack([rad * np.cos(ang), rad * np.sin(ang)])
+        xy = np.concatenate([gxy, base[ngroup:]])
+    else:
+        ncell = n // spec.cell
+        margin = 1 if ncell > 4 else 0
+        cells = [(i, j) for i in range(margin, ncell - margin)
+                 for j in range(margin, ncell - margin)]
+        if need > len(cells):
+            raise ConfigError(f"{need} objects do not fit in {len(cells)} cells: raise n or "
+                              "lower cell")
+        order = rng.permutation(len(cells))[:need]
+        jit = spec.cell / 2 - 6
+        xy = np.array([cells[k] for k in order], dtype=float) * spec.cell + spec.cell / 2 + 0.5
+        xy += rng.uniform(-jit, jit, size=xy.shape)
+    if spec.shear_positions and (spec.g1 or spec.g2):
+        # the lensed sky: a constant shear maps positions about the centre
+        # (1-based centre (n + 1) / 2) by GalSim's shear matrix; groups about
+        # their own centre (each galaxy then keeps its pixels and its noise
+        # between fields of opposite shear, and its blend is sheared)
+        gg = spec.g1**2 + spec.g2**2
+        smat = np.array([[1 + spec.g1, spec.g2], [spec.g2, 1 - spec.g1]]) / np.sqrt(1 - gg)
+        c0 = 0.5 * (n + 1) if centres is None else centres
+        xy[:2 * spec.npairs] = c0 + (xy[:2 * spec.npairs] - c0) @ smat.T
 
     full = galsim.ImageF(n, n, scale=ps)
     rows = []

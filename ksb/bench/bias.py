@@ -1,0 +1,250 @@
+"""The shear-bias harness (``make bias``): m, c and PSF leakage of every estimator.
+
+Simulations the field uses to test shear estimators at the 10^-3 level
+(CALIBRATION notes in the project's shared docs; Sheldon & Huff 2017):
+
+* **+-g pairs**: each field is rendered twice by GalSim, sheared by +g and
+  by -g, with the same galaxies, the same positions (sheared with the sky
+  with the sky) and the same noise, and both go through the whole
+  chain (ksb-findpeaks, ksb-measure, ksb-psffit, ksb-shear; ksb-metacal and
+  ksb-shear --calibration metacal).  Per pair, m = (g+ - g-) / (2 g) - 1
+  and c = (g+ + g-) / 2 per component: shape noise and most pixel noise
+  cancel.
+* **90-degree ring pairs** inside each field (every galaxy also appears
+  turned by 90 degrees).
+* **blended fields** (``--layout groups``, the default): 2048^2 fields with
+  the galaxies in groups of three within 7 pixels (blends), the positions
+  sheared with the sky about each group's centre, stars on a locus, sky
+  not subtracted; ``--layout random`` puts the galaxies anywhere (sheared
+  about the field centre: galaxies far from it then move across the noise
+  between +g and -g, and the pairs cancel much less noise).
+* **PSF leakage** (``--alpha``): pairs with the PSF sheared by +-e_psf,
+  g = 0, the same galaxies and noise: alpha = (c+ - c-) / (2 e_psf).
+
+Three PSF families: ``round`` (Kolmogorov, 0.7"), ``optics`` (Kolmogorov x
+an OpticalPSF with astigmatism and coma), ``varying`` (an anisotropy
+varying across the field).  Errors: bootstrap over the pairs.  Prints one
+table per PSF family with the paper's tensor and scalar estimators and the
+calibrated one side by side; ``--json`` writes the numbers.
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from ..cli import metacal as metacal_cli
+from ..cli import shear as shear_cli
+from ..testing import chain
+from ..testing import galsim_shear_fields as gf
+
+OPTICS = dict(lam_over_diam=0.12, astig1=0.15, astig2=-0.1, coma1=0.1, obscuration=0.3)
+
+#: estimator -> keys of (g1, g2) in its JSON summary
+ESTIMATORS = {"tensor": ("g1", "g2"), "scalar": ("g1s", "g2s"), "metacal": ("g1", "g2")}
+
+
+def varying(n, e0=(0.04, -0.02)):
+    """A Kolmogorov PSF whose anisotropy varies across the field (polynomial in u, v)."""
+    def psf(x, y):
+        u, v = (x - 0.5 * (n + 1)) / (0.5 * n), (y - 0.5 * (n + 1)) / (0.5 * n)
+        return gf.kolmogorov(g1=e0[0] + 0.03 * u - 0.02 * v * v,
+                             g2=e0[1] + 0.03 * v + 0.02 * u * v)
+    return psf
+
+
+def psf_family(name, n, e_psf=(0.0, 0.0)):
+    """The PSF of a family, its anisotropy shifted by the shear e_psf (for alpha)."""
+    if name == "round":
+        return gf.kolmogorov(g1=e_psf[0], g2=e_psf[1])
+    if name == "optics":
+        psf = gf.kolmogorov(optics=OPTICS)
+        return psf.shear(g1=e_psf[0], g2=e_psf[1]) if any(e_psf) else psf
+    if name == "varying":
+        return varying(n, e0=(0.04 + e_psf[0], -0.02 + e_psf[1]))
+    raise ValueError(f"unknown PSF family {name!r}")
+
+
+def spec_for(args, psf, g, seed):
+    return gf.FieldSpec(n=args.n, npairs=args.npairs, nstars=args.nstars, g1=g[0], g2=g[1],
+                        psf=psf, gal_mag=tuple(args.gal_mag), nsat_stars=args.nsat,
+                        saturate=60000.0, noise=args.noise, seed=seed,
+                        bulge_fraction=args.bulge_fraction,
+                        layout=args.layout, group_size=args.group_size,
+                        group_radius=args.group_radius,
+                        shear_positions=args.layout != "grid", cell=args.cell)
+
+
+def run_field(workdir, spec, args):
+    """The whole chain on one field: {estimator: summary dict}."""
+    peaks = chain.truth_peaks if args.truth_peaks else chain.findpeaks_peaks
+    s = chain.run_chain(workdir, spec, peaks=peaks, shear_args=args.shear_args.split())
+    p = s["paths"]
+    out = {"tensor": s, "scalar": s}
+    if "metacal" in args.estimators:
+        mcal = os.path.join(workdir, "mcal.fits")
+        st, _ = chain.run_tool(metacal_cli.main, [p["image"], p["shapes"], p["psf"], "-o", mcal,
+                                                  "-q", "--seed", "1", *args.metacal_args.split()])
+        assert st == 0, "ksb-metacal failed"
+        st, text = chain.run_tool(shear_cli.main, [mcal, p["psf"], "-o",
+                                                   os.path.join(workdir, "shear_mcal.fits"),
+                                                   "-q", "--calibration", "metacal",
+                                                   *args.shear_args.split(),
+                                                   *args.calib_args.split()])
+        assert st == 0, "ksb-shear --calibration metacal failed"
+        out["metacal"] = json.loads(text)
+    if not args.keep:
+        for path in p.values():
+            if path.endswith("image.fits") and os.path.exists(path):
+                os.unlink(path)
+    return out
+
+
+def _estimates(res, est):
+    k1, k2 = ESTIMATORS[est]
+    r = res[est]
+    return np.array([r[k1], r[k2]], dtype=float), int(r["ngal"])
+
+
+def bootstrap(values, fn, nboot=1000, rng=None):
+    """fn(values) and its bootstrap error over the first axis (pairs)."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    values = np.asarray(values, dtype=float)
+    est = fn(values)
+    if len(values) < 2:
+        return est, np.full_like(est, np.nan)
+    idx = rng.integers(0, len(values), size=(nboot, len(values)))
+    boot = np.array([fn(values[i]) for i in idx])
+    return est, np.nanstd(boot, axis=0)
+
+
+def m_and_c(gp, gm, g):
+    """m (2,), c (2,) from the pair means of g+ (P, 2) and g- (P, 2)."""
+    gp, gm = np.nanmean(gp, axis=0), np.nanmean(gm, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = np.where(np.asarray(g) != 0, (gp - gm) / (2.0 * np.asarray(g)) - 1.0, np.nan)
+    return np.concatenate([m, 0.5 * (gp + gm)])
+
+
+def run_family(name, args, log):
+    """+-g pairs (and +-e_psf pairs with --alpha) for one PSF family."""
+    g = tuple(args.g)
+    results = {est: {"gp": [], "gm": [], "ngal": []} for est in args.estimators}
+    for k in range(args.pairs):
+        seed = args.seed + 1000 * k
+        pair = {}
+        for sign in (+1, -1):
+            gs = (sign * g[0], sign * g[1])
+            spec = spec_for(args, psf_family(name, args.n), gs, seed)
+            pair[sign] = run_field(os.path.join(args.workdir, f"{name}_{k}_{'p' if sign > 0 else 'm'}"),
+                                   spec, args)
+        for est in args.estimators:
+            gp, n1 = _estimates(pair[+1], est)
+            gm, n2 = _estimates(pair[-1], est)
+            results[est]["gp"].append(gp)
+            results[est]["gm"].append(gm)
+            results[est]["ngal"].append(n1 + n2)
+        line = "  ".join(f"{est} m=({(results[est]['gp'][-1][0] - results[est]['gm'][-1][0]) / (2 * g[0]) - 1:+.4f},"
+                         f"{(results[est]['gp'][-1][1] - results[est]['gm'][-1][1]) / (2 * g[1]) - 1:+.4f})"
+                         for est in args.estimators)
+        log(f"# {name} pair {k + 1}/{args.pairs}: {line}")
+    out = {}
+    for est in args.estimators:
+        gp, gm = np.array(results[est]["gp"]), np.array(results[est]["gm"])
+        vals, errs = bootstrap(np.stack([gp, gm], axis=1), lambda v: m_and_c(v[:, 0], v[:, 1], g))
+        out[est] = {"m1": vals[0], "m2": vals[1], "c1": vals[2], "c2": vals[3],
+                    "m1_err": errs[0], "m2_err": errs[1], "c1_err": errs[2], "c2_err": errs[3],
+                    "ngal": int(np.sum(results[est]["ngal"])), "gp": gp.tolist(),
+                    "gm": gm.tolist()}
+    if args.alpha:
+        e = args.alpha
+        al = {est: {"cp": [], "cm": []} for est in args.estimators}
+        for k in range(args.alpha_pairs):
+            seed = args.seed + 500 + 1000 * k
+            pair = {}
+            for sign in (+1, -1):
+                spec = spec_for(args, psf_family(name, args.n, (sign * e, sign * e)), (0.0, 0.0),
+                                seed)
+                pair[sign] = run_field(os.path.join(args.workdir,
+                                                    f"{name}_a{k}_{'p' if sign > 0 else 'm'}"),
+                                       spec, args)
+            for est in args.estimators:
+                al[est]["cp"].append(_estimates(pair[+1], est)[0])
+                al[est]["cm"].append(_estimates(pair[-1], est)[0])
+            log(f"# {name} alpha pair {k + 1}/{args.alpha_pairs} done")
+        for est in args.estimators:
+            cp, cm = np.array(al[est]["cp"]), np.array(al[est]["cm"])
+            vals, errs = bootstrap(np.stack([cp, cm], axis=1),
+                                   lambda v: (np.nanmean(v[:, 0], axis=0)
+                                              - np.nanmean(v[:, 1], axis=0)) / (2.0 * e))
+            out[est].update(alpha1=vals[0], alpha2=vals[1], alpha1_err=errs[0],
+                            alpha2_err=errs[1])
+    return out
+
+
+def print_table(results, args, stream=sys.stdout):
+    g = tuple(args.g)
+    print(f"shear bias: +-g = ({g[0]:+.3f}, {g[1]:+.3f}) pairs x {args.pairs}, {args.n}^2 "
+          f"fields, layout {args.layout}, "
+          f"noise {args.noise:g} ADU; errors: bootstrap over pairs", file=stream)
+    print(f"{'PSF':8s} {'estimator':9s} {'m1':>16s} {'m2':>16s} {'c1':>16s} {'c2':>16s}"
+          f"{'alpha1':>15s} {'alpha2':>15s} {'ngal':>8s}", file=stream)
+    for name, res in results.items():
+        for est, r in res.items():
+            def f(key, w=16, p=4):
+                v, e = r.get(key, np.nan), r.get(key + "_err", np.nan)
+                return f"{v:+.{p}f}+-{e:.{p}f}".rjust(w)
+            print(f"{name:8s} {est:9s} {f('m1')} {f('m2')} {f('c1', p=5)} {f('c2', p=5)}"
+                  f"{f('alpha1', 15, 3)}{f('alpha2', 15, 3)} {r['ngal']:8d}", file=stream)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="bias", description=__doc__.splitlines()[0])
+    ap.add_argument("--psf", nargs="*", default=["round", "optics", "varying"],
+                    help="PSF families (round optics varying)")
+    ap.add_argument("--estimators", nargs="*", default=["tensor", "scalar", "metacal"])
+    ap.add_argument("--n", type=int, default=2048, help="image side (pixels)")
+    ap.add_argument("--npairs", type=int, default=2000, help="ring pairs of galaxies per field")
+    ap.add_argument("--nstars", type=int, default=250)
+    ap.add_argument("--nsat", type=int, default=10, help="saturated stars per field")
+    ap.add_argument("--cell", type=int, default=26, help="grid cell (isolated layout), pixels")
+    ap.add_argument("--pairs", type=int, default=4, help="+-g field pairs per PSF family")
+    ap.add_argument("--g", type=float, nargs=2, default=[0.02, 0.02])
+    ap.add_argument("--noise", type=float, default=4.0, help="pixel noise sigma (ADU)")
+    ap.add_argument("--gal-mag", type=float, nargs=2, default=[20.5, 24.0])
+    ap.add_argument("--bulge-fraction", type=float, default=0.3)
+    ap.add_argument("--layout", choices=("grid", "groups", "random"), default="groups",
+                    help="galaxy positions: grid (isolated), groups (blends of group-size "
+                         "galaxies within group-radius, sheared about the group centre: each "
+                         "galaxy keeps its noise between +g and -g), random (blends "
+                         "everywhere, sheared about the field centre)")
+    ap.add_argument("--group-size", type=int, default=2)
+    ap.add_argument("--group-radius", type=float, default=6.0, help="pixels (half the separation of a pair)")
+    ap.add_argument("--truth-peaks", action="store_true",
+                    help="positions from the truth (adaptive moments) instead of ksb-findpeaks")
+    ap.add_argument("--alpha", type=float, default=0.0,
+                    help="also +-e_psf pairs (PSF shear e_psf in both components) for alpha")
+    ap.add_argument("--alpha-pairs", type=int, default=2)
+    ap.add_argument("--shear-args", default="", help="extra ksb-shear options (both paths)")
+    ap.add_argument("--metacal-args", default="", help="extra ksb-metacal options")
+    ap.add_argument("--calib-args", default="", help="extra options of the calibrated ksb-shear")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--workdir", default="work/bias")
+    ap.add_argument("--keep", action="store_true", help="keep the images")
+    ap.add_argument("--json", default=None, help="write the results here")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+
+    def log(msg):
+        print(f"{msg}  [{time.time() - t0:.0f} s]", file=sys.stderr, flush=True)
+
+    results = {name: run_family(name, args, log) for name in args.psf}
+    print_table(results, args)
+    print(f"total {time.time() - t0:.0f} s", flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"args": vars(args), "results": results}, fh, indent=1)
+    return 0

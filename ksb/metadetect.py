@@ -1,0 +1,326 @@
+"""Metadetect: the whole image sheared, and the objects detected on each sheared image.
+
+Sheldon et al. (2020).  Per-object metacalibration (:func:`ksb.metacal.metacal_objects`)
+shears each galaxy's stamp but keeps what the detection found on the
+unsheared image: positions, the weight scale rg, which objects were found
+at all, and how blends were split.  On crowded fields those respond to the
+shear too.  Here the five images are whole images -- the field deconvolved
+by its PSF, sheared about its centre and reconvolved by the round target
+(:mod:`ksb.metacal`) -- and ksb-findpeaks and ksb-measure run on each one:
+five catalogues, each its own, nothing matched across them.
+
+The image is processed in tiles of ``tile`` x ``tile`` output pixels, each
+with the pixel PSF model at its centre (regions of near-constant PSF).  For
+a shear S about the field centre O, the output tile around y_t comes from
+the input around x_t = S^-1 (y_t - O) + O: the input tile is cut around the
+pixel nearest x_t, and the rest of the shift is a Fourier phase.  Per tile
+(all exact for band-limited images):
+
+* the input tile (background subtracted, bad pixels 0) is tapered to zero
+  over its outer ``margin`` pixels, so that everything below is periodic
+  and smooth, and transformed with the PSF: J(k) = T(S^-1 k) I(k) / P(k);
+* the output is J at the points S^-1 (y - y_t): for the g1 shears (S
+  diagonal) two matrix products with the exact trigonometric interpolation
+  weights of the tile grid; for the g2 shears three skews, x, y, x (a
+  symmetric matrix of determinant 1 is a product of three), each a shift
+  of every row (column) by a Fourier phase.
+
+fixnoise: a white noise image of the sky's sigma is added to each sheared
+image, cut and resampled with it (so that it moves with the sky: across a
+whole image the noise turned about the field centre would move against it,
+by 2 dg r, and decorrelate the galaxies' noise between the sheared images),
+with the deconvolution filter of :func:`noise_filter` that gives it the
+90-degree rotated power spectrum of the image's own sheared noise.
+
+Pixels whose source is within ``margin`` of a bad pixel (NaN, masked,
+saturated) or of the image border are NaN in the sheared images, so that
+ksb-findpeaks and ksb-measure flag what touches them.
+"""
+
+import numpy as np
+import scipy.fft as sfft
+from scipy import ndimage
+
+from . import background as bkg
+from . import schema
+from .metacal import (
+    SHEARS,
+    _centred,
+    embed,
+    field_centre,
+    gaussian_transform,
+    kgrid,
+    shear_matrix,
+    shear_steps,
+)
+
+
+def dirichlet(t, n):
+    """Trigonometric interpolation weight of an n-periodic grid at offset t.
+
+    The weight of grid point m for the value at m + t, with the frequencies
+    -(n - 1) // 2 .. (n - 1) // 2 (no Nyquist term): the exact interpolant
+    of a band-limited periodic sequence.
+    """
+    t = np.asarray(t, dtype=float)
+    k = (n - 1) // 2
+    num = np.sin(np.pi * t * (2 * k + 1) / n)
+    den = n * np.sin(np.pi * t / n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = num / den
+    near = np.abs(np.sin(np.pi * t / n)) < 1e-12
+    return np.where(near, (2 * k + 1) / n, w)
+
+
+def _scale_matrix(n, offsets, scale):
+    """(len(offsets), n) weights: row j gives f(scale * offsets[j]) from the grid f(m - n // 2)."""
+    grid = np.arange(n) - n // 2
+    return dirichlet(scale * np.asarray(offsets, dtype=float)[:, None] - grid[None, :], n)
+
+
+def _skew(j, a, axis):
+    """f(x + a (y - c), y) for axis=-1 (rows shifted), or the transpose for axis=-2.
+
+    ``j`` (..., n, n) periodic and band-limited, centre index c = n // 2.
+    """
+    n = j.shape[-1]
+    off = np.arange(n) - n // 2
+    k = 2.0 * np.pi * np.fft.rfftfreq(n)
+    f = sfft.rfft(j, axis=axis)
+    if axis in (-1, j.ndim - 1):
+        ph = np.exp(1j * a * off[:, None] * k[None, :])       # row y: shift by a (y - c)
+    else:
+        ph = np.exp(1j * a * k[:, None] * off[None, :])       # column x: shift by a (x - c)
+    if n % 2 == 0:
+        if axis in (-1, j.ndim - 1):
+            ph[:, -1] = 0.0
+        else:
+            ph[-1, :] = 0.0
+    return sfft.irfft(f * ph, n=n, axis=axis)
+
+
+def resample(j, smat, half_lo, size):
+    """J (N, n, n) (centre index n // 2) at the points S^-1 o, o = -half_lo .. size - half_lo - 1."""
+    n = j.shape[-1]
+    si = np.linalg.inv(smat)
+    off = np.arange(size) - half_lo
+    if abs(si[0, 1]) < 1e-15:   # diagonal: two matrix products
+        ex = _scale_matrix(n, off, si[0, 0])
+        ey = _scale_matrix(n, off, si[1, 1])
+        return np.einsum("yi,nij,xj->nyx", ey, j, ex, optimize=True)
+    # S^-1 = [[m11, m12], [m12, m22]] = X(a) Y(b) X(c), X(a) = [[1, a], [0, 1]], Y(b) = [[1, 0], [b, 1]]
+    b = si[1, 0]
+    a = (si[0, 0] - 1.0) / b
+    c = (si[1, 1] - 1.0) / b
+    # f(X(a) Y(b) X(c) u): apply X(a) to f first, then Y(b), then X(c)
+    j1 = _skew(j, a, axis=-1)
+    j2 = _skew(j1, b, axis=-2)
+    j3 = _skew(j2, c, axis=-1)
+    lo = n // 2 - half_lo
+    return j3[:, lo:lo + size, lo:lo + size]
+
+
+def taper(n, width):
+    """A separable window, 1 inside, raised cosine over the outer ``width`` pixels."""
+    w = np.ones(n)
+    if width > 0:
+        r = (np.arange(width) + 0.5) / width
+        ramp = 0.5 - 0.5 * np.cos(np.pi * r)
+        w[:width] = ramp
+        w[n - width:] = ramp[::-1]
+    return w[:, None] * w[None, :]
+
+
+def noise_filter(psf, g):
+    """The deconvolution of the fixnoise field for shear g: 1 / P_rot(S_-g S_-g k).
+
+    The added noise is cut, transformed and resampled with the image (so
+    it moves with the sky, and the noise near a galaxy is the same in all
+    five images); its own filter makes the noise power of the output
+    |T(k)|^2 / |P(R S_-g k)|^2, the 90-degree rotation of the image noise's
+    |T(k)|^2 / |P(S_g k)|^2 with the opposite shear, so that their sum has
+    no spin-2 part to first order in g and in the PSF anisotropy.  With
+    R^-1 S_g R = S_-g the filter is 1 / P_rot(S_g R S_g^-1 k) =
+    1 / P_rot(S_-g S_-g k), P_rot the PSF turned by 90 degrees, its
+    transform at the sheared frequencies expanded to second order (the PSF
+    is compact and centred).  Returns (N, n, n // 2 + 1).
+    """
+    from .metacal import _taylor_terms, moment_transforms
+
+    n = psf.shape[-1]
+    rot = np.rot90(psf, k=-1, axes=(-2, -1))
+    mom = moment_transforms(rot, n)
+    ky, kx = kgrid(n)
+    p0 = mom[:, 0]
+    parts = (p0, mom[:, 1], mom[:, 2], mom[:, 3], mom[:, 4], mom[:, 5])
+    a1, b1, a2, b2 = _taylor_terms(parts, kx, ky)
+    # S_-g S_-g = S_(-2g / (1 + g^2)) for collinear steps: one shear of that size
+    gg = -2.0 * np.asarray(g, dtype=float) / (1.0 + float(np.dot(g, g)))
+    p_s = p0 + gg[0] * a1 + gg[0] ** 2 * b1 + gg[1] * a2 + gg[1] ** 2 * b2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.abs(p_s) > 1e-12, 1.0 / p_s, 0.0)
+
+
+def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach=8, bad=None,
+                  chunk=8):
+    """The five metacalibration images of a whole (background-subtracted) image.
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+        Background-subtracted pixels; bad pixels are set to 0 here.
+    pixel : ksb.psf.pixel.PixelPSF
+    sigma : float
+        Target sigma (pixels).
+    dg : float
+    noise : ndarray (ny, nx), optional
+        White noise of the image's sigma (fixnoise).
+    tile : int
+        Output tile side (pixels): the PSF is taken constant over a tile.
+    margin : int
+        Taper width (pixels) at the input tile's edge.
+    reach : int
+        Reach of the deconvolution kernel (pixels): input tiles extend this
+        far (plus the taper and the shear's displacement) beyond the output
+        tile; output pixels within it of a bad pixel are set NaN.
+    bad : ndarray of bool (ny, nx), optional
+        Bad pixels.
+    chunk : int
+        Tiles transformed at once (memory).
+
+    Returns
+    -------
+    dict name -> float32 image (ny, nx), NaN where unusable.
+    """
+    img = np.asarray(image, dtype=float)
+    ny, nx = img.shape
+    bad = ~np.isfinite(img) if bad is None else (np.asarray(bad, bool) | ~np.isfinite(img))
+    img = np.where(bad, 0.0, img)
+    centre = field_centre(img.shape)
+    corner = np.hypot(*np.maximum(centre, [nx - 1 - centre[0], ny - 1 - centre[1]]))
+    # the shear's displacement across a tile (about its centre) is small;
+    # the displacement of the whole tile is absorbed by choosing its input
+    disp = int(np.ceil(2.0 * dg * tile)) + 2
+    n = sfft.next_fast_len(tile + 2 * (reach + margin + disp), real=True)
+    win = taper(n, margin)
+    pad = n
+    pimg = np.pad(img, pad)
+    pnoise = None if noise is None else np.pad(np.asarray(noise, dtype=float), pad)
+    # unusable output: a bad source pixel (or the border) within reach
+    badx = np.pad(bad, reach + 1, constant_values=True)
+    disc = np.hypot(*np.mgrid[-reach:reach + 1, -reach:reach + 1]) <= reach
+    badx = ndimage.binary_dilation(badx, structure=disc)[reach + 1:-reach - 1, reach + 1:-reach - 1]
+    wings = pixel.wings(n)   # the model continued to the tile's edge
+    ky, kx = kgrid(n)
+    out = {}
+    starts = [(y0, x0) for y0 in range(0, ny, tile) for x0 in range(0, nx, tile)]
+    half_lo = tile // 2
+    for name in SHEARS:
+        g = shear_steps(dg)[name]
+        res = np.full((ny, nx), np.nan, dtype=np.float32)
+        for lo in range(0, len(starts), chunk):
+            group = starts[lo:lo + chunk]
+            yt = np.array([(x0 + half_lo, y0 + half_lo) for y0, x0 in group], dtype=float)
+            smat = shear_matrix(*g)
+            si = np.linalg.inv(smat)
+            xt = (yt - centre) @ si.T + centre
+            ct = np.rint(xt).astype(int)
+            r = xt - ct
+
+            def cut(field):
+                return np.stack([field[c[1] + pad - n // 2:c[1] + pad - n // 2 + n,
+                                       c[0] + pad - n // 2:c[0] + pad - n // 2 + n]
+                                 for c in ct])
+
+            psf = embed(pixel.image(xt[:, 0] + 1.0, xt[:, 1] + 1.0), n) + wings
+            psf /= psf.sum(axis=(1, 2), keepdims=True)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p_hat = sfft.rfft2(_centred(psf))
+                d_hat = np.where(np.abs(p_hat) > 1e-12,
+                                 sfft.rfft2(_centred(cut(pimg) * win)) / p_hat, 0.0)
+                if pnoise is not None:
+                    d_hat = d_hat + noise_filter(psf, g) * sfft.rfft2(_centred(cut(pnoise) * win))
+            qx = si[0, 0] * kx + si[0, 1] * ky
+            qy = si[1, 0] * kx + si[1, 1] * ky
+            tq = gaussian_transform(qx * qx + qy * qy, sigma)
+            if n % 2 == 0:
+                tq[n // 2, :] = 0.0
+                tq[:, n // 2] = 0.0
+            phase = np.exp(1j * (kx[None] * r[:, 0, None, None] + ky[None] * r[:, 1, None, None]))
+            j = np.roll(sfft.irfft2(d_hat * tq * phase, s=(n, n)), (n // 2, n // 2), axis=(1, 2))
+            total = resample(j, smat, half_lo, tile)
+            for (y0, x0), t in zip(group, total):
+                h = min(tile, ny - y0)
+                w = min(tile, nx - x0)
+                res[y0:y0 + h, x0:x0 + w] = t[:h, :w]
+        # NaN where the source pixel is bad or off the image
+        smat = shear_matrix(*g)
+        yy, xx = np.mgrid[0:ny, 0:nx]
+        si = np.linalg.inv(smat)
+        sx = si[0, 0] * (xx - centre[0]) + si[0, 1] * (yy - centre[1]) + centre[0]
+        sy = si[1, 0] * (xx - centre[0]) + si[1, 1] * (yy - centre[1]) + centre[1]
+        ix = np.rint(sx).astype(int)
+        iy = np.rint(sy).astype(int)
+        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        srcbad = np.ones((ny, nx), dtype=bool)
+        srcbad[inside] = badx[iy[inside], ix[inside]]
+        res[srcbad] = np.nan
+        out[name] = res
+        del sx, sy, ix, iy
+    _ = corner
+    return out
+
+
+def metadetect(image, pixel, sigma, cfg, find_cfg, measure_cfg, noise=None, mask=None,
+               saturate=None, tile=256, progress=None):
+    """The five catalogues of metadetect: detect and measure on each sheared image.
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+        The image (sky not subtracted).
+    pixel : ksb.psf.pixel.PixelPSF
+    sigma : float
+        Target sigma.
+    cfg : ksb.metacal.MetacalConfig
+    find_cfg : ksb.detect.FindConfig
+        Detection on the sheared images (``noise="measured"``: their noise
+        is correlated).
+    measure_cfg : ksb.measure.MeasureConfig
+    noise : ndarray (ny, nx), optional
+        Unit white noise for fixnoise (scaled by the background sigma).
+    mask : ndarray of bool, optional
+    saturate : float, optional
+    tile : int
+    progress : callable(int), optional
+        Called with 1 after each image.
+
+    Returns
+    -------
+    dict name -> structured ndarray (shapes schema plus the PEAKS columns)
+    """
+    from .detect import findpeaks
+    from .measure import measure
+
+    img = np.asarray(image, dtype=float)
+    bad = ~np.isfinite(img)
+    if mask is not None:
+        bad |= np.asarray(mask, dtype=bool)
+    if saturate is not None:
+        with np.errstate(invalid="ignore"):
+            bad |= img >= saturate
+    back = bkg.estimate(img, mesh=find_cfg.back_size, filter_size=find_cfg.back_filter,
+                        mask=bad)
+    work = img - back.level
+    nz = None if noise is None else np.asarray(noise, dtype=float) * back.sigma
+    images = metacal_image(work, pixel, sigma, cfg.dg, noise=nz, tile=tile, margin=cfg.margin,
+                           reach=cfg.margin, bad=bad)
+    out = {}
+    for name in SHEARS:
+        im = images[name]
+        peaks = findpeaks(im, find_cfg)
+        shapes = measure(im, peaks["x"], peaks["y"], peaks["rg"], measure_cfg)
+        out[name] = schema.carry(shapes, peaks, replace=("id", "nu"))
+        if progress is not None:
+            progress(1)
+    return out
