@@ -19,6 +19,9 @@ help:
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
+	@echo "make bench-metacal - ksb-metacal galaxies/s on one core, GalSim peer"
+	@echo "make bias   - m, c, alpha of the paper's estimators and the calibrated one (BIAS_ARGS=...)"
+	@echo "make table CALIB=metacal - the paper's grid with ksb-shear --calibration metacal"
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -40,7 +43,7 @@ demo: $(STAMP)
 	@$(PY) bin/report.py $(DEMO)/psf1/s2/1 $(DEMO)/cat/s2/1/cat.fits
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker
+bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-metacal
 
 bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
@@ -57,6 +60,17 @@ bench-findpeaks: $(STAMP)
 # same galaxies, and the eight paper PSFs against table psfanisotab
 bench-skymaker: $(STAMP)
 	$(PY) bin/bench_skymaker.py
+
+# ksb-metacal: objects per second on one core, the GalSim peer (ngmix's recipe)
+bench-metacal: $(STAMP)
+	$(PY) bin/bench_metacal.py
+
+# the shear-bias harness: +-g pairs of blended 2048^2 GalSim fields through the whole
+# chain, m c alpha with bootstrap errors (hours at the defaults; BIAS_ARGS=--help)
+BIAS_ARGS ?=
+bias: $(STAMP)
+	@mkdir -p $(WORK)/bias
+	$(PY) bin/bias.py --workdir $(WORK)/bias --json $(WORK)/bias/bias.json $(BIAS_ARGS)
 
 # shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
 bench-shear: $(STAMP)
@@ -102,9 +116,14 @@ GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shap
 # every field's shapes and PSF model (shear_TAG.fits and .json beside shear.*)
 # and makes table_TAG.md, table_TAG.csv, cells_TAG.csv and the figures from
 # them.  make table is the chain's own shear.json (no tag, no extra options).
-TAGS := pgsmooth
+TAGS := pgsmooth metacal
 # the paper's P^g_smooth (Erben et al. 2001, sect. 4.1)
 SHEAR_ARGS_pgsmooth := --pg-smooth rg
+# the calibrated estimate: ksb-shear --calibration metacal on ksb-metacal's mcal.fits
+# (make table CALIB=metacal is make table-metacal)
+SHEAR_ARGS_metacal := --calibration metacal
+CALIB ?=
+_shapes = $(if $(filter metacal,$(call _tag,$(1))),mcal.fits,shapes.fits)
 TABLES := $(GRID)/table.md $(foreach t,$(TAGS),$(GRID)/table_$(t).md)
 VARIANT_JSON := $(foreach t,$(TAGS),$(addsuffix /shear_$(t).json,$(FIELDS)))
 # the tag of a field's shear[_TAG].json, given without .json: "" or TAG
@@ -113,7 +132,7 @@ SKYTABLE := bin/skytable.py ksb/cli/skytable.py ksb/experiments/skytable.py
 
 grid: $(GRID_FILES)
 
-table: $(GRID)/table.md
+table: $(GRID)/table$(if $(CALIB),_$(CALIB)).md
 $(addprefix table-,$(TAGS)): table-%: $(GRID)/table_%.md
 
 $(GRID)/.started:
@@ -147,9 +166,14 @@ $(GRID)/psf%/shapes.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits $(CHAI
 $(GRID)/psf%/psf.fits: $(GRID)/psf%/shapes.fits $(GRID)/psf%/image.fits $(CHAIN)
 	$(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) -q
 
+# the five metacalibration catalogues of a field (ksb-metacal; seeded)
+$(GRID)/psf%/mcal.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits \
+		$(CHAIN)
+	$(KSB)-metacal $(word 1,$^) $(word 2,$^) $(word 3,$^) -o $@ -c $(CHAIN) -q --seed 1
+
 # shear.json, or shear_TAG.json of a variant; the JSON summary is written to a
 # temporary file and renamed, like the FITS
-$(GRID_JSON) $(VARIANT_JSON): %.json: $$(@D)/shapes.fits $$(@D)/psf.fits $(CHAIN)
+$(GRID_JSON) $(VARIANT_JSON): %.json: $$(@D)/$$(call _shapes,$$*) $$(@D)/psf.fits $(CHAIN)
 	$(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits -c $(CHAIN) -q \
 	    --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > $@.tmp && mv $@.tmp $@
 	$(if $(call _tag,$*),,@$(PY) bin/gridprogress.py $(GRID) $(words $(GRID_JSON)))
@@ -160,7 +184,7 @@ $(TABLES): $(GRID)/table%.md: $(GRID_FILES) $$(addsuffix /shear$$*.json,$$(FIELD
 	    --shears "$(SHEARS)" --reals "$(_reals)"
 
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
-	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits
+	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(GRID)/psf%/mcal.fits
 
 .PHONY: grid table $(addprefix table-,$(TAGS))
 
@@ -188,4 +212,4 @@ gauss-quick: $(STAMP)
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker clean
+.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-metacal bias clean

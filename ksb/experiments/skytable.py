@@ -40,6 +40,14 @@ from .grid import field_dir, true_shear
 
 ESTIMATORS = (("scalar", "g1_scalar", "g2_scalar", "weight_scalar"),
               ("tensor", "g1", "g2", "weight"))
+#: the calibrated estimate (ksb-shear --calibration metacal): g1, g2 are R^-1 chi
+#: with the field's response, so their weighted mean is the field's shear
+CALIBRATED = (("metacal", "g1", "g2", "weight"),)
+
+
+def estimators_of(table):
+    """The estimators a shear table holds: the paper's two, or the calibrated one."""
+    return ESTIMATORS if "g1_scalar" in table.dtype.names else CALIBRATED
 
 
 def _need(path):
@@ -62,9 +70,9 @@ def read_cell(grid, p, k, reals, base="shear"):
 
 
 def estimator_arrays(table):
-    """[(name, g (N, 2), w (N,))] of both estimators; unusable rows get weight 0."""
+    """[(name, g (N, 2), w (N,))] of the table's estimators; unusable rows get weight 0."""
     out = []
-    for name, c1, c2, cw in ESTIMATORS:
+    for name, c1, c2, cw in estimators_of(table):
         w = table[cw].astype(float)
         g = np.stack([table[c1], table[c2]], axis=1).astype(float)
         ok = np.isfinite(w) & np.isfinite(g).all(axis=1) & (w > 0)
@@ -109,7 +117,7 @@ def ring_gain(cell_tables, reals):
     for tables in cell_tables.values():
         one, two = _pasted_mean(tables, ["1"]), _pasted_mean(tables, ["2"])
         p1, p2 = _pasted_mean(tables, ["1", "1r"]), _pasted_mean(tables, ["2", "2r"])
-        for name, *_ in ESTIMATORS:
+        for name in one:
             d_img.setdefault(name, []).append(one[name] - two[name])
             d_pair.setdefault(name, []).append(p1[name] - p2[name])
     out = {}
@@ -135,6 +143,8 @@ class SkyTable:
         Galaxies used per arcmin^2 and the stars' r_h (pix), first shear.
     gain : dict or None
         :func:`ring_gain`.
+    names : tuple of str
+        The estimators (the paper's scalar and tensor, or the calibrated one).
     """
 
     psfs: list
@@ -145,6 +155,7 @@ class SkyTable:
     density: dict
     rh_star: dict
     gain: dict
+    names: tuple = ("scalar", "tensor")
 
 
 def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
@@ -168,12 +179,14 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
     rng = np.random.default_rng(seed)
     base = f"shear_{tag}" if tag else "shear"
     cells, cell_tables, density, rh_star = {}, {}, {}, {}
+    names = None
     for p in psfs:
         for k in shears:
             tables, summ, rh = read_cell(grid, p, k, reals, base)
             cell_tables[p, k] = tables
             table = np.concatenate(list(tables.values()))
             cells[p, k] = cell_estimates(table, rng, nboot) | {"ngal": len(table)}
+            names = tuple(name for name, *_ in estimators_of(table))
             if k == shears[0]:
                 hdr = fitsio.read_header(os.path.join(field_dir(grid, p, k, reals[0]),
                                                       "image.fits"))
@@ -183,7 +196,7 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
         if log:
             log(f"PSF_{p} done")
     return SkyTable(psfs, shears, reals, gtrue, cells, density, rh_star,
-                    ring_gain(cell_tables, reals))
+                    ring_gain(cell_tables, reals), names or ("scalar", "tensor"))
 
 
 def markdown(t):
@@ -192,7 +205,7 @@ def markdown(t):
             "objects/arcmin^2", "r_h (stars)"]
     rows = []
     for p in t.psfs:
-        for name, *_ in ESTIMATORS:
+        for name in t.names:
             rel = []
             for k in t.shears:
                 g1, g2 = t.cells[p, k][name][:2]
@@ -203,6 +216,13 @@ def markdown(t):
     note = (f"\nRelative error (g - g_true)/g_true in per cent; {len(t.reals)} images per "
             f"cell pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
             f"shear's images.\n")
+    if t.names == tuple(name for name, *_ in CALIBRATED):
+        strong = [k for k in t.shears if np.hypot(*t.gtrue[k]) >= 0.02]
+        med = {p: np.median([100 * (t.cells[p, k]["metacal"][j] - t.gtrue[k][j]) / t.gtrue[k][j]
+                             for k in strong for j in (0, 1)]) for p in t.psfs}
+        note += (f"\nMedian relative error over the {len(strong)} strong shears (|g| >= 0.02), "
+                 "both components, per cent: " + ", ".join(f"PSF_{p} {v:+.2f}"
+                                                           for p, v in med.items()) + ".\n")
     if t.gain:
         note += ("\nRing pairs (from this grid: images 1, 2 and their 90-degree twins): "
                  + "; ".join(f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a "
@@ -231,7 +251,7 @@ def write(t, md_path, tag="", log=None):
             w.writerow(["psf", "shear", "g1_true", "g2_true", "estimator", "g1", "g2",
                         "g1err", "g2err", "ngal"])
             for (p, k), c in t.cells.items():
-                for name, *_ in ESTIMATORS:
+                for name in t.names:
                     w.writerow([p, k, *t.gtrue[k], name, *(f"{v:.6f}" for v in c[name]),
                                 c["ngal"]])
     head, rows, note = markdown(t)
@@ -264,8 +284,10 @@ def figures(t, outdir, sfx=""):
     ncol = min(4, len(psfs))
     nrow = int(np.ceil(len(psfs) / ncol))
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 3.0 * nrow), squeeze=False)
+    markers = {"tensor": "o", "scalar": "s", "metacal": "^"}
     for ax, p in zip(axes.ravel(), psfs):
-        for name, marker in (("tensor", "o"), ("scalar", "s")):
+        for name in t.names:
+            marker = markers.get(name, "o")
             for j, col in ((0, "C0"), (1, "C3")):
                 gt = [gtrue[k][j] for k in shears]
                 gm = [cells[p, k][name][j] for k in shears]
@@ -286,7 +308,8 @@ def figures(t, outdir, sfx=""):
 
     fig, ax = plt.subplots(figsize=(5, 4))
     for p in psfs:
-        for name, marker in (("tensor", "D"), ("scalar", "+")):
+        for name in t.names:
+            marker = {"tensor": "D", "scalar": "+"}.get(name, "x")
             tt, dt = [], []
             for k in shears:
                 g1, g2 = gtrue[k]

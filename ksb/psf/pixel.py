@@ -282,9 +282,11 @@ def wing_fit(model):
     r = np.hypot(off[:, None], off[None, :])
     sel = (r >= m / 3.0) & (r <= m // 2)
     bins = np.round(r[sel]).astype(int)
-    prof = np.bincount(bins, weights=model[sel]) / np.maximum(np.bincount(bins), 1)
-    rr = np.arange(len(prof), dtype=float)
-    use = (np.bincount(bins, minlength=len(prof)) > 0) & (prof > 0) & (rr > 0)
+    count = np.bincount(bins)
+    prof = np.bincount(bins, weights=model[sel]) / np.maximum(count, 1)
+    # each bin at the mean radius of its pixels (the end bins are half full)
+    rr = np.bincount(bins, weights=r[sel]) / np.maximum(count, 1)
+    use = (count > 0) & (prof > 0) & (rr > 0)
     if use.sum() < 3:
         return 0.0, 0.0
     slope, lna = np.polyfit(np.log(rr[use]), np.log(prof[use]), 1)

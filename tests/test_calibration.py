@@ -1,0 +1,138 @@
+"""The calibrated estimate (ksb.calibration) and the ksb-metacal / ksb-shear
+--calibration metacal command lines."""
+
+import json
+import os
+
+import fitsio
+import numpy as np
+import pytest
+
+from ksb import calibration as cal
+from ksb import schema
+from ksb.metacal import shear_steps
+from ksb.cli import metacal as metacal_cli
+from ksb.cli import shear as shear_cli
+from ksb.selection import SelectionConfig
+from ksb.testing import chain
+from ksb.testing import galsim_shear_fields as gf
+
+
+def test_smoothstep_and_ramp():
+    z = np.linspace(-1, 2, 301)
+    s = cal.smoothstep(z)
+    assert s[0] == 0 and s[-1] == 1 and np.all(np.diff(s) >= 0)
+    assert cal.smoothstep(0.5) == pytest.approx(0.5)
+    np.testing.assert_array_equal(cal.ramp([0.5, 1.5, np.nan], 1.0, 1.0), [0.0, 1.0, 0.0])
+
+
+def _catalogues(g, n=4000, seed=0, dg=0.01, select_on=None):
+    """Five synthetic catalogues of one galaxy population: chi = e0 + R (g + g_s), R = 0.5.
+
+    With ``select_on`` the S/N of each object responds to the shear along it
+    (a selection that responds: R_S != 0).
+    """
+    rng = np.random.default_rng(seed)
+    half = rng.normal(0.0, 0.25, (n // 2, 2))
+    e0 = np.concatenate([half, -half])           # ring pairs: no shape noise
+    snr0 = np.tile(rng.uniform(5.0, 60.0, n // 2), 2)
+    tables = {}
+    for name, (s1, s2) in shear_steps(dg).items():
+        t = schema.empty("shapes", n)
+        t["id"] = np.arange(1, n + 1)
+        t["x"] = rng.uniform(50, 1950, n) if name == "noshear" else tables["noshear"]["x"]
+        t["y"] = rng.uniform(50, 1950, n) if name == "noshear" else tables["noshear"]["y"]
+        gs = np.array([g[0] + s1, g[1] + s2])
+        e = e0 + 0.5 * gs
+        t["e1"], t["e2"] = e[:, 0], e[:, 1]
+        snr = snr0 * (1.0 + (5.0 * e0[:, 0] * gs[0] if select_on else 0.0))
+        t["snr"] = snr
+        t["rg"], t["rh"], t["mag"], t["flux"], t["b2"], t["dpos"] = 3.0, 3.0, 24.0, 100.0, 1.0, 0.0
+        for c in ("psm11", "psm12", "psm21", "psm22", "psh11", "psh12", "psh21", "psh22"):
+            t[c] = 0.1
+        t["flags"] = 0
+        tables[name] = t
+    return tables
+
+
+@pytest.mark.parametrize("select_on", [False, True])
+def test_metacal_shear_recovers_g_with_its_selection_response(select_on):
+    g = (0.03, -0.02)
+    tabs = _catalogues(g, select_on=select_on)
+    sel = SelectionConfig(max_dpos=0.0, neighbour=0.0, border=0.0)
+    cfg = cal.CalibrationConfig(mcal_snr_min=15.0)
+    cs = cal.metacal_shear(tabs, (2000, 2000), 0.01, sel, cfg, rh_min=2.0, nboot=50,
+                           rng=np.random.default_rng(1))
+    # the galaxies' own response is 0.5; a cut on an S/N that grows with
+    # e0_1 g_1 selects e0_1 > 0 more when g_1 > 0: R_11 > R_gamma,11
+    np.testing.assert_allclose(cs.r_gamma, 0.5 * np.eye(2), atol=1e-10)
+    if select_on:
+        assert cs.r[0, 0] - cs.r_gamma[0, 0] > 0.01
+    np.testing.assert_allclose(cs.g, g, atol=1e-3 if not select_on else 4e-3)
+    assert np.all(np.isfinite(cs.g_err)) and np.all(cs.g_err > 0)
+    table = cal.shear_table(tabs, cs, 0.01)
+    assert len(table) == cs.ngal["noshear"]
+    np.testing.assert_allclose(table["r11"], 0.5)
+
+
+@pytest.fixture(scope="module")
+def chain_field(tmp_path_factory):
+    d = tmp_path_factory.mktemp("mcal")
+    spec = gf.FieldSpec(n=640, npairs=90, nstars=60, g1=0.03, g2=-0.02, seed=3, cell=26)
+    s = chain.run_chain(str(d), spec)
+    return s["paths"], d
+
+
+def test_metacal_cli_writes_five_catalogues(chain_field):
+    paths, d = chain_field
+    out = str(d / "mcal.fits")
+    status, stdout = chain.run_tool(metacal_cli.main, [paths["image"], paths["shapes"],
+                                                       paths["psf"], "-o", out, "-q"])
+    assert status == 0 and stdout == ""
+    with fitsio.FITS(out) as f:
+        names = [h.get_extname() for h in f][1:]
+        head = f["NOSHEAR"].read_header()
+        rows = [f[n].get_nrows() for n in names]
+    assert names == ["NOSHEAR", "1P", "1M", "2P", "2M"]
+    assert len(set(rows)) == 1   # --mode stamp: one row per SHAPES object, all five
+    for key in ("MCALDG", "MCALSIG", "RHTARGET", "RHCUT", "IMNAXIS1", "G1STEP", "FIXNOISE"):
+        assert key in head
+    assert head["MCALMODE"] == "stamp" and 1.0 < head["MCALSIG"] < 3.0
+
+    shear_out = str(d / "shear_mcal.fits")
+    status, stdout = chain.run_tool(shear_cli.main, [out, paths["psf"], "-o", shear_out, "-q",
+                                                     "--calibration", "metacal"])
+    assert status == 0
+    summary = json.loads(stdout)
+    for key in ("g1", "g2", "g1err", "g2err", "r11", "r22", "rg11", "ngal", "cuts"):
+        assert key in summary
+    assert summary["calibration"] == "metacal" and summary["ngal"] > 40
+    # loose: a small field; the harness (make bias) measures m and c
+    assert abs(summary["g1"] - 0.03) < 4 * summary["g1err"] + 0.01
+    assert abs(summary["g2"] + 0.02) < 4 * summary["g2err"] + 0.01
+    t = fitsio.read(shear_out)
+    assert len(t) == summary["ngal"] and {"r11", "weight", "g1"} <= set(t.dtype.names)
+
+
+def test_metacal_cli_errors(chain_field, tmp_path, capsys):
+    paths, d = chain_field
+    # a PSF model without the pixel model
+    stripped = str(tmp_path / "psf_nopix.fits")
+    with fitsio.FITS(paths["psf"]) as f, fitsio.FITS(stripped, "rw", clobber=True) as g:
+        g.write(None, header=f[0].read_header())
+        for h in f[1:]:
+            if h.get_extname() not in ("PSFPIX", "PIXSTARS"):
+                g.write(h.read(), extname=h.get_extname(), header=h.read_header())
+    out = str(tmp_path / "m.fits")
+    status, _ = chain.run_tool(metacal_cli.main, [paths["image"], paths["shapes"], stripped,
+                                                  "-o", out, "-q"])
+    err = capsys.readouterr().err
+    assert status == 2 and "PSFPIX" in err and not os.path.exists(out)
+    # ksb-shear --calibration metacal on a plain SHAPES table
+    status, _ = chain.run_tool(shear_cli.main, [paths["shapes"], paths["psf"], "-o", out, "-q",
+                                                "--calibration", "metacal"])
+    err = capsys.readouterr().err
+    assert status == 2 and "ksb-metacal" in err and len(err.strip().splitlines()) == 1
+    status, _ = chain.run_tool(metacal_cli.main, [paths["image"], paths["shapes"], paths["psf"],
+                                                  "-o", out, "-q", "--dg", "0"])
+    assert status == 2

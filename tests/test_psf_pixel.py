@@ -1,0 +1,94 @@
+"""The pixel PSF model (ksb.psf.pixel): exact pieces, a fit to a known PSF, the file."""
+
+import galsim
+import numpy as np
+import pytest
+
+from ksb.measure import MeasureConfig, measure
+from ksb.psf import pixel as px
+from ksb.psf.model import Normalisation
+from ksb.testing import galsim_shear_fields as gf
+
+
+def test_shift_stamps_is_exact_for_band_limited_images():
+    n = 33
+    true = galsim.Gaussian(sigma=2.0)
+    centred = true.drawImage(nx=n, ny=n, scale=1.0, method="no_pixel").array
+    shifted = true.drawImage(nx=n, ny=n, scale=1.0, method="no_pixel",
+                             offset=galsim.PositionD(0.3, -0.45)).array
+    back = px.shift_stamps(shifted[None], np.array([0.3]), np.array([-0.45]))[0]
+    assert np.abs(back - centred).max() < 1e-6 * centred.max()
+
+
+def test_wing_fit_recovers_a_power_law():
+    n = 25
+    off = np.arange(n) - n // 2
+    r = np.hypot(off[:, None], off[None, :])
+    img = 3e-3 * np.maximum(r, 0.5) ** -3.6
+    a, alpha = px.wing_fit(img)
+    assert alpha == pytest.approx(3.6, abs=0.05)
+    assert a == pytest.approx(3e-3, rel=0.1)
+    # the wings continue the model outside its square, zero inside
+    w = px.wing_image(img, 41)
+    assert w[20, 20] == 0.0 and w[20, 40] == pytest.approx(3e-3 * 20 ** -3.6, rel=0.15)
+
+
+def test_weighted_shape_of_a_sheared_gaussian():
+    img = galsim.Gaussian(sigma=2.0).shear(g1=0.1).drawImage(
+        nx=41, ny=41, scale=1.0, method="no_pixel", offset=galsim.PositionD(0.3, 0.2)).array
+    sw = 3.0
+    e, t = px.weighted_shape(img[None], sw)
+    # a Gaussian of covariance C under a Gaussian weight: covariance (C^-1 + 1/sw^2)^-1
+    cov = 4.0 * np.linalg.matrix_power(galsim.Shear(g1=0.1).getMatrix(), 2)
+    eff = np.linalg.inv(np.linalg.inv(cov) + np.eye(2) / sw**2)
+    assert e[0, 0] == pytest.approx((eff[0, 0] - eff[1, 1]) / np.trace(eff), abs=1e-5)
+    assert abs(e[0, 1]) < 1e-6
+    assert t[0] == pytest.approx(np.trace(eff), rel=1e-4)
+
+
+@pytest.fixture(scope="module")
+def field():
+    psf = gf.kolmogorov(g1=0.04, g2=-0.02)
+    spec = gf.FieldSpec(n=640, npairs=40, nstars=70, psf=psf, seed=4, star_mag=(17.5, 20.5))
+    image, header, truth = gf.render(spec)
+    st = truth[truth["is_star"]]
+    shapes = measure(image, st["x"], st["y"], 2.0, MeasureConfig())
+    return image, shapes, psf, spec
+
+
+def test_fit_to_a_known_psf(field):
+    """On reserved stars and against the true PSF: ellipticity and size of the model."""
+    image, shapes, psf, spec = field
+    norm = Normalisation.for_image(image.shape)
+    model, pf = px.fit(image, shapes["x"], shapes["y"], norm, px.PixelConfig(side=25, order=1),
+                       rh=float(np.median(shapes["rh"])), rng=np.random.default_rng(0))
+    assert model.meta["nreserve"] == round(0.2 * (pf.role != px.UNUSED).sum())
+    assert model.meta["nfit"] >= 40
+    x, y = shapes["x"][pf.role == px.RESERVED], shapes["y"][pf.role == px.RESERVED]
+    img = model.image(x, y)
+    np.testing.assert_allclose(img.sum(axis=(1, 2)), 1.0, rtol=1e-12)
+    truth = psf.drawImage(nx=25, ny=25, scale=spec.pixscale).array
+    truth /= truth.sum()
+    sw = model.meta["weight_sigma"]
+    et, tt = px.weighted_shape(truth[None], sw)
+    em, tm = px.weighted_shape(img, sw)
+    de = em - et
+    dt = tm / tt - 1
+    print(f"pixel model - truth: de = {de.mean(0)}, dT/T = {dt.mean():.2e}; reserved stars "
+          f"<de> = ({model.meta['de1']:.1e}, {model.meta['de2']:.1e}) +- {model.meta['ede1']:.1e}")
+    assert np.abs(de.mean(0)).max() < 1e-3
+    assert abs(dt.mean()) < 3e-3
+    # centred: the model's weighted centroid on the middle pixel
+    n = img.shape[-1]
+    off = np.arange(n) - n // 2
+    w = np.exp(-0.5 * (off[:, None] ** 2 + off[None, :] ** 2) / sw**2)
+    assert abs((img[0] * w * off[None, :]).sum() / (img[0] * w).sum()) < 0.02
+    # the reserved stars' residuals are consistent with the model (noise)
+    assert abs(model.meta["de1"]) < 4 * model.meta["ede1"] + 1e-4
+
+
+def test_too_few_stars_is_an_input_error(field):
+    image, shapes, _, _ = field
+    with pytest.raises(px.InputError, match="clean stars"):
+        px.fit(image, shapes["x"][:4], shapes["y"][:4], Normalisation.for_image(image.shape),
+               px.PixelConfig(order=2))
