@@ -13,28 +13,31 @@ R_ij = <chi_i(jp) - chi_i(jm)> / (2 dg) calibrates <chi(noshear)>
 (:mod:`ksb.calibration`).  Because T is round, no anisotropy correction is
 needed; because the response is measured, neither is P^g.
 
-How the images are computed (everything is exact for band-limited images;
-there is no interpolation kernel whose errors would enter the response):
+How the images are computed.  The stamp and the PSF image are Fourier
+transformed on the stamp's own grid (L x L, origin at the stamp's centre
+pixel c = L // 2, the centre of the shear); D(k) = I(k) / P(k).  With the
+shear matrix S (sheared image f(S^-1 x)) the output image has the
+transform T(k) D(S k) on its own grid; only frequencies where
+T >= ``band`` (1e-4) are kept (a round band limit, the same for all five
+images) and the Nyquist row and column are dropped.
 
-* the stamp and the PSF image are Fourier transformed on the stamp's own
-  grid (L x L, origin at the stamp's centre pixel c = L // 2, which is the
-  centre of the shear), D(k) = I(k) / P(k);
-* a sheared and reconvolved image is a resampled convolution: with the
-  shear matrix S (sheared image f(S^-1 x)), T * S[D] evaluated at y equals
-  J_s(S^-1 y) with J_s = (T o S) * D, whose transform is
-  J_s(k) = T(S^-1 k) D(k) (T is an analytic Gaussian, so T o S is exact);
-* J_s is band-limited by the target, so it is a trigonometric polynomial
-  on the stamp grid and its value at the (off-grid) points S^-1 y of the
-  output box is a finite Fourier sum, evaluated exactly as one matrix
-  product (:func:`resampler`) for the whole batch;
-* only frequencies where T(S^-1 k) >= ``band`` enter (a round band limit
-  in the output frame, the same for all five images), and the Nyquist row
-  and column are dropped (a real image has no well-defined off-grid value
-  there).
+* :func:`metacal_taylor` (used by ksb-metacal) expands D(S k) to second
+  order in dg with the *exact* k-derivatives of the transforms of the
+  finite stamp and PSF (transforms of x f, y f, x^2 f, ...,
+  :func:`moment_transforms`): no interpolation anywhere; the O(dg^3)
+  remainder is a local differential operator, negligible for a galaxy
+  near the stamp centre (below 1e-6 of its peak in the tests);
+* :func:`metacal_stamps`, the reference, resamples exactly: T * S[D] at y
+  is J_s(S^-1 y) with J_s = (T o S) * D, J_s(k) = T(S^-1 k) D(k); J_s is
+  band-limited, so its value at the off-grid points S^-1 y is a finite
+  Fourier sum, one matrix product for the batch (slow for big stamps).
 
 The stamp is periodic on its grid, so light from its far edge wraps onto
 the near one through the kernel T / P; the output box keeps ``margin``
-pixels (more than the kernel's reach) away from the stamp edges.
+pixels (more than the kernel's reach) away from the stamp edges.  The
+pixel PSF model is continued beyond its own square by its extrapolated
+wings (:func:`ksb.psf.pixel.wing_image`): a PSF cut at 12 pixels leaves a
+faint ring around every deconvolved object.
 
 Noise.  Deconvolving and shearing the pixel noise makes its correlation
 anisotropic, and the measurement responds to that as if it were shear.
@@ -42,14 +45,24 @@ anisotropic, and the measurement responds to that as if it were shear.
 goes through the same five operations, is rotated by 90 degrees and added:
 the spin-2 part of the noise correlation of O_s + R^-1 O_s(n) cancels to
 first order in the shear and in the PSF anisotropy, at the price of twice
-the noise variance.  (Drawing n and rotating it before the operations, as
-ngmix does, gives the same statistics: a rotated white field is white.)
+the noise variance.  Since R^-1 S_g R = S_-g for a quarter turn, the
+rotated noise is processed with the PSF turned by 90 degrees and the
+opposite shear, and no turn is needed (tested against the turns).
 
 The target: the smallest round Gaussian whose transform stays below the
-PSF's wherever the PSF is below ``p_max`` (0.5) of its peak, for the
-sheared frequencies too (:func:`target_sigma`): then T / P <= 1 there, the
-noise is not amplified, and the division is safe.  For a Gaussian PSF this
-is the PSF dilated by 1 + dg, ngmix's choice for such PSFs.
+PSF's wherever the PSF is below ``p_max`` (0.5) of its peak and above the
+band limit, for the sheared frequencies too (:func:`target_sigma`): then
+T / P <= 1 there, the noise is not amplified, and the division is safe.
+(Below the band limit the PSF model's own noise would choose the target,
+differently for two images of the same field.)  For a Gaussian PSF this is
+the PSF dilated by 1 + dg, ngmix's choice for such PSFs.
+
+Numerics tested (tests/test_metacal.py): the five images against GalSim's
+own sheared galaxy through the target (to 2e-5 of the peak); noise-free
++-g rings on an anisotropic Kolmogorov PSF give |m| < 1e-3 (2e-4 .. 4e-4,
+the O(g^2) term) and |c| < 1e-4; the response equals the finite
+difference of GalSim's sheared images to 1e-3; fixnoise removes the
+spin-2 part of the sheared noise's power.
 """
 
 from dataclasses import dataclass
@@ -384,7 +397,7 @@ def _taylor_terms(parts, kx, ky):
     Returns (a1, b1, a2, b2): D(S k) = D + g a + g^2 b for shear g along
     component 1 or 2.
     """
-    d, dx, dy, dxx, dxy, dyy = parts
+    _, dx, dy, dxx, dxy, dyy = parts
     radial = 0.5 * (kx * dx + ky * dy)
     a1 = kx * dx - ky * dy
     b1 = radial + 0.5 * (kx * kx * dxx - 2.0 * kx * ky * dxy + ky * ky * dyy)

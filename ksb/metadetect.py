@@ -197,7 +197,6 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
     bad = ~np.isfinite(img) if bad is None else (np.asarray(bad, bool) | ~np.isfinite(img))
     img = np.where(bad, 0.0, img)
     centre = field_centre(img.shape)
-    corner = np.hypot(*np.maximum(centre, [nx - 1 - centre[0], ny - 1 - centre[1]]))
     # the shear's displacement across a tile (about its centre) is small;
     # the displacement of the whole tile is absorbed by choosing its input
     disp = int(np.ceil(2.0 * dg * tile)) + 2
@@ -227,7 +226,7 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
             ct = np.rint(xt).astype(int)
             r = xt - ct
 
-            def cut(field):
+            def cut(field, ct=ct):
                 return np.stack([field[c[1] + pad - n // 2:c[1] + pad - n // 2 + n,
                                        c[0] + pad - n // 2:c[0] + pad - n // 2 + n]
                                  for c in ct])
@@ -267,7 +266,6 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
         res[srcbad] = np.nan
         out[name] = res
         del sx, sy, ix, iy
-    _ = corner
     return out
 
 

@@ -10,9 +10,9 @@ import pytest
 
 from ksb import calibration as cal
 from ksb import schema
-from ksb.metacal import shear_steps
 from ksb.cli import metacal as metacal_cli
 from ksb.cli import shear as shear_cli
+from ksb.metacal import shear_steps
 from ksb.selection import SelectionConfig
 from ksb.testing import chain
 from ksb.testing import galsim_shear_fields as gf
@@ -115,7 +115,7 @@ def test_metacal_cli_writes_five_catalogues(chain_field):
 
 
 def test_metacal_cli_errors(chain_field, tmp_path, capsys):
-    paths, d = chain_field
+    paths, _ = chain_field
     # a PSF model without the pixel model
     stripped = str(tmp_path / "psf_nopix.fits")
     with fitsio.FITS(paths["psf"]) as f, fitsio.FITS(stripped, "rw", clobber=True) as g:

@@ -50,7 +50,7 @@ def test_weighted_shape_of_a_sheared_gaussian():
 def field():
     psf = gf.kolmogorov(g1=0.04, g2=-0.02)
     spec = gf.FieldSpec(n=640, npairs=40, nstars=70, psf=psf, seed=4, star_mag=(17.5, 20.5))
-    image, header, truth = gf.render(spec)
+    image, _, truth = gf.render(spec)
     st = truth[truth["is_star"]]
     shapes = measure(image, st["x"], st["y"], 2.0, MeasureConfig())
     return image, shapes, psf, spec

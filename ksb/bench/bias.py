@@ -41,7 +41,8 @@ from ..cli import shear as shear_cli
 from ..testing import chain
 from ..testing import galsim_shear_fields as gf
 
-OPTICS = dict(lam_over_diam=0.12, astig1=0.15, astig2=-0.1, coma1=0.1, obscuration=0.3)
+OPTICS = {"lam_over_diam": 0.12, "astig1": 0.15, "astig2": -0.1, "coma1": 0.1,
+          "obscuration": 0.3}
 
 #: estimator -> keys of (g1, g2) in its JSON summary
 ESTIMATORS = {"tensor": ("g1", "g2"), "scalar": ("g1s", "g2s"), "metacal": ("g1", "g2")}
@@ -194,7 +195,7 @@ def print_table(results, args, stream=sys.stdout):
           f"{'alpha1':>15s} {'alpha2':>15s} {'ngal':>8s}", file=stream)
     for name, res in results.items():
         for est, r in res.items():
-            def f(key, w=16, p=4):
+            def f(key, w=16, p=4, r=r):
                 v, e = r.get(key, np.nan), r.get(key + "_err", np.nan)
                 return f"{v:+.{p}f}+-{e:.{p}f}".rjust(w)
             print(f"{name:8s} {est:9s} {f('m1')} {f('m2')} {f('c1', p=5)} {f('c2', p=5)}"

@@ -48,7 +48,7 @@ def galsim_peer(image, shapes, pixel, sigma, dg, nobj, half=16):
     t0 = time.perf_counter()
     for k in idx:
         x, y = shapes["xin"][k] - 1.0, shapes["yin"][k] - 1.0
-        ix, iy = int(round(x)), int(round(y))
+        ix, iy = round(x), round(y)
         stamp = image[iy - half:iy + half + 1, ix - half:ix + half + 1] - shapes["sky"][k]
         if stamp.shape != (2 * half + 1, 2 * half + 1):
             continue

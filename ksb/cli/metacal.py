@@ -6,11 +6,11 @@ import numpy as np
 
 from .. import flags as F
 from .. import schema
+from ..background import estimate as estimate_background
 from ..config import Option, from_values
+from ..detect import FindConfig
 from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
-from ..background import estimate as estimate_background
-from ..detect import FindConfig
 from ..measure import MeasureConfig
 from ..metacal import SHEARS, MetacalConfig, metacal_objects, shear_steps, target_sigma
 from ..metadetect import metadetect
@@ -35,28 +35,37 @@ OPTIONS = MetacalConfig.options() + (MASK, SATURATE) + FIND_OPTIONS
 EXTNAMES = {name: name.upper() for name in SHEARS}
 
 DESCRIPTION = (
-    "Method (Huff & Mandelbaum 2017; Sheldon & Huff 2017): for every object of SHAPES a "
-    "stamp around its detection position (xin, yin), sky-subtracted (SHAPES' sky), is "
-    "deconvolved by PSFMODEL's pixel PSF at that position (HDU PSFPIX, from ksb-psffit), "
-    "sheared by g = (0, 0), (+dg, 0), (-dg, 0), (0, +dg), (0, -dg) about its centre pixel and "
-    "reconvolved by one round Gaussian target PSF (sigma target_sigma, by default the "
-    "smallest whose transform stays below the PSF model's wherever that is below p_max, "
-    "over the field and the sheared frequencies); the resampling is exact for band-limited "
-    "images (a Fourier sum over the frequencies where the target exceeds 1e-4). With "
-    "fixnoise a unit noise field (--seed) times SHAPES' sigsky goes through the same "
-    "operations and is added rotated by 90 degrees. Each of the five images is measured by "
-    "ksb-measure's own code with SHAPES' rg and the measurement config SHAPES' HISTORY "
-    "records (centroid from the detection position sheared with the stamp, chi, "
-    "polarisabilities, S/N with SHAPES' sigsky, r_h, flags); positions are given in the "
-    "frame of the whole image sheared about its centre, so that the neighbour and border "
-    "cuts respond to the shear. Flags from the original pixels anywhere in the stamp "
-    "(EDGE, MASKED, SATURATED) and the detection flags are the same in all five. "
-    "Output: five table HDUs NOSHEAR, 1P, 1M, 2P, 2M, one row per SHAPES row in the same "
-    "order, columns " + schema.help_columns("shapes") + "; headers G1STEP, G2STEP (the "
-    "shear of that image), MCALDG, MCALSIG (target sigma, pix), FIXNOISE, RHTARGET (median "
-    "r_h of the PSF stars on the NOSHEAR image), RHSIG (their robust scatter) and RHCUT = "
-    "RHTARGET + 3 RHSIG (the stellar locus edge for the target PSF, as ksb-psffit's 3-sigma "
-    "band: ksb-shear --calibration metacal takes galaxies above it), MAGSAT, IMNAXIS1, IMNAXIS2."
+    "Method (Huff & Mandelbaum 2017; Sheldon & Huff 2017): each image is deconvolved by "
+    "PSFMODEL's pixel PSF (HDU PSFPIX from ksb-psffit, continued by its extrapolated "
+    "wings), sheared by g = (0, 0), (+dg, 0), (-dg, 0), (0, +dg), (0, -dg) and reconvolved "
+    "by one round Gaussian target PSF (sigma target_sigma; by default the smallest whose "
+    "transform stays below the PSF model's wherever that lies between p_max and 1e-4, over "
+    "the field and the sheared frequencies); only frequencies where the target exceeds "
+    "1e-4 are kept. With fixnoise a unit noise field (--seed) times the sky sigma goes "
+    "through the same operations, turned by 90 degrees (noise isotropic again, variance "
+    "doubled). The sky subtracted is the smooth mesh background (ksb-findpeaks' "
+    "back_size, back_filter). --mode stamp (default): one stamp per SHAPES object, around "
+    "its detection position (xin, yin), sheared about its centre pixel (the shear "
+    "expanded to second order in dg, exact k-derivatives); on each image the object's "
+    "peak is found again (the image smoothed by ksb-findpeaks' filter at the object's rf, "
+    "the Newton step) and ksb-measure's own code measures it from there with SHAPES' rg "
+    "and the measurement config SHAPES' HISTORY records (centroid, chi, polarisabilities, "
+    "S/N with the sky sigma, r_h, dpos from the re-found peak, flags); positions are given "
+    "in the frame of the whole image sheared about its centre, so that the neighbour and "
+    "border cuts respond to the shear; flags from the original pixels anywhere in the "
+    "stamp (EDGE, MASKED, SATURATED) and the detection flags are the same in all five. "
+    "--mode image (metadetect, Sheldon et al. 2020): the whole image sheared about its "
+    "centre in tiles of tile^2 pixels (the PSF model at each tile's centre; exact "
+    "resampling), then ksb-findpeaks (with the options below; noise measured, the sheared "
+    "noise is correlated) and ksb-measure on each of the five images: five catalogues of "
+    "their own, not matched. "
+    "Output: five table HDUs NOSHEAR, 1P, 1M, 2P, 2M (--mode stamp: one row per SHAPES row "
+    "in the same order), columns " + schema.help_columns("shapes") + " (and PEAKS' columns "
+    "in image mode); headers G1STEP, G2STEP (the shear of that image), MCALMODE, MCALDG, "
+    "MCALSIG (target sigma, pix), FIXNOISE, RHTARGET (median r_h of the PSF stars on the "
+    "NOSHEAR image), RHSIG (their robust scatter) and RHCUT = RHTARGET + 3 RHSIG (the "
+    "stellar locus edge for the target PSF: ksb-shear --calibration metacal takes galaxies "
+    "above it), MAGSAT, IMNAXIS1, IMNAXIS2."
 )
 
 
@@ -97,7 +106,7 @@ def run(r):
     image, ihead = read_science_image(image_path)
     shapes, shead = read_table(shapes_path, required=("id", "xin", "yin", "rg", "sky", "sigsky",
                                                       "flags"))
-    model, stars, mhead = read_psfmodel(model_path)
+    model, stars, _ = read_psfmodel(model_path)
     if model.pixel is None:
         raise InputError("has no pixel PSF model (HDU PSFPIX): rerun ksb-psffit (it fits one "
                          "unless there are too few clean stars)", model_path)

@@ -121,8 +121,8 @@ def ring_gain(cell_tables, reals):
             d_img.setdefault(name, []).append(one[name] - two[name])
             d_pair.setdefault(name, []).append(p1[name] - p2[name])
     out = {}
-    for name in d_img:
-        v_img = np.mean(np.square(d_img[name])) / 2
+    for name, diffs in d_img.items():
+        v_img = np.mean(np.square(diffs)) / 2
         v_pair = np.mean(np.square(d_pair[name])) / 2
         out[name] = (np.sqrt(v_img), np.sqrt(v_pair), v_img / v_pair / 2)
     return out

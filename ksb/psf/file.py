@@ -183,8 +183,9 @@ def pixel_cards(pixel):
              ("YSCALE", norm.yscale, "v = (y - YOFF) / YSCALE")]
     cards += [(key, _f(m.get(name)) if name not in ("nfit", "nreserve", "nreject")
                else int(m.get(name, 0)), text) for key, name, text in PIXEL_CARDS]
-    cards.append(("COMMENT", "PSF(x, y) = sum over rows of image u^xpow v^ypow, normalised "
-                  "to unit sum; pixel response included; centre at the middle pixel", ""))
+    cards.append(("COMMENT", ("PSF(x, y) = sum over rows of image u^xpow v^ypow, normalised "
+                              "to unit sum; pixel response included; centre at the middle "
+                              "pixel"), ""))
     return cards
 
 

@@ -208,7 +208,7 @@ def weighted_shape(img, sigma, iters=30):
 
 def _recentre(coef, terms, sigma):
     """Shift the coefficient images so that the model at u = v = 0 is centred."""
-    centre = coef[[k for k, t in enumerate(terms) if t == (0, 0)][0]]
+    centre = coef[terms.index((0, 0))]
     m0 = centre / centre.sum()
     n = m0.shape[-1]
     off = np.arange(n, dtype=float) - n // 2
@@ -389,7 +389,7 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
     role = np.full(n, UNUSED, dtype=np.int16)
     role[ok] = FITTED
     usable = np.flatnonzero(ok)
-    nres = int(round(cfg.reserve * len(usable)))
+    nres = round(cfg.reserve * len(usable))
     if nres:
         role[rng.choice(usable, size=nres, replace=False)] = RESERVED
     if (role == FITTED).sum() < nterm + 1:
