@@ -25,12 +25,14 @@ pixel nearest x_t, and the rest of the shift is a Fourier phase.  Per tile
   symmetric matrix of determinant 1 is a product of three), each a shift
   of every row (column) by a Fourier phase.
 
-fixnoise: a white noise image of the sky's sigma is added to each sheared
-image, cut and resampled with it (so that it moves with the sky: across a
-whole image the noise turned about the field centre would move against it,
-by 2 dg r, and decorrelate the galaxies' noise between the sheared images),
-with the deconvolution filter of :func:`noise_filter` that gives it the
-90-degree rotated power spectrum of the image's own sheared noise.
+fixnoise: a white noise image of the sky's sigma is processed in small
+tiles (``noise_tile``), each turned about its own centre, sheared and
+turned back (the turned PSF and the opposite shear), and the tiles placed
+where the sky moves them (:func:`sheared_field`).  Turning the noise about
+the field centre instead would move it against the galaxies by 2 dg r
+(tens of pixels) between the +dg and -dg images and decorrelate every
+galaxy's noise between them; in tiles the relative motion stays below
+2 dg noise_tile / sqrt(2).
 
 Pixels whose source is within ``margin`` of a bad pixel (NaN, masked,
 saturated) or of the image border are NaN in the sheared images, so that
@@ -131,38 +133,72 @@ def taper(n, width):
     return w[:, None] * w[None, :]
 
 
-def noise_filter(psf, g):
-    """The deconvolution of the fixnoise field for shear g: 1 / P_rot(S_-g S_-g k).
+def sheared_field(field, pixel, sigma, g, g_local, tile, margin, reach, dg, rotate=False,
+                  chunk=8):
+    """One sheared, reconvolved image of a whole field, tile by tile.
 
-    The added noise is cut, transformed and resampled with the image (so
-    it moves with the sky, and the noise near a galaxy is the same in all
-    five images); its own filter makes the noise power of the output
-    |T(k)|^2 / |P(R S_-g k)|^2, the 90-degree rotation of the image noise's
-    |T(k)|^2 / |P(S_g k)|^2 with the opposite shear, so that their sum has
-    no spin-2 part to first order in g and in the PSF anisotropy.  With
-    R^-1 S_g R = S_-g the filter is 1 / P_rot(S_g R S_g^-1 k) =
-    1 / P_rot(S_-g S_-g k), P_rot the PSF turned by 90 degrees, its
-    transform at the sheared frequencies expanded to second order (the PSF
-    is compact and centred).  Returns (N, n, n // 2 + 1).
+    The output tile around y_t comes from the input around the source of
+    y_t under the field's shear ``g`` about the field centre (so the
+    content moves with the sky); within the tile the image is sheared by
+    ``g_local`` about the tile's centre, deconvolved by the PSF model at
+    the tile (turned by 90 degrees with ``rotate``) and reconvolved by the
+    target.  For the image g_local = g.  For the fixnoise field g_local = -g
+    with the turned PSF: that is the noise turned about the tile centre,
+    sheared by g and turned back (R^-1 S_g R = S_-g), while the tile still
+    moves with the sky; in small tiles the noise near every galaxy is then
+    nearly the same in all five images, as per-stamp fixnoise leaves it.
+
+    Returns the (ny, nx) float64 image (no NaN handling).
     """
-    from .metacal import _taylor_terms, moment_transforms
-
-    n = psf.shape[-1]
-    rot = np.rot90(psf, k=-1, axes=(-2, -1))
-    mom = moment_transforms(rot, n)
+    ny, nx = field.shape
+    centre = field_centre(field.shape)
+    disp = int(np.ceil(2.0 * dg * tile)) + 2
+    n = sfft.next_fast_len(tile + 2 * (reach + margin + disp), real=True)
+    win = taper(n, margin)
+    pad = n
+    pf = np.pad(np.asarray(field, dtype=float), pad)
+    wings = pixel.wings(n)   # the model continued to the tile's edge
     ky, kx = kgrid(n)
-    p0 = mom[:, 0]
-    parts = (p0, mom[:, 1], mom[:, 2], mom[:, 3], mom[:, 4], mom[:, 5])
-    a1, b1, a2, b2 = _taylor_terms(parts, kx, ky)
-    # S_-g S_-g = S_(-2g / (1 + g^2)) for collinear steps: one shear of that size
-    gg = -2.0 * np.asarray(g, dtype=float) / (1.0 + float(np.dot(g, g)))
-    p_s = p0 + gg[0] * a1 + gg[0] ** 2 * b1 + gg[1] * a2 + gg[1] ** 2 * b2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(np.abs(p_s) > 1e-12, 1.0 / p_s, 0.0)
+    half_lo = tile // 2
+    smat = shear_matrix(*g)
+    si = np.linalg.inv(smat)
+    lmat = shear_matrix(*g_local)
+    li = np.linalg.inv(lmat)
+    qx = li[0, 0] * kx + li[0, 1] * ky
+    qy = li[1, 0] * kx + li[1, 1] * ky
+    tq = gaussian_transform(qx * qx + qy * qy, sigma)
+    if n % 2 == 0:
+        tq[n // 2, :] = 0.0
+        tq[:, n // 2] = 0.0
+    res = np.zeros((ny, nx))
+    starts = [(y0, x0) for y0 in range(0, ny, tile) for x0 in range(0, nx, tile)]
+    for lo in range(0, len(starts), chunk):
+        group = starts[lo:lo + chunk]
+        yt = np.array([(x0 + half_lo, y0 + half_lo) for y0, x0 in group], dtype=float)
+        xt = (yt - centre) @ si.T + centre
+        ct = np.rint(xt).astype(int)
+        r = xt - ct
+        cut = np.stack([pf[c[1] + pad - n // 2:c[1] + pad - n // 2 + n,
+                           c[0] + pad - n // 2:c[0] + pad - n // 2 + n] for c in ct])
+        psf = embed(pixel.image(xt[:, 0] + 1.0, xt[:, 1] + 1.0), n) + wings
+        if rotate:
+            psf = np.rot90(psf, k=-1, axes=(1, 2))
+        psf /= psf.sum(axis=(1, 2), keepdims=True)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p_hat = sfft.rfft2(_centred(psf))
+            d_hat = np.where(np.abs(p_hat) > 1e-12, sfft.rfft2(_centred(cut * win)) / p_hat, 0.0)
+        phase = np.exp(1j * (kx[None] * r[:, 0, None, None] + ky[None] * r[:, 1, None, None]))
+        j = np.roll(sfft.irfft2(d_hat * tq * phase, s=(n, n)), (n // 2, n // 2), axis=(1, 2))
+        total = resample(j, lmat, half_lo, tile)
+        for (y0, x0), t in zip(group, total):
+            h = min(tile, ny - y0)
+            w = min(tile, nx - x0)
+            res[y0:y0 + h, x0:x0 + w] = t[:h, :w]
+    return res
 
 
 def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach=8, bad=None,
-                  chunk=8):
+                  noise_tile=32):
     """The five metacalibration images of a whole (background-subtracted) image.
 
     Parameters
@@ -185,8 +221,10 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
         tile; output pixels within it of a bad pixel are set NaN.
     bad : ndarray of bool (ny, nx), optional
         Bad pixels.
-    chunk : int
-        Tiles transformed at once (memory).
+    noise_tile : int
+        Tile side of the fixnoise field (:func:`sheared_field`): the added
+        noise moves against the galaxies by up to 2 dg noise_tile / sqrt(2)
+        pixels between the +dg and -dg images.
 
     Returns
     -------
@@ -197,65 +235,21 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
     bad = ~np.isfinite(img) if bad is None else (np.asarray(bad, bool) | ~np.isfinite(img))
     img = np.where(bad, 0.0, img)
     centre = field_centre(img.shape)
-    # the shear's displacement across a tile (about its centre) is small;
-    # the displacement of the whole tile is absorbed by choosing its input
-    disp = int(np.ceil(2.0 * dg * tile)) + 2
-    n = sfft.next_fast_len(tile + 2 * (reach + margin + disp), real=True)
-    win = taper(n, margin)
-    pad = n
-    pimg = np.pad(img, pad)
-    pnoise = None if noise is None else np.pad(np.asarray(noise, dtype=float), pad)
     # unusable output: a bad source pixel (or the border) within reach
     badx = np.pad(bad, reach + 1, constant_values=True)
     disc = np.hypot(*np.mgrid[-reach:reach + 1, -reach:reach + 1]) <= reach
     badx = ndimage.binary_dilation(badx, structure=disc)[reach + 1:-reach - 1, reach + 1:-reach - 1]
-    wings = pixel.wings(n)   # the model continued to the tile's edge
-    ky, kx = kgrid(n)
     out = {}
-    starts = [(y0, x0) for y0 in range(0, ny, tile) for x0 in range(0, nx, tile)]
-    half_lo = tile // 2
     for name in SHEARS:
         g = shear_steps(dg)[name]
-        res = np.full((ny, nx), np.nan, dtype=np.float32)
-        for lo in range(0, len(starts), chunk):
-            group = starts[lo:lo + chunk]
-            yt = np.array([(x0 + half_lo, y0 + half_lo) for y0, x0 in group], dtype=float)
-            smat = shear_matrix(*g)
-            si = np.linalg.inv(smat)
-            xt = (yt - centre) @ si.T + centre
-            ct = np.rint(xt).astype(int)
-            r = xt - ct
-
-            def cut(field, ct=ct):
-                return np.stack([field[c[1] + pad - n // 2:c[1] + pad - n // 2 + n,
-                                       c[0] + pad - n // 2:c[0] + pad - n // 2 + n]
-                                 for c in ct])
-
-            psf = embed(pixel.image(xt[:, 0] + 1.0, xt[:, 1] + 1.0), n) + wings
-            psf /= psf.sum(axis=(1, 2), keepdims=True)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                p_hat = sfft.rfft2(_centred(psf))
-                d_hat = np.where(np.abs(p_hat) > 1e-12,
-                                 sfft.rfft2(_centred(cut(pimg) * win)) / p_hat, 0.0)
-                if pnoise is not None:
-                    d_hat = d_hat + noise_filter(psf, g) * sfft.rfft2(_centred(cut(pnoise) * win))
-            qx = si[0, 0] * kx + si[0, 1] * ky
-            qy = si[1, 0] * kx + si[1, 1] * ky
-            tq = gaussian_transform(qx * qx + qy * qy, sigma)
-            if n % 2 == 0:
-                tq[n // 2, :] = 0.0
-                tq[:, n // 2] = 0.0
-            phase = np.exp(1j * (kx[None] * r[:, 0, None, None] + ky[None] * r[:, 1, None, None]))
-            j = np.roll(sfft.irfft2(d_hat * tq * phase, s=(n, n)), (n // 2, n // 2), axis=(1, 2))
-            total = resample(j, smat, half_lo, tile)
-            for (y0, x0), t in zip(group, total):
-                h = min(tile, ny - y0)
-                w = min(tile, nx - x0)
-                res[y0:y0 + h, x0:x0 + w] = t[:h, :w]
+        res = sheared_field(img, pixel, sigma, g, g, tile, margin, reach, dg)
+        if noise is not None:
+            res += sheared_field(noise, pixel, sigma, g, (-g[0], -g[1]), noise_tile, margin,
+                                 reach, dg, rotate=True, chunk=64)
+        res = res.astype(np.float32)
         # NaN where the source pixel is bad or off the image
-        smat = shear_matrix(*g)
+        si = np.linalg.inv(shear_matrix(*g))
         yy, xx = np.mgrid[0:ny, 0:nx]
-        si = np.linalg.inv(smat)
         sx = si[0, 0] * (xx - centre[0]) + si[0, 1] * (yy - centre[1]) + centre[0]
         sy = si[1, 0] * (xx - centre[0]) + si[1, 1] * (yy - centre[1]) + centre[1]
         ix = np.rint(sx).astype(int)
