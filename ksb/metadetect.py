@@ -307,11 +307,20 @@ def metadetect(image, pixel, sigma, cfg, find_cfg, measure_cfg, noise=None, mask
     nz = None if noise is None else np.asarray(noise, dtype=float) * back.sigma
     images = metacal_image(work, pixel, sigma, cfg.dg, noise=nz, tile=tile, margin=cfg.margin,
                            reach=cfg.margin, bad=bad)
+    # the sheared images are background-subtracted: detection and measurement
+    # take the sky as 0 and the noise sigma as the original's (ksb-measure's
+    # annulus sky, a clipped mode, jumps by a fraction of the noise between
+    # images that differ by a shear, and the flux and S/N of faint objects
+    # with it)
+    from dataclasses import replace
+
+    fcfg = replace(find_cfg, sky=0.0)
+    mcfg = replace(measure_cfg, sky=0.0, sigma_sky=float(back.sigma))
     out = {}
     for name in SHEARS:
         im = images[name]
-        peaks = findpeaks(im, find_cfg)
-        shapes = measure(im, peaks["x"], peaks["y"], peaks["rg"], measure_cfg)
+        peaks = findpeaks(im, fcfg)
+        shapes = measure(im, peaks["x"], peaks["y"], peaks["rg"], mcfg)
         out[name] = schema.carry(shapes, peaks, replace=("id", "nu"))
         if progress is not None:
             progress(1)
