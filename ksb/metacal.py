@@ -340,18 +340,25 @@ def metacal_stamps(stamps, psf_hat, sigma, dg, half, noise=None, band=1e-4, p_fl
 
 # -- the production kernel: the shear expanded to second order in dg --------------------
 
-def moment_transforms(fields, n):
+def moment_transforms(fields, n, dtype=np.float64):
     """Transforms of f, and their k-derivatives, on an n x n grid with origin n // 2.
 
     Returns (..., 6, n, n // 2 + 1): F, dF/dkx, dF/dky, d2F/dkx2, d2F/dkxdky,
     d2F/dky2, with F(k) = sum_x f(x) exp(-i k.x) (x from the centre pixel),
     so that dF/dkx = FFT(-i x f) and d2F/dkx dky = FFT(-x y f): exact
-    derivatives of the transform of the finite stamp.
+    derivatives of the transform of the finite stamp.  ``dtype`` float32
+    halves the work (complex64 transforms, ~1e-7 relative precision).
     """
-    f = _centred(np.asarray(fields, dtype=float))
-    x = np.fft.fftfreq(n) * n
+    f = _centred(np.asarray(fields, dtype=dtype))
+    x = (np.fft.fftfreq(n) * n).astype(dtype)
     xx, yy = x[None, :], x[:, None]
-    stack = np.stack([f, xx * f, yy * f, xx * xx * f, xx * yy * f, yy * yy * f], axis=-3)
+    stack = np.empty(f.shape[:-2] + (6, n, n), dtype=dtype)
+    stack[..., 0, :, :] = f
+    np.multiply(f, xx, out=stack[..., 1, :, :])
+    np.multiply(f, yy, out=stack[..., 2, :, :])
+    np.multiply(stack[..., 1, :, :], xx, out=stack[..., 3, :, :])
+    np.multiply(stack[..., 1, :, :], yy, out=stack[..., 4, :, :])
+    np.multiply(stack[..., 2, :, :], yy, out=stack[..., 5, :, :])
     out = sfft.rfft2(stack)
     out[..., 1:3, :, :] *= -1j
     out[..., 3:, :, :] *= -1.0
@@ -439,9 +446,11 @@ def metacal_taylor(f_mom, p_mom, sigma, dg, half, noise_mom=None, p_rot_mom=None
     ndarray (5, N, 2 half + 1, 2 half + 1), in the order of :data:`SHEARS`.
     """
     n = f_mom.shape[-2]
+    real = np.float32 if f_mom.dtype == np.complex64 else np.float64
     ky, kx = kgrid(n)
+    ky, kx = ky.astype(real), kx.astype(real)
     tk = gaussian_transform(kx * kx + ky * ky, sigma)
-    tk = np.where(tk >= band, tk, 0.0)
+    tk = np.where(tk >= band, tk, 0.0).astype(real)
     if n % 2 == 0:
         tk[n // 2, :] = 0.0
         tk[:, n // 2] = 0.0
@@ -458,6 +467,7 @@ def metacal_taylor(f_mom, p_mom, sigma, dg, half, noise_mom=None, p_rot_mom=None
         b1, b2 = b1 + nb1, b2 + nb2
     keep = np.where(small, 0.0, tk)
     side = 2 * half + 1
+    dg = real(dg)
     spec = np.stack([d0, d0 + dg * a1 + dg * dg * b1, d0 - dg * a1 + dg * dg * b1,
                      d0 + dg * a2 + dg * dg * b2, d0 - dg * a2 + dg * dg * b2]) * keep
     img = sfft.irfft2(spec, s=(n, n))
@@ -643,9 +653,11 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
                 nz, _ = _cut(noisy, ix[chunk], iy[chunk], side)
                 nz *= sig[chunk, None, None]
             p_mom, p_rot = psf_moments(pixel, xin[chunk] + 1.0, yin[chunk] + 1.0, side,
-                                       rotated=nz is not None)
-            imgs = metacal_taylor(moment_transforms(st, side), p_mom, sigma, cfg.dg, h,
-                                  noise_mom=None if nz is None else moment_transforms(nz, side),
+                                       rotated=nz is not None, dtype=np.complex64)
+            # single precision: images good to ~1e-7 of their peak, twice as fast
+            imgs = metacal_taylor(moment_transforms(st, side, np.float32), p_mom, sigma, cfg.dg,
+                                  h, noise_mom=None if nz is None else
+                                  moment_transforms(nz, side, np.float32),
                                   p_rot_mom=p_rot, band=cfg.band, p_floor=cfg.p_floor)
             # pixels of the original that the whole stamp sees (the kernel
             # spreads a hole or a clipped star over the margin)
@@ -692,7 +704,7 @@ def _psf_basis(coef_bytes, shape, n, rotate, terms):
     return psf_moment_basis(coef, n, rotate, wings=wings, const=const)
 
 
-def psf_moments(pixel, x, y, n, rotated=False):
+def psf_moments(pixel, x, y, n, rotated=False, dtype=np.complex128):
     """Moment transforms of the pixel PSF model at 1-based (x, y) on an n x n grid.
 
     Linear in the model's coefficient images, so the transforms of the
@@ -712,7 +724,7 @@ def psf_moments(pixel, x, y, n, rotated=False):
         basis = _psf_basis(coef.tobytes(), coef.shape, int(n), rot, tuple(pixel.terms))
         mom = np.tensordot(a, basis, axes=(1, 0))
         mom /= mom[:, :1, :1, :1].real
-        out.append(mom)
+        out.append(mom.astype(dtype, copy=False))
     return out[0], (out[1] if rotated else None)
 
 

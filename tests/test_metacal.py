@@ -129,9 +129,11 @@ def _measure(out, offs, rg, dg, mcfg):
     return e
 
 
-@pytest.mark.parametrize("bulge", [False, True])
-def test_noise_free_shear_recovered_to_1e3(bulge):
-    """+-g rings on an anisotropic Kolmogorov PSF: |m| <= 1e-3, |c| <= 1e-4."""
+@pytest.mark.parametrize("bulge, dtype", [(False, np.float64), (True, np.float64),
+                                          (True, np.float32)])
+def test_noise_free_shear_recovered_to_1e3(bulge, dtype):
+    """+-g rings on an anisotropic Kolmogorov PSF: |m| <= 1e-3, |c| <= 1e-4
+    (also in single precision, as ksb-metacal runs)."""
     n, dg, g, rg = 40, 0.01, (0.02, -0.01), 3.0
     mcfg = MeasureConfig()
     half = int(stamp_half_size(np.array([rg]), mcfg)[0]) + 1
@@ -141,8 +143,9 @@ def test_noise_free_shear_recovered_to_1e3(bulge):
     res = {}
     for sign in (1, -1):
         ims, offs = _ring(KOLMO, sign, g, bulge=bulge)
-        pm, _ = mc.psf_moments(pix, np.zeros(len(ims)), np.zeros(len(ims)), n)
-        out = mc.metacal_taylor(mc.moment_transforms(ims, n), pm, sigma, dg, half)
+        pm, _ = mc.psf_moments(pix, np.zeros(len(ims)), np.zeros(len(ims)), n,
+                               dtype=np.complex64 if dtype == np.float32 else np.complex128)
+        out = mc.metacal_taylor(mc.moment_transforms(ims, n, dtype), pm, sigma, dg, half)
         e = _measure(out, offs, rg, dg, mcfg)
         r = np.array([(e["1p"] - e["1m"]).mean(0), (e["2p"] - e["2m"]).mean(0)]).T / (2 * dg)
         res[sign] = (e["noshear"].mean(0), r)
