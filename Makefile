@@ -12,23 +12,40 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 WORK ?= work
 
 help:
+	@echo "make help   - this list"
+	@echo "make install - create .venv and install ksb with its test and plot extras"
 	@echo "make test   - install (if needed) and run the test suite"
 	@echo "make demo   - install (if needed) and run the chain on the default config"
+	@echo "make grid   - the paper's SkyMaker experiment: every field of PSFS x SHEARS x N"
+	@echo "make table  - grid, then the shear table (table.md, table.csv, figures) of it"
+	@echo "make table-pgsmooth - the table with ksb-shear --pg-smooth rg (P^g_smooth)"
+	@echo "make table CALIB=metacal - the table with the calibrated estimate (ksb-metacal)"
+	@echo "make slurm-grid - the grid and table as Slurm job arrays (rerun: only what did not finish)"
+	@echo "make gauss  - the Gaussian experiment of sect. 4 (GAUSS_N=75000, minutes)"
+	@echo "make gauss-quick - the Gaussian experiment with 5000 galaxies (~25 s)"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
+	@echo "make bench-measure - ksb-measure vs GalSim hsm: speed and agreement"
 	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
-	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, table psfanisotab"
+	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, the paper's table 2"
 	@echo "make bench-metacal - ksb-metacal galaxies/s on one core, GalSim peer"
 	@echo "make bias   - m, c, alpha of the paper's estimators and the calibrated one (BIAS_ARGS=...)"
-	@echo "make table CALIB=metacal - the paper's grid with ksb-shear --calibration metacal"
+	@echo "make clean  - remove $(WORK)/ (the demo, grids and benchmarks)"
 
+ifdef NO_INSTALL
+# a cluster task (make slurm-grid) uses the venv, never installs it
+$(STAMP):
+	@echo "make: $(VENV) is missing or out of date (pyproject.toml changed): run make install," \
+	    "then submit again" >&2; exit 2
+else
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test,plot]'
 	@rm -f $(VENV)/.installed-*
 	@touch $@
+endif
 
 install: $(STAMP)
 
@@ -45,6 +62,17 @@ demo: $(STAMP)
 # each tool adds its bench-<tool> target here
 bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-metacal
 
+# ksb-metacal: objects per second on one core, the GalSim peer (ngmix's recipe)
+bench-metacal: $(STAMP)
+	$(PY) bin/bench_metacal.py
+
+# the shear-bias harness: +-g pairs of 2048^2 GalSim fields through the whole chain,
+# m c alpha with bootstrap errors (hours at the defaults; BIAS_ARGS=--help)
+BIAS_ARGS ?=
+bias: $(STAMP)
+	@mkdir -p $(WORK)/bias
+	$(PY) bin/bias.py --workdir $(WORK)/bias --json $(WORK)/bias/bias.json $(BIAS_ARGS)
+
 bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
 
@@ -57,20 +85,9 @@ bench-findpeaks: $(STAMP)
 	$(PY) bin/bench_findpeaks.py --cache $(WORK)/bench_findpeaks
 
 # ksb-skymaker: a 2048^2 field end to end (target <= 7 s), GalSim drawing the
-# same galaxies, and the eight paper PSFs against table psfanisotab
+# same galaxies, and the eight paper PSFs against table 2 of Erben et al. 2001
 bench-skymaker: $(STAMP)
 	$(PY) bin/bench_skymaker.py
-
-# ksb-metacal: objects per second on one core, the GalSim peer (ngmix's recipe)
-bench-metacal: $(STAMP)
-	$(PY) bin/bench_metacal.py
-
-# the shear-bias harness: +-g pairs of blended 2048^2 GalSim fields through the whole
-# chain, m c alpha with bootstrap errors (hours at the defaults; BIAS_ARGS=--help)
-BIAS_ARGS ?=
-bias: $(STAMP)
-	@mkdir -p $(WORK)/bias
-	$(PY) bin/bias.py --workdir $(WORK)/bias --json $(WORK)/bias/bias.json $(BIAS_ARGS)
 
 # shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
 bench-shear: $(STAMP)
@@ -93,6 +110,15 @@ bench-shear: $(STAMP)
 # inputs and its config, so `make -j2 grid` runs fields in parallel, and an
 # interrupted run resumes where it stopped with identical results (every step
 # is seeded).
+#
+# Failures are isolated: a step that fails writes the field's failed.json
+# (the tool, its exit status, its one-line error; KSB_FAILURE_FILE in
+# ksb/cli/common.py), and make table makes every field it can (make -k),
+# then the table from the fields that finished, saying which were left out
+# and why (failures.csv).  The next make table retries the failed fields.
+# THREADS=N: --threads N for every tool (default: the CPUs each may use).
+# LOG=: the tools' timestamped start and end lines on stderr (default -q).
+# make grid FIELD=psf<P>/s<K>/<I>: that one field (a cluster task's job).
 N ?= 10
 PSFS ?= 1 2 3 4 5 6 7 8
 SHEARS ?= 1 2 3 4 5 6 7
@@ -101,12 +127,21 @@ NPIX ?= 2048
 GRID ?= $(WORK)/grid$(if $(filter-out 2048,$(NPIX)),$(NPIX))
 CHAIN := configs/chain.yaml
 KSB = $(VENV)/bin/ksb
+THREADS ?=
+LOG ?= -q
+# every tool's options for the grid: quiet or not, threads
+_opts = $(LOG)$(if $(THREADS), --threads $(THREADS))
+# before a step: clear its directory's failure record and name it for the tool
+# (failed.json; failed_TAG.json for a ksb-shear variant)
+_record = $(@D)/failed$(addprefix _,$(call _tag,$*)).json
+_step = rm -f $(_record); KSB_FAILURE_FILE=$(_record)
 _first = $(word 1,$(subst /, ,$(1)))
 _empty :=
 _space := $(_empty) $(_empty)
 _rest = $(subst $(_space),/,$(wordlist 2,9,$(subst /, ,$(1))))
 _reals := $(shell seq 1 $(N)) $(if $(filter 1,$(RING)),$(addsuffix r,$(shell seq 1 $(N))))
-FIELDS := $(foreach p,$(PSFS),$(foreach k,$(SHEARS),$(foreach i,$(_reals),$(GRID)/psf$(p)/s$(k)/$(i))))
+ALL_FIELDS := $(foreach p,$(PSFS),$(foreach k,$(SHEARS),$(foreach i,$(_reals),$(GRID)/psf$(p)/s$(k)/$(i))))
+FIELDS := $(if $(FIELD),$(GRID)/$(FIELD),$(ALL_FIELDS))
 GRID_JSON := $(addsuffix /shear.json,$(FIELDS))
 # every product is named, so none is an intermediate that make would skip
 GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shapes.fits \
@@ -119,10 +154,10 @@ GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shap
 TAGS := pgsmooth metacal
 # the paper's P^g_smooth (Erben et al. 2001, sect. 4.1)
 SHEAR_ARGS_pgsmooth := --pg-smooth rg
-# the calibrated estimate: ksb-shear --calibration metacal on ksb-metacal's mcal.fits
-# (make table CALIB=metacal is make table-metacal)
+# the calibrated estimate, on ksb-metacal's mcal.fits: make table CALIB=metacal
 SHEAR_ARGS_metacal := --calibration metacal
 CALIB ?=
+_calib := $(if $(CALIB),-$(CALIB))
 _shapes = $(if $(filter metacal,$(call _tag,$(1))),mcal.fits,shapes.fits)
 TABLES := $(GRID)/table.md $(foreach t,$(TAGS),$(GRID)/table_$(t).md)
 VARIANT_JSON := $(foreach t,$(TAGS),$(addsuffix /shear_$(t).json,$(FIELDS)))
@@ -131,20 +166,34 @@ _tag = $(patsubst shear_%,%,$(filter shear_%,$(notdir $(1))))
 SKYTABLE := bin/skytable.py ksb/cli/skytable.py ksb/experiments/skytable.py
 
 grid: $(GRID_FILES)
+$(addprefix grid-,$(TAGS)): grid-%: $(addsuffix /shear_%.json,$(FIELDS))
 
-table: $(GRID)/table$(if $(CALIB),_$(CALIB)).md
-$(addprefix table-,$(TAGS)): table-%: $(GRID)/table_%.md
+# make table[-TAG]: every field that can be made (make -k: a failing field is
+# recorded and skipped), then, in a second make that sees which fields
+# finished, the table from them.  make's own failure (status 2) lets the
+# table be written; an interrupt stops here.
+table $(addprefix table-,$(TAGS)): table%: | $(STAMP)
+	+@$(MAKE) --no-print-directory -k grid$(or $*,$(_calib)) || [ $$? -eq 2 ]
+	+@$(MAKE) --no-print-directory $(GRID)/table$(subst -,_,$(or $*,$(_calib))).md
 
 $(GRID)/.started:
 	@mkdir -p $(@D) && date +%s > $@
 
 # catalogue K/I: shear K from ksb/paper.py, seed I (the ring twin Ir has the
-# same seed, turned by 90 deg)
+# same seed, turned by 90 deg).  With NO_CATALOGUES=1 (a cluster's field
+# task) a catalogue is never made, only used: their own tasks made them first,
+# so that no two tasks write one.
+ifdef NO_CATALOGUES
+$(GRID)/cat/s%/cat.fits:
+	@echo "make: $@: missing (its catalogue task failed?); a field task makes none" >&2; exit 2
+else
 $(GRID)/cat/s%/cat.fits: configs/stuff.yaml | $(STAMP) $(GRID)/.started
 	@mkdir -p $(@D)
 	@k=$(call _first,$*); i=$(word 2,$(subst /, ,$*)); g=$$($(PY) -m ksb.paper shear $$k); \
 	set -- $$g; rot=0; case $$i in *r) rot=90; i=$${i%r};; esac; \
-	$(KSB)-stuff -c $< -o $@ -q --seed $$i --g1 $$1 --g2 $$2 --rotate $$rot --nx $(NPIX) --ny $(NPIX)
+	$(_step) $(KSB)-stuff -c $< -o $@ $(_opts) --seed $$i --g1 $$1 --g2 $$2 --rotate $$rot \
+	    --nx $(NPIX) --ny $(NPIX)
+endif
 
 .SECONDEXPANSION:
 # image P/K/I: seed 100000 P + 1000 K + I (+ 500 for the ring twin)
@@ -153,42 +202,68 @@ $(GRID)/psf%/image.fits: $$(GRID)/cat/$$(call _rest,$$*)/cat.fits \
 	@mkdir -p $(@D)
 	@set -- $(subst /, ,$*); p=$$1; k=$${2#s}; i=$$3; off=0; \
 	case $$i in *r) off=500; i=$${i%r};; esac; \
-	$(KSB)-skymaker $< -c configs/skymaker.yaml -c configs/psf/psf$$p.yaml -o $@ -q \
+	$(_step) $(KSB)-skymaker $< -c configs/skymaker.yaml -c configs/psf/psf$$p.yaml -o $@ $(_opts) \
 	    --nx $(NPIX) --ny $(NPIX) \
 	    --seed $$((100000 * p + 1000 * k + i + off))
 
 $(GRID)/psf%/peaks.fits: $(GRID)/psf%/image.fits $(CHAIN)
-	$(KSB)-findpeaks $< -o $@ -c $(CHAIN) -q
+	$(_step) $(KSB)-findpeaks $< -o $@ -c $(CHAIN) $(_opts)
 
 $(GRID)/psf%/shapes.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits $(CHAIN)
-	$(KSB)-measure $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) -q
+	$(_step) $(KSB)-measure $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) $(_opts)
 
 $(GRID)/psf%/psf.fits: $(GRID)/psf%/shapes.fits $(GRID)/psf%/image.fits $(CHAIN)
-	$(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) -q
+	$(_step) $(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) $(_opts)
 
 # the five metacalibration catalogues of a field (ksb-metacal; seeded)
 $(GRID)/psf%/mcal.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits \
 		$(CHAIN)
-	$(KSB)-metacal $(word 1,$^) $(word 2,$^) $(word 3,$^) -o $@ -c $(CHAIN) -q --seed 1
+	$(_step) $(KSB)-metacal $(word 1,$^) $(word 2,$^) $(word 3,$^) -o $@ -c $(CHAIN) $(_opts) \
+	    --seed 1
 
-# shear.json, or shear_TAG.json of a variant; the JSON summary is written to a
-# temporary file and renamed, like the FITS
+# shear.json, or shear_TAG.json of a variant (on mcal.fits for metacal); the JSON
+# summary is written to a temporary file and renamed, like the FITS
 $(GRID_JSON) $(VARIANT_JSON): %.json: $$(@D)/$$(call _shapes,$$*) $$(@D)/psf.fits $(CHAIN)
-	$(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits -c $(CHAIN) -q \
-	    --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > $@.tmp && mv $@.tmp $@
-	$(if $(call _tag,$*),,@$(PY) bin/gridprogress.py $(GRID) $(words $(GRID_JSON)))
+	$(_step) $(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits -c $(CHAIN) $(_opts) \
+	    --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
+	$(if $(call _tag,$*),,@$(PY) bin/gridprogress.py $(GRID) $(words $(ALL_FIELDS)))
 
-# table.md, or table_TAG.md (stem _TAG) from the fields' shear_TAG.json
-$(TABLES): $(GRID)/table%.md: $(GRID_FILES) $$(addsuffix /shear$$*.json,$$(FIELDS)) $(SKYTABLE)
+# table.md, or table_TAG.md (stem _TAG), from the fields that finished and
+# the failure records of those that did not: remade when a field finishes
+# (its shear_TAG.fits, written with shear_TAG.json: a file no rule makes, so
+# that this make never remakes a field) or fails
+_finished = $(wildcard $(addsuffix /shear$(1).fits,$(ALL_FIELDS)) \
+	$(addsuffix /failed$(1).json,$(ALL_FIELDS)) $(addsuffix /failed.json,$(ALL_FIELDS)) \
+	$(GRID)/cat/*/*/failed.json)
+$(TABLES): $(GRID)/table%.md: $$(call _finished,$$*) $(SKYTABLE)
 	$(PY) bin/skytable.py $(GRID) -o $@ $(if $*,--tag $(*:_%=%)) --psfs "$(PSFS)" \
-	    --shears "$(SHEARS)" --reals "$(_reals)"
+	    --shears "$(SHEARS)" --reals "$(_reals)" --skip-failed
+
+# make slurm-grid: the same grid on a Slurm cluster (README, "On a cluster"):
+# an array of catalogue tasks, then an array of field tasks (each make grid
+# FIELD=..., ksb/experiments/slurm.py), then the table job, each after the one
+# before.  Submit it again to run only the fields that did not finish.
+# SLURM_CPUS: CPUs (threads) per task; SLURM_THROTTLE=K: at most K tasks at
+# once; SLURM_ARGS: further sbatch options (--partition=... --time=...);
+# SLURM_SUBMIT: further slurmgrid options (--all, --dry-run, --max-array N).
+SLURM_CPUS ?= 1
+SLURM_THROTTLE ?= 0
+SLURM_ARGS ?=
+SLURM_SUBMIT ?=
+_grid_vars = GRID='$(GRID)' PSFS='$(PSFS)' SHEARS='$(SHEARS)' N='$(N)' RING='$(RING)' \
+	NPIX='$(NPIX)' VENV='$(VENV)'
+slurm-grid: $(STAMP)
+	@mkdir -p $(GRID)
+	$(PY) bin/slurmgrid.py $(GRID) --psfs "$(PSFS)" --shears "$(SHEARS)" --reals "$(_reals)" \
+	    --cpus $(SLURM_CPUS) --throttle $(SLURM_THROTTLE) --sbatch-args "$(SLURM_ARGS)" \
+	    --repo "$(CURDIR)" --make-vars "$(_grid_vars)" $(SLURM_SUBMIT)
 
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
 	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(GRID)/psf%/mcal.fits
 
-.PHONY: grid table $(addprefix table-,$(TAGS))
+.PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS)) slurm-grid
 
-# ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4, numericsection) ----
+# ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]
 #   -> $(GAUSS_DIR)/summary.md, *.csv, *.md, *.png   (~3-4 min at the paper's size)
 # make gauss-quick: 5000 galaxies, 50 bootstraps (~25 s) into $(WORK)/gauss_quick

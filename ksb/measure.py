@@ -5,14 +5,14 @@ For every input position (the paper's step 2, IMCAT getshapes):
 1. local sky from an annulus around the object (:mod:`ksb.sky`), subtracted;
    the sky noise sigma is the median of the annuli's robust sigmas unless
    given;
-2. the weighted centroid theta_0 of the paper's eq. (goodposeq), iterated
+2. the weighted centroid theta_0 of the paper's eq. (16), iterated
    from the input position (a Newton step on the centroid condition, which
    converges in a few iterations even where the plain fixed-point iteration
    is slow), capped at ``max_iter``; flags NOCONVERGE and WANDER;
 3. the moments with a Gaussian weight of scale rg in the box
    ``|dx|, |dy| <= box_factor * rg`` (:mod:`ksb.moments`): chi, P^sm, P^sh;
-4. S/N with the weight function (eq. SNratio), aperture flux and magnitude,
-   half-light radius, eigenvalues of Q (eq. ellipseparameq), dpos, flags.
+4. S/N with the weight function (eq. (17)), aperture flux and magnitude,
+   half-light radius, eigenvalues of Q (eq. (21)), dpos, flags.
 
 Objects are grouped by stamp size and processed in chunks of stacked
 stamps: there is no Python loop over objects or pixels.
@@ -25,7 +25,9 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from . import flags as F
 from . import schema, tensors
+from ._modules import make_callable as _make_callable
 from .config import Config, param
+from .errors import KsbValueError
 from .moments import axis_weights, box_fraction, ksb_from_moments, weighted_moments
 from .sky import clipped_stats
 from .stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
@@ -99,7 +101,7 @@ def local_sky(padded, ix0, iy0, rg, cfg):
 
 
 def _centroid(stamps, ox, oy, x0, y0, rg, hb, cfg):
-    """Iterate the weighted centroid (eq. goodposeq) for a batch of stamps.
+    """Iterate the weighted centroid (Erben et al. 2001, eq. (16)) for a batch of stamps.
 
     ``ox``, ``oy`` are the 0-based image coordinates of stamp pixel (0, 0);
     returns the centroid (image coordinates), iterations, and the
@@ -216,7 +218,7 @@ def _photometry(stamps, ox, oy, xc, yc, r_ap, step=0.05):
     return flux, rh
 
 
-def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
+def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
     """KSB shapes for objects at (x, y) in ``image``.
 
     Parameters
@@ -232,6 +234,12 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
         True for bad pixels.
     progress : callable(int), optional
         Called with the number of objects finished in each chunk.
+    weight : ndarray (ny, nx), optional
+        Inverse variance per pixel (ADU^-2), 0 = bad (masked).  The S/N is
+        then sum I W / sqrt(sum W^2 / weight) over the object's pixels, and
+        ``sigsky`` the object's effective pixel sigma sqrt(sum W^2 / weight /
+        sum W^2), both sums over the pixels with data; ``sigma_sky`` is not
+        used.
 
     Returns
     -------
@@ -269,7 +277,17 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
     flags[far] |= F.EDGE
     ix0 = np.clip(ix0, -pad, nx + pad - 1)
     iy0 = np.clip(iy0, -pad, ny + pad - 1)
-    padded = PaddedImage(image, pad, mask=mask, saturate=cfg.saturate)
+    variance = None
+    if weight is not None:
+        weight = np.asarray(weight, dtype=float)
+        if weight.shape != image.shape:
+            raise KsbValueError(f"weight map shape {weight.shape} differs from the image's "
+                                f"{image.shape}", "weight")
+        bad_w = ~(weight > 0)
+        mask = bad_w if mask is None else (np.asarray(mask, dtype=bool) | bad_w)
+        variance = np.zeros(weight.shape)
+        np.divide(1.0, weight, out=variance, where=~bad_w)
+    padded = PaddedImage(image, pad, mask=mask, saturate=cfg.saturate, variance=variance)
 
     # 1. sky
     if cfg.sky is None or cfg.sigma_sky is None:
@@ -301,7 +319,9 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None):
             res = _measure_chunk(padded, chunk, ix0, iy0, x0, y0, rg_safe, sky, sigma_sky,
                                  int(h), cfg)
             for key, val in res.items():
-                if key == "flags":
+                if key == "sigsky":
+                    out["sigsky"][chunk] = val
+                elif key == "flags":
                     flags[chunk] |= val
                 elif key == "xc":
                     xc_all[chunk] = val
@@ -342,6 +362,7 @@ def _crop(stamps, status, ox, oy, xc, yc, hb):
 def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     """Measure one chunk of objects sharing the stamp half-size ``h``."""
     stamps, status = padded.stamps(ix0[idx], iy0[idx], h)
+    var = None if padded.variance is None else padded.variance_stamps(ix0[idx], iy0[idx], h)
     stamps -= sky[idx, None, None]
     stamps[(status & (OFF_IMAGE | BAD)) != 0] = 0.0  # bad pixels carry no light
     ox = (ix0[idx] - h).astype(float)
@@ -352,6 +373,8 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
 
     # Everything else needs only the box around the final centroid: crop to
     # it (the centroid search needed the margin), which saves ~half the work.
+    if var is not None:
+        var, _, _, _ = _crop(var, status, ox, oy, xc, yc, hb)
     stamps, status, ox, oy = _crop(stamps, status, ox, oy, xc, yc, hb)
     nx = stamps.shape[2]
     dx = ox[:, None] + np.arange(nx)[None, :] - xc[:, None]
@@ -367,14 +390,23 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     flag |= np.where(seen & BAD, F.MASKED, 0)
     flag |= np.where(seen & SATURATED, F.SATURATED, 0)
 
-    # S/N with the weight function (eq. SNratio): sum I W / (sigma sqrt(sum W^2))
+    # S/N with the weight function (eq. (17)): sum I W / (sigma sqrt(sum W^2))
     wx = axis_weights(dx, r, hb, 0)[..., 0]
     wy = axis_weights(dy, r, hb, 0)[..., 0]
     sum_w2 = (wx**2).sum(axis=1) * (wy**2).sum(axis=1)
+    extra = {}
     with np.errstate(divide="ignore", invalid="ignore"):
-        snr = k["m00"] / (sigma_sky * np.sqrt(sum_w2))
+        if var is None:
+            snr = k["m00"] / (sigma_sky * np.sqrt(sum_w2))
+        else:
+            # noise per pixel from the weight map: var(sum I W) = sum W^2 / w
+            noise2 = np.einsum("ny,nyx,nx->n", wy**2, var, wx**2)
+            snr = k["m00"] / np.sqrt(noise2)
+            # the W^2-weighted mean pixel sigma over the pixels that have data
+            seen_w2 = np.einsum("ny,nyx,nx->n", wy**2, (var > 0).astype(float), wx**2)
+            extra["sigsky"] = np.sqrt(noise2 / seen_w2)
 
-    # eigenvalues of Q normalised by sum I W (eq. ellipseparameq, with the
+    # eigenvalues of Q normalised by sum I W (eq. (21), with the
     # correct eigenvalue formula: the paper prints 4 Q12^2 under the root)
     q11, q12, q22, m00 = k["q11"], k["q12"], k["q22"], k["m00"]
     root = np.sqrt(0.25 * (q11 - q22) ** 2 + q12**2)
@@ -395,5 +427,9 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
         "snr": snr, "flux": flux, "rh": rh,
         "e1": e[:, 0], "e2": e[:, 1],
         **tensors.to_columns(psm, "psm"), **tensors.to_columns(psh, "psh"),
-        "a2": a2, "b2": b2,
+        "a2": a2, "b2": b2, **extra,
     }
+
+
+# ksb.measure(image, peaks, ...) is the API function (ksb.api.measure)
+_make_callable(__name__, "measure")

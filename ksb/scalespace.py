@@ -1,7 +1,7 @@
 """The Mexican-hat scale space of hfindpeaks (Erben et al. 2001, step 1).
 
 The image is smoothed with the compensated filter of the paper's step 1
-(sect. "selectionsec"),
+(sect. 5, eq. (18)),
 
     W_d(r) = 1 / (2 pi r_g^2) [exp(-r^2 / 2 r_g^2)
              - (1 / r_f^2) exp(-r^2 / 2 r_f^2 r_g^2)],
@@ -43,8 +43,8 @@ the same band-limited smoothed image sampled every N/M pixels, at a cost
 """
 
 import numpy as np
-import scipy.fft as sfft
 
+from . import threads
 from .errors import KsbValueError
 
 #: Filter ratio r_f of the paper (IMCAT rfratio).
@@ -106,6 +106,7 @@ def sampled_gaussian(k, sigma):
 
 
 def _gauss_1d(n, rf):
+    import scipy.fft as sfft
     return sampled_gaussian(2 * np.pi * sfft.fftfreq(n), rf)
 
 
@@ -160,6 +161,7 @@ def flux_per_fs(ratio=RATIO):
 
 def _crop_size(n, rf, zmax):
     """Length of the coarse grid for filter radius rf along an axis of n."""
+    import scipy.fft as sfft
     k_c = np.sqrt(2 * zmax) / rf  # positive Gaussian below exp(-zmax) beyond
     if k_c >= np.pi:
         return n
@@ -186,12 +188,13 @@ class ScaleSpace:
     """
 
     def __init__(self, image, ratio=RATIO, zmax=ZMAX, dtype=np.float32):
+        import scipy.fft as sfft
         img = np.asarray(image, dtype=dtype)
         self.shape = img.shape
         self.ratio = float(ratio)
         self.zmax = float(zmax)
         self.dtype = np.dtype(dtype)
-        self.spectrum = sfft.rfft2(img, workers=1)
+        self.spectrum = sfft.rfft2(img, workers=threads.workers())
         self._ky = (2 * np.pi * sfft.fftfreq(self.shape[0])).astype(dtype)
         self._kx = (2 * np.pi * sfft.rfftfreq(self.shape[1])).astype(dtype)
 
@@ -211,6 +214,7 @@ class ScaleSpace:
         step : (float, float)
             The grid spacing (ny / my, nx / mx) in pixels.
         """
+        import scipy.fft as sfft
         ny, nx = self.shape
         my, mx = self.grid(rf)
         # rows of the cropped full-complex axis: frequencies -my//2 .. (my-1)//2
@@ -228,7 +232,76 @@ class ScaleSpace:
         filt = np.multiply.outer(a_y, a_x)
         filt -= np.multiply.outer(b_y, b_x)
         filt = spec * filt
-        out = sfft.irfft2(filt, s=(my, mx), workers=1, overwrite_x=True)
+        out = sfft.irfft2(filt, s=(my, mx), workers=threads.workers(),
+                          overwrite_x=True)
         if (my, mx) != (ny, nx):
             out *= (my * mx) / (ny * nx)
         return out, (ny / my, nx / mx)
+
+
+class NoiseSpace:
+    """The variance of the smoothed image for noise that varies from pixel to pixel.
+
+    For independent pixel noise of variance V(x) (a weight map's 1 / w),
+    the image smoothed with the discrete filter w has the variance
+    (V * w^2)(x) (a convolution with the squared filter).  This class
+    returns it relative to the white-noise value, sigma_d(x)^2 /
+    (sigma_d_discrete(rf)^2) = (V * K)(x) with K = w^2 / sum w^2, so that
+    sigma_d(x) = sigma_d_discrete(rf) sqrt(relative(rf)(x)); a constant V
+    gives back V exactly (up to round-off).
+
+    w is the difference of two separable sampled Gaussians a - b, so
+    w^2 = a^2 - 2 a b + b^2 is a sum of three separable terms, and K's
+    spectrum is three outer products of 1-D spectra: one 2-D inverse FFT
+    per filter radius.
+
+    Parameters
+    ----------
+    variance : ndarray (ny, nx)
+        Pixel variance (0 where a pixel is bad or padding: it carries no noise).
+    ratio : float
+        The paper's r_f (2).
+    """
+
+    def __init__(self, variance, ratio=RATIO, zmax=ZMAX):
+        import scipy.fft as sfft
+        # float32 as the image's scale space: the variance needs no more
+        v = np.asarray(variance, dtype=np.float32)
+        self.shape = v.shape
+        self.ratio = float(ratio)
+        self.zmax = float(zmax)
+        self.spectrum = sfft.rfft2(v, workers=1)
+
+    def relative(self, rf):
+        """(V * K)(x) (see the class docstring) on a grid, as :meth:`ScaleSpace.smooth`.
+
+        K's spectrum is that of Gaussians of sigma rf / sqrt(2) and narrower,
+        so the grid is the one :class:`ScaleSpace` would use for rf / sqrt(2).
+
+        Returns
+        -------
+        rel : ndarray (my, mx)
+            ``rel[j, i]`` at pixel (y, x) = (j * ny / my, i * nx / mx), 0-based.
+        step : (float, float)
+            (ny / my, nx / mx).
+        """
+        import scipy.fft as sfft
+        ny, nx = self.shape
+        my, mx = _crop_size(ny, rf / np.sqrt(2), self.zmax), _crop_size(nx, rf / np.sqrt(2),
+                                                                         self.zmax)
+        a_y, b_y = (np.real(sfft.ifft(_gauss_1d(ny, r))) for r in (rf, self.ratio * rf))
+        a_x, b_x = (np.real(sfft.ifft(_gauss_1d(nx, r))) for r in (rf, self.ratio * rf))
+        hi, lo = (my + 1) // 2, my // 2
+        rows = np.r_[0:hi, ny - lo:ny] if my < ny else slice(None)
+        ncol = mx // 2 + 1
+
+        def spec(fy, fx):
+            return np.multiply.outer(sfft.fft(fy)[rows], sfft.rfft(fx)[:ncol])
+
+        k = spec(a_y**2, a_x**2) - 2 * spec(a_y * b_y, a_x * b_x) + spec(b_y**2, b_x**2)
+        k = (k / k[0, 0].real).astype(np.complex64)
+        out = sfft.irfft2(self.spectrum[rows, :ncol] * k, s=(my, mx), workers=1,
+                          overwrite_x=True)
+        if (my, mx) != (ny, nx):
+            out *= (my * mx) / (ny * nx)
+        return np.maximum(out, 0.0), (ny / my, nx / mx)

@@ -93,7 +93,7 @@ def test_metacal_cli_writes_five_catalogues(chain_field):
         names = [h.get_extname() for h in f][1:]
         head = f["NOSHEAR"].read_header()
         rows = [f[n].get_nrows() for n in names]
-    assert names == ["NOSHEAR", "1P", "1M", "2P", "2M"]
+    assert names == ["NOSHEAR", "SHEAR_1P", "SHEAR_1M", "SHEAR_2P", "SHEAR_2M"]
     assert len(set(rows)) == 1   # --mode stamp: one row per SHAPES object, all five
     for key in ("MCALDG", "MCALSIG", "RHTARGET", "RHCUT", "IMNAXIS1", "G1STEP", "FIXNOISE"):
         assert key in head

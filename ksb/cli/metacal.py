@@ -31,8 +31,9 @@ FIND_OPTIONS = tuple(replace(o, default="measured") if o.name == "noise" else o
 
 OPTIONS = MetacalConfig.options() + (MASK, SATURATE) + FIND_OPTIONS
 
-#: EXTNAME of each image's catalogue
-EXTNAMES = {name: name.upper() for name in SHEARS}
+#: EXTNAME of each image's catalogue (an EXTNAME starts with a letter)
+EXTNAMES = {name: "NOSHEAR" if name == "noshear" else f"SHEAR_{name.upper()}"
+            for name in SHEARS}
 
 DESCRIPTION = (
     "Method (Huff & Mandelbaum 2017; Sheldon & Huff 2017): each image is deconvolved by "
@@ -59,7 +60,7 @@ DESCRIPTION = (
     "resampling), then ksb-findpeaks (with the options below; noise measured, the sheared "
     "noise is correlated) and ksb-measure on each of the five images: five catalogues of "
     "their own, not matched. "
-    "Output: five table HDUs NOSHEAR, 1P, 1M, 2P, 2M (--mode stamp: one row per SHAPES row "
+    "Output: five table HDUs NOSHEAR, SHEAR_1P, SHEAR_1M, SHEAR_2P, SHEAR_2M (--mode stamp: one row per SHAPES row "
     "in the same order), columns " + schema.help_columns("shapes") + " (and PEAKS' columns "
     "in image mode); headers G1STEP, G2STEP (the shear of that image), MCALMODE, MCALDG, "
     "MCALSIG (target sigma, pix), FIXNOISE, RHTARGET (median r_h of the PSF stars on the "

@@ -1,4 +1,4 @@
-"""The paper's table 4 (skysummarytable) and its figures from a SkyMaker grid (``make table``).
+"""The paper's table 4 and its figures from a SkyMaker grid (``make table``).
 
 Erben et al. 2001, sect. 6: for every PSF P and shear K the galaxies of all
 the cell's images are pasted together ("the objects from the ten images ...
@@ -16,12 +16,17 @@ directory (``TAG`` the ksb-shear variant read, ``shear_TAG.{json,fits}``):
   arcmin^2 and the stellar r_h from the fields of the first shear (the
   paper's choice);
 * cells_TAG.csv: every cell's g, error and count;
-* shear_psf_TAG.png: recovered vs input shear per PSF (figures
-  skymakerres1fig, skymakerres2fig);
+* shear_psf_TAG.png: recovered vs input shear per PSF (figs. 14
+  and 15);
 * angles_TAG.png: theta_true - theta vs theta_true of the shear position
-  angle (figure anglesfig), without the weakest shear.
+  angle (fig. 16), without the weakest shear.
 
 Without a tag the names have no suffix (table.md, ...).
+
+With ``skip_failed`` the table is made from the fields that finished
+(:func:`ksb.experiments.grid.field_status`): a cell pastes the images it
+has, a cell without any is "n/a", the note says how many fields were left
+out and why, and failures_TAG.csv lists them.
 """
 
 import csv
@@ -36,6 +41,7 @@ from ..errors import ConfigError, InputError
 from ..fits import atomic_output
 from ..plots import pyplot, save_figure
 from ..shear import bootstrap_error, bootstrap_means, weighted_mean
+from . import grid as layout
 from .grid import field_dir, true_shear
 
 ESTIMATORS = (("scalar", "g1_scalar", "g2_scalar", "weight_scalar"),
@@ -70,7 +76,7 @@ def read_cell(grid, p, k, reals, base="shear"):
 
 
 def estimator_arrays(table):
-    """[(name, g (N, 2), w (N,))] of the table's estimators; unusable rows get weight 0."""
+    """[(name, g (N, 2), w (N,))] of both estimators; unusable rows get weight 0."""
     out = []
     for name, c1, c2, cw in estimators_of(table):
         w = table[cw].astype(float)
@@ -111,15 +117,20 @@ def ring_gain(cell_tables, reals):
     ----------
     cell_tables : dict (psf, shear) -> {real: table}
     """
-    if not {"1", "2", "1r", "2r"} <= set(reals):
+    pairs = {"1", "2", "1r", "2r"}
+    if not pairs <= set(reals):
         return None
     d_img, d_pair = {}, {}
     for tables in cell_tables.values():
+        if not pairs <= set(tables):  # a field of the cell left out
+            continue
         one, two = _pasted_mean(tables, ["1"]), _pasted_mean(tables, ["2"])
         p1, p2 = _pasted_mean(tables, ["1", "1r"]), _pasted_mean(tables, ["2", "2r"])
         for name in one:
             d_img.setdefault(name, []).append(one[name] - two[name])
             d_pair.setdefault(name, []).append(p1[name] - p2[name])
+    if not d_img:
+        return None
     out = {}
     for name, diffs in d_img.items():
         v_img = np.mean(np.square(diffs)) / 2
@@ -139,12 +150,15 @@ class SkyTable:
     gtrue : dict K -> (g1, g2)
         The true shear of each K, from the catalogue headers.
     cells : dict (P, K) -> {estimator: (g1, g2, err1, err2), "ngal": int}
+        Only the cells with a finished field.
     density, rh_star : dict P -> float
         Galaxies used per arcmin^2 and the stars' r_h (pix), first shear.
     gain : dict or None
         :func:`ring_gain`.
     names : tuple of str
         The estimators (the paper's scalar and tensor, or the calibrated one).
+    status : list of ksb.experiments.grid.FieldStatus
+        Every field, in grid order (with ``skip_failed``; else empty).
     """
 
     psfs: list
@@ -155,10 +169,16 @@ class SkyTable:
     density: dict
     rh_star: dict
     gain: dict
+    status: list = ()
     names: tuple = ("scalar", "tensor")
 
+    @property
+    def left_out(self):
+        """The fields that did not finish."""
+        return [s for s in self.status if s.state != "finished"]
 
-def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
+
+def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None, skip_failed=False):
     """Read the grid's fields and catalogues; return the :class:`SkyTable`.
 
     Parameters
@@ -173,22 +193,45 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
         Read ``shear_TAG.{json,fits}`` (a ksb-shear variant); "" reads shear.*.
     log : callable(str), optional
         Progress messages.
+    skip_failed : bool
+        Leave out the fields that did not finish (failed, or missing) instead
+        of raising InputError.
+
+    Raises
+    ------
+    InputError
+        A field's product is missing (without ``skip_failed``), or no field
+        finished.
     """
     psfs, shears, reals = list(psfs), list(shears), list(reals)
-    gtrue = {k: true_shear(grid, k, reals) for k in shears}
+    status = layout.grid_status(grid, psfs, shears, reals, tag) if skip_failed else []
+    done = {(s.p, s.k): [] for s in status}
+    for s in status:
+        if s.state == "finished":
+            done[s.p, s.k].append(s.i)
+    if skip_failed and not any(done.values()):
+        raise InputError(f"no field finished: {layout.summarize(status, limit=3)}", grid)
+    have = {(p, k): done[p, k] if skip_failed else reals for p in psfs for k in shears}
+    gtrue = {}
+    for k in shears:  # from every catalogue there is, whether its fields finished or not
+        used = [i for i in reals if not skip_failed
+                or os.path.exists(layout.catalogue_path(grid, k, i))]
+        gtrue[k] = true_shear(grid, k, used) if used else (np.nan, np.nan)
     rng = np.random.default_rng(seed)
     base = f"shear_{tag}" if tag else "shear"
     cells, cell_tables, density, rh_star = {}, {}, {}, {}
     names = None
     for p in psfs:
         for k in shears:
-            tables, summ, rh = read_cell(grid, p, k, reals, base)
+            if not have[p, k]:
+                continue
+            tables, summ, rh = read_cell(grid, p, k, have[p, k], base)
             cell_tables[p, k] = tables
             table = np.concatenate(list(tables.values()))
             cells[p, k] = cell_estimates(table, rng, nboot) | {"ngal": len(table)}
             names = tuple(name for name, *_ in estimators_of(table))
             if k == shears[0]:
-                hdr = fitsio.read_header(os.path.join(field_dir(grid, p, k, reals[0]),
+                hdr = fitsio.read_header(os.path.join(field_dir(grid, p, k, have[p, k][0]),
                                                       "image.fits"))
                 area = hdr["NAXIS1"] * hdr["NAXIS2"] * hdr["PIXSCALE"] ** 2 / 3600.0
                 density[p] = np.mean([s["ngal"] for s in summ]) / area
@@ -196,10 +239,10 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None):
         if log:
             log(f"PSF_{p} done")
     return SkyTable(psfs, shears, reals, gtrue, cells, density, rh_star,
-                    ring_gain(cell_tables, reals), names or ("scalar", "tensor"))
+                    ring_gain(cell_tables, reals), status, names or ("scalar", "tensor"))
 
 
-def markdown(t):
+def markdown(t, tag=""):
     """(header, rows, note) of the paper's table: relative errors in per cent."""
     head = ["", *[f"g{j} {t.gtrue[k][j - 1]:g}" for k in t.shears for j in (1, 2)],
             "objects/arcmin^2", "r_h (stars)"]
@@ -208,18 +251,27 @@ def markdown(t):
         for name in t.names:
             rel = []
             for k in t.shears:
+                if (p, k) not in t.cells:  # every field of the cell left out
+                    rel += ["n/a", "n/a"]
+                    continue
                 g1, g2 = t.cells[p, k][name][:2]
                 g1t, g2t = t.gtrue[k]
-                rel += [100 * (g1 - g1t) / g1t, 100 * (g2 - g2t) / g2t]
-            rows.append([f"PSF_{p} {name}", *(f"{v:.2f}" for v in rel),
-                         f"{t.density[p]:.0f}", f"{t.rh_star[p]:.2f}"])
-    note = (f"\nRelative error (g - g_true)/g_true in per cent; {len(t.reals)} images per "
-            f"cell pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
+                rel += [f"{100 * (g1 - g1t) / g1t:.2f}", f"{100 * (g2 - g2t) / g2t:.2f}"]
+            rows.append([f"PSF_{p} {name}", *rel, f"{t.density.get(p, np.nan):.0f}",
+                         f"{t.rh_star.get(p, np.nan):.2f}"])
+    images = f"{len(t.reals)} images per cell" if not t.left_out else \
+        f"up to {len(t.reals)} images per cell (cells.csv: ngal)"
+    note = (f"\nRelative error (g - g_true)/g_true in per cent; {images} "
+            f"pasted together; objects per arcmin^2 and stellar r_h (pix) from the first "
             f"shear's images.\n")
+    if t.left_out:
+        note += (f"\n{layout.summarize(t.status)} (listed in failures{'_' * bool(tag)}{tag}"
+                 ".csv).\n")
     if t.names == tuple(name for name, *_ in CALIBRATED):
         strong = [k for k in t.shears if np.hypot(*t.gtrue[k]) >= 0.02]
-        med = {p: np.median([100 * (t.cells[p, k]["metacal"][j] - t.gtrue[k][j]) / t.gtrue[k][j]
-                             for k in strong for j in (0, 1)]) for p in t.psfs}
+        med = {p: np.median([100 * (t.cells[p, k]["metacal"][j] - t.gtrue[k][j])
+                             / t.gtrue[k][j] for k in strong if (p, k) in t.cells
+                             for j in (0, 1)]) for p in t.psfs}
         note += (f"\nMedian relative error over the {len(strong)} strong shears (|g| >= 0.02), "
                  "both components, per cent: " + ", ".join(f"PSF_{p} {v:+.2f}"
                                                            for p, v in med.items()) + ".\n")
@@ -233,6 +285,9 @@ def markdown(t):
 
 def write(t, md_path, tag="", log=None):
     """Write the table at ``md_path``, the CSVs and the figures beside it.
+
+    Also failures_TAG.csv, the fields left out, when any were (an older one
+    is removed when none were).
 
     Every file is written to a temporary name and renamed; the Markdown
     table (make's target) last, after the figures.  Figures are skipped,
@@ -254,7 +309,16 @@ def write(t, md_path, tag="", log=None):
                 for name in t.names:
                     w.writerow([p, k, *t.gtrue[k], name, *(f"{v:.6f}" for v in c[name]),
                                 c["ngal"]])
-    head, rows, note = markdown(t)
+    failures = os.path.join(outdir, f"failures{sfx}.csv")
+    if t.left_out:
+        with atomic_output(failures) as tmp:
+            with open(tmp, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(["field", "state", "step", "status", "error"])
+                w.writerows([s.name, s.state, s.step, s.status, s.error] for s in t.left_out)
+    elif os.path.exists(failures):  # from an earlier run; every field has finished since
+        os.remove(failures)
+    head, rows, note = markdown(t, tag)
     with atomic_output(os.path.join(outdir, f"table{sfx}.csv")) as tmp:
         with open(tmp, "w", newline="") as fh:
             csv.writer(fh).writerows([head, *rows])
@@ -272,7 +336,7 @@ def write(t, md_path, tag="", log=None):
 
 
 def figures(t, outdir, sfx=""):
-    """shear_psf{sfx}.png and angles{sfx}.png (figures skymakerres1fig, anglesfig) in ``outdir``.
+    """shear_psf{sfx}.png and angles{sfx}.png (figs. 14-16) in ``outdir``.
 
     Raises
     ------
@@ -284,14 +348,14 @@ def figures(t, outdir, sfx=""):
     ncol = min(4, len(psfs))
     nrow = int(np.ceil(len(psfs) / ncol))
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 3.0 * nrow), squeeze=False)
-    markers = {"tensor": "o", "scalar": "s", "metacal": "^"}
     for ax, p in zip(axes.ravel(), psfs):
+        ks = [k for k in shears if (p, k) in cells]  # cells left out are not drawn
         for name in t.names:
-            marker = markers.get(name, "o")
+            marker = {"tensor": "o", "scalar": "s"}.get(name, "^")
             for j, col in ((0, "C0"), (1, "C3")):
-                gt = [gtrue[k][j] for k in shears]
-                gm = [cells[p, k][name][j] for k in shears]
-                ge = [cells[p, k][name][2 + j] for k in shears]
+                gt = [gtrue[k][j] for k in ks]
+                gm = [cells[p, k][name][j] for k in ks]
+                ge = [cells[p, k][name][2 + j] for k in ks]
                 ax.errorbar(gt, np.subtract(gm, gt), ge, fmt=marker, color=col, ms=3,
                             mfc="none" if name == "scalar" else col,
                             label=f"g{j + 1} {name}")
@@ -313,8 +377,8 @@ def figures(t, outdir, sfx=""):
             tt, dt = [], []
             for k in shears:
                 g1, g2 = gtrue[k]
-                if np.hypot(g1, g2) < 0.02:  # the paper omits the weakest shear
-                    continue
+                if (p, k) not in cells or np.hypot(g1, g2) < 0.02:  # the paper omits the
+                    continue                                        # weakest shear
                 th_true = 0.5 * np.degrees(np.arctan2(g2, g1))
                 m1, m2 = cells[p, k][name][:2]
                 th = 0.5 * np.degrees(np.arctan2(m2, m1))

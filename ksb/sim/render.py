@@ -38,8 +38,8 @@ There is no Python loop over objects or pixels.
 from dataclasses import dataclass, fields
 
 import numpy as np
-import scipy.fft as sfft
 
+from .. import threads
 from ..errors import KsbValueError
 from .profiles import (
     TruncatedProfileFT,
@@ -291,6 +291,7 @@ class Renderer:
         ix0, iy0 : int arrays
             Array coordinates of each stamp's pixel (0, 0).
         """
+        import scipy.fft as sfft
         x, y = src.x[idx], src.y[idx]
         ix0 = np.rint(x).astype(np.intp) - n // 2
         iy0 = np.rint(y).astype(np.intp) - n // 2
@@ -312,7 +313,7 @@ class Renderer:
             else:
                 o = otf[s, 0][None]
             spec += (src.flux[idx, None, None] * prof) * phase * o
-        return sfft.irfft2(spec, s=(n, n), workers=-1), ix0, iy0
+        return sfft.irfft2(spec, s=(n, n), workers=threads.workers()), ix0, iy0
 
     def render(self, src, out, origin=(0.0, 0.0), plan=None, progress=None):
         """Add the objects into the 2-D array ``out`` (in place).
