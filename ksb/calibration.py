@@ -40,6 +40,10 @@ from .selection import select
 
 SHEARS = ("noshear", "1p", "1m", "2p", "2m")
 
+#: EXTNAME of each catalogue in ksb-metacal's file (an EXTNAME starts with a letter)
+EXTNAMES = {name: "NOSHEAR" if name == "noshear" else f"SHEAR_{name.upper()}"
+            for name in SHEARS}
+
 
 @dataclass(frozen=True)
 class CalibrationConfig(Config):

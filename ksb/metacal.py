@@ -69,8 +69,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-import scipy.fft as sfft
 
+from . import _lazy_fft as sfft
 from .config import Config, param
 from .errors import KsbValueError
 

@@ -40,10 +40,8 @@ ksb-findpeaks and ksb-measure flag what touches them.
 """
 
 import numpy as np
-import scipy.fft as sfft
-from scipy import ndimage
 
-from . import background as bkg
+from . import _lazy_fft as sfft
 from . import schema
 from .metacal import (
     SHEARS,
@@ -230,6 +228,8 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
     -------
     dict name -> float32 image (ny, nx), NaN where unusable.
     """
+    from scipy import ndimage
+
     img = np.asarray(image, dtype=float)
     ny, nx = img.shape
     bad = ~np.isfinite(img) if bad is None else (np.asarray(bad, bool) | ~np.isfinite(img))
@@ -291,6 +291,7 @@ def metadetect(image, pixel, sigma, cfg, find_cfg, measure_cfg, noise=None, mask
     -------
     dict name -> structured ndarray (shapes schema plus the PEAKS columns)
     """
+    from . import background as bkg
     from .detect import findpeaks
     from .measure import measure
 

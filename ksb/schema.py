@@ -215,7 +215,7 @@ TABLES["pixstars"] = (
     Y,
     Column("role", I2, "", "0 unusable (bad pixels), 1 fitted, 2 reserved for validation, "
            "3 rejected (chi^2 outlier)"),
-    Column("pixflux", F8, "ADU", "flux fitted with the pixel model"),
+    Column("pixflux", F8, "adu", "flux fitted with the pixel model"),
     Column("pixdx", F8, "pix", "fitted centre minus the nearest pixel centre, x"),
     Column("pixdy", F8, "pix", "fitted centre minus the nearest pixel centre, y"),
     Column("pixchi2", F8, "", "reduced chi^2 of star - flux * model"),

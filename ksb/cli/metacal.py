@@ -6,14 +6,13 @@ import numpy as np
 
 from .. import flags as F
 from .. import schema
-from ..background import estimate as estimate_background
+from ..calibration import EXTNAMES
 from ..config import Option, from_values
 from ..detect import FindConfig
 from ..errors import InputError
 from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
 from ..measure import MeasureConfig
 from ..metacal import SHEARS, MetacalConfig, metacal_objects, shear_steps, target_sigma
-from ..metadetect import metadetect
 from ..progress import Progress
 from ..provenance import config_from_history
 from ..psf.file import read as read_psfmodel
@@ -31,9 +30,6 @@ FIND_OPTIONS = tuple(replace(o, default="measured") if o.name == "noise" else o
 
 OPTIONS = MetacalConfig.options() + (MASK, SATURATE) + FIND_OPTIONS
 
-#: EXTNAME of each image's catalogue (an EXTNAME starts with a letter)
-EXTNAMES = {name: "NOSHEAR" if name == "noshear" else f"SHEAR_{name.upper()}"
-            for name in SHEARS}
 
 DESCRIPTION = (
     "Method (Huff & Mandelbaum 2017; Sheldon & Huff 2017): each image is deconvolved by "
@@ -129,6 +125,8 @@ def run(r):
         bad = ~np.isfinite(image) if mask is None else (mask | ~np.isfinite(image))
         if meta["saturate"] is not None:
             bad |= np.nan_to_num(image) >= meta["saturate"]
+        from ..background import estimate as estimate_background
+
         back = estimate_background(image, mesh=fcfg.back_size, filter_size=fcfg.back_filter,
                                    mask=bad)
         with Progress(len(shapes), "ksb-metacal", quiet=r.quiet) as bar:
@@ -137,6 +135,8 @@ def run(r):
                                      progress=bar.update, background=back)
         used = np.isin(tables["noshear"]["id"], stars["id"][stars["used"] == 1])
     else:
+        from ..metadetect import metadetect
+
         fcfg = from_values(FindConfig, {o.name: c[o.name] for o in FIND_OPTIONS},
                            saturate=None)
         with Progress(len(SHEARS), "ksb-metacal", quiet=r.quiet) as bar:

@@ -7,10 +7,9 @@ import numpy as np
 
 from .. import api, schema
 from .. import wcs as skywcs
+from ..calibration import EXTNAMES, CalibrationConfig, metacal_shear
 from ..calibration import SHEARS as MCAL_SHEARS
-from ..calibration import CalibrationConfig, metacal_shear
 from ..calibration import shear_table as mcal_table
-from .metacal import EXTNAMES
 from ..errors import InputError
 from ..fits import read_table, write_table
 from ..provenance import merge

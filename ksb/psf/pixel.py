@@ -39,7 +39,6 @@ a PSF model error, c ~ (T_psf / T_gal) de (Paulin-Henriksson et al. 2008).
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft as sfft
 
 from ..config import Config, param
 from ..errors import ConfigError, InputError
@@ -148,6 +147,8 @@ def shift_stamps(stamps, dx, dy):
     An exact shift of band-limited images (a Fourier phase); the stamps are
     periodic in the transform, so cut them larger than needed and crop.
     """
+    import scipy.fft as sfft  # here: ksb-psffit's start-up loads no scipy
+
     n = stamps.shape[-1]
     ky = 2.0 * np.pi * np.fft.fftfreq(n)[:, None]
     kx = 2.0 * np.pi * np.fft.rfftfreq(n)[None, :]
@@ -167,6 +168,8 @@ def _crop(stamps, side):
 
 def _gradient(img):
     """d/dx and d/dy of band-limited images (N, n, n), by FFT."""
+    import scipy.fft as sfft
+
     n = img.shape[-1]
     ky = 2.0 * np.pi * np.fft.fftfreq(n)[:, None]
     kx = 2.0 * np.pi * np.fft.rfftfreq(n)[None, :]
