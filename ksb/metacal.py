@@ -374,7 +374,7 @@ def psf_moment_basis(coef, n, rotate=False, wings=None, const=0):
     A PSF at (u, v) has the moment transforms ``design(u, v) @ basis``
     divided by its F(0).
     """
-    c = embed(coef, n)
+    c = np.array(embed(coef, n))
     if wings is not None:
         c[const] += wings
     if rotate:
@@ -628,7 +628,9 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
     # are grouped by the FFT-friendly stamp side, each group with the box of
     # its largest object (a bigger tile only adds pixels the measurement ignores)
     need = np.where(good, stamp_half_size(np.where(good, rg, 1.0), measure_cfg) + 1, 0)
-    sides = np.array([stamp_side(int(h), cfg.margin) for h in need])
+    # the stamp holds the whole PSF model too (its wings are continued beyond it)
+    sides = np.array([max(stamp_side(int(h), cfg.margin),
+                          sfft.next_fast_len(pixel.side, real=True)) for h in need])
     pad = int(sides[good].max()) // 2 + 2 if good.any() else 8
     padded = PaddedImage(image, pad, mask=mask, saturate=saturate)
     noisy = None if noise is None else PaddedImage(noise, pad)
