@@ -29,6 +29,10 @@ help:
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, the paper's table 2"
+	@echo "make bench-scaling - wall time and peak memory of skymaker/findpeaks/measure, 1k^2-8k^2"
+	@echo "make table-scaled - the table with the weights and P^g cut of configs/chain-iterate.yaml"
+	@echo "make posdiff - the paper's fig. 10 (dpos per magnitude, five ways) from the grid"
+	@echo "make validation - docs/validation-table.md: the table beside the paper's, checks"
 	@echo "make bench-metacal - ksb-metacal galaxies/s on one core, GalSim peer"
 	@echo "make bias   - m, c, alpha of the paper's estimators and the calibrated one (BIAS_ARGS=...)"
 	@echo "make clean  - remove $(WORK)/ (the demo, grids and benchmarks)"
@@ -60,7 +64,7 @@ demo: $(STAMP)
 	@$(PY) bin/report.py $(DEMO)/psf1/s2/1 $(DEMO)/cat/s2/1/cat.fits
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-metacal
+bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-scaling bench-metacal
 
 # ksb-metacal: objects per second on one core, the GalSim peer (ngmix's recipe)
 bench-metacal: $(STAMP)
@@ -88,6 +92,12 @@ bench-findpeaks: $(STAMP)
 # same galaxies, and the eight paper PSFs against table 2 of Erben et al. 2001
 bench-skymaker: $(STAMP)
 	$(PY) bin/bench_skymaker.py
+
+# time and peak memory of ksb-skymaker, ksb-findpeaks and ksb-measure, whole
+# processes, on the paper's field at 1024^2 .. 8192^2 (a few minutes; not CI)
+bench-scaling: $(STAMP)
+	@mkdir -p $(WORK)/bench_scaling
+	$(PY) bin/bench_scaling.py --workdir $(WORK)/bench_scaling
 
 # shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
 bench-shear: $(STAMP)
@@ -151,9 +161,11 @@ GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shap
 # every field's shapes and PSF model (shear_TAG.fits and .json beside shear.*)
 # and makes table_TAG.md, table_TAG.csv, cells_TAG.csv and the figures from
 # them.  make table is the chain's own shear.json (no tag, no extra options).
-TAGS := pgsmooth metacal
+TAGS := pgsmooth scaled metacal
 # the paper's P^g_smooth (Erben et al. 2001, sect. 4.1)
 SHEAR_ARGS_pgsmooth := --pg-smooth rg
+# the weights and P^g cut of the chain before make posdiff (configs/chain-iterate.yaml)
+SHEAR_ARGS_scaled := --knn-scale spread --snr-axis log --pg-min 0
 # the calibrated estimate, on ksb-metacal's mcal.fits: make table CALIB=metacal
 SHEAR_ARGS_metacal := --calibration metacal
 CALIB ?=
@@ -258,10 +270,37 @@ slurm-grid: $(STAMP)
 	    --cpus $(SLURM_CPUS) --throttle $(SLURM_THROTTLE) --sbatch-args "$(SLURM_ARGS)" \
 	    --repo "$(CURDIR)" --make-vars "$(_grid_vars)" $(SLURM_SUBMIT)
 
+# make posdiff: the paper's fig. 10 (the peak-to-centroid offset dpos of
+# step 3 (4), measured several ways on the same peaks) from the fields
+# POSDIFF_PSFS x POSDIFF_SHEARS x the grid's images -> $(GRID)/posdiff.{md,csv,png}
+POSDIFF_PSFS ?= 1
+POSDIFF_SHEARS ?= 1
+POSDIFF_FIELDS := $(foreach p,$(POSDIFF_PSFS),$(foreach k,$(POSDIFF_SHEARS),$(foreach \
+	i,$(_reals),$(GRID)/psf$(p)/s$(k)/$(i))))
+posdiff: $(GRID)/posdiff.md
+$(GRID)/posdiff.md: $(addsuffix /peaks.fits,$(POSDIFF_FIELDS)) bin/posdiff.py \
+		ksb/experiments/posdiff.py
+	$(PY) bin/posdiff.py $(GRID) -o $@ --psfs "$(POSDIFF_PSFS)" --shears "$(POSDIFF_SHEARS)" \
+	    --reals "$(_reals)" -q
+
+# make validation: docs/validation-table.md, the table beside the paper's with a
+# bootstrap error on every cell and the acceptance checks, and its figures in
+# docs/validation/ (the lead's N = 10 run: make -j2 validation N=10 RING=1)
+# (from the fields that finished, as make table; the page lists the others)
+VALIDATION ?= docs/validation-table.md
+validation: | $(STAMP)
+	+@$(MAKE) --no-print-directory table
+	+@$(MAKE) --no-print-directory posdiff
+	@mkdir -p $(dir $(VALIDATION))
+	$(PY) bin/validation.py $(GRID) -o $(VALIDATION) --psfs "$(PSFS)" --shears "$(SHEARS)" \
+	    --reals "$(_reals)" --commit "$$(git describe --always --dirty)" \
+	    --command "make validation N=$(N) RING=$(RING) PSFS='$(PSFS)' SHEARS='$(SHEARS)'"
+
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
 	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(GRID)/psf%/mcal.fits
 
-.PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS)) slurm-grid
+.PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS)) slurm-grid posdiff \
+	validation
 
 # ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4) ----
 # make gauss [GAUSS_N=75000] [GAUSS_NBOOT=200] [GAUSS_SEED=1] [GAUSS_ARGS=...]

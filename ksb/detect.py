@@ -71,6 +71,9 @@ from .config import Config, param
 from .errors import ConfigError, InputError
 from .sky import robust_sigma
 
+#: pixels per block when the image is turned into the scale space's input (memory)
+BLOCK = 1 << 16
+
 
 @dataclass(frozen=True)
 class FindConfig(Config):
@@ -111,6 +114,16 @@ class FindConfig(Config):
                             "floor of 1, to one object in 600)", ge=0.0)
     saturate: float = param(None, "ADU", "saturation level (before sky subtraction); "
                             "default: header SATURATE")
+    rg_scale: str = param("ksb", "", "the weight scale rg written for ksb-measure: 'imcat' = "
+                          f"{ss.IMCAT_RG_PER_RF:g} rf (IMCAT hfindpeaks' rg, which getshapes "
+                          "weights with), 'ksb' = 1.107 a = 1.2032 rf for a circular "
+                          "Gaussian exp(-r^2/a^2) (Erben et al. 2001, sect. 4)",
+                          choices=("imcat", "ksb"))
+    newton: str = param("hessian", "", "sub-pixel peak position: 'imcat' = the paper's "
+                        "per-axis Newton-Raphson step -I_x/I_xx, -I_y/I_yy on the smoothed "
+                        "image (IMCAT getpeaks), 'hessian' = the full 2-D step on ln I "
+                        "(unbiased for tilted elongated peaks and on coarse grids)",
+                        choices=("imcat", "hessian"))
     ratio: float = ss.RATIO
     footprint: float = 2.0
     zmax: float = ss.ZMAX
@@ -217,7 +230,7 @@ def _quadratic_peak(c, xm, xp, ym, yp, pp, pm, mp, mm):
     return dy, dx, np.maximum(value, c)
 
 
-def newton_step(s, j, i):
+def newton_step(s, j, i, method="hessian"):
     """Sub-grid position of the peak at grid point (j, i), and its value.
 
     The paper's Newton-Raphson step delta = -I'/I'' on the smoothed image
@@ -230,6 +243,11 @@ def newton_step(s, j, i):
     the quadratic, or exp of it) is a smooth function of scale even when
     the grid point is half a step from the peak, which keeps nu(rf), and so
     rf at its maximum, accurate.
+
+    With ``method="imcat"`` the offsets are instead the paper's per-axis
+    step delta_x = -I_x/I_xx, delta_y = -I_y/I_yy on ``s`` itself (IMCAT's
+    getpeaks; no step where |I_xx| is zero), while the value is the one
+    above (it serves the choice of scale, not the position).
 
     Returns
     -------
@@ -249,7 +267,17 @@ def newton_step(s, j, i):
         dy = np.where(positive, ly, dy)
         dx = np.where(positive, lx, dx)
         value = np.where(positive, np.exp(lval), value)
+    if method == "imcat":
+        c, xm, xp, ym, yp = v[:5]
+        dx, dy = _axis_step(xm, c, xp), _axis_step(ym, c, yp)
     return dy, dx, value
+
+
+def _axis_step(m, c, p):
+    """The paper's Newton-Raphson step -f'/f'' along one axis (0 where f'' = 0)."""
+    fpp = p - 2 * c + m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.abs(fpp) > 1e-20, -0.5 * (p - m) / fpp, 0.0)
 
 
 def link_peaks(prev_xy, new_xy, dmax):
@@ -332,7 +360,11 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
     """
     import scipy.fft as sfft
     cfg = cfg or FindConfig()
-    img = np.asarray(image, dtype=float)
+    # float32 images stay float32 (no float64 copy); the arithmetic below is
+    # float64 all the same, block by block
+    img = np.asarray(image)
+    if img.dtype not in (np.float32, np.float64):
+        img = img.astype(float)
     if img.ndim != 2:
         raise InputError(f"image must be 2-D, not {img.ndim}-D")
     bad = ~np.isfinite(img)
@@ -353,7 +385,7 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
     saturated = np.zeros_like(bad)
     if cfg.saturate is not None:
         with np.errstate(invalid="ignore"):
-            saturated = np.isfinite(img) & (img >= cfg.saturate)
+            saturated = np.isfinite(img) & (img >= np.float64(cfg.saturate))
 
     # 1. background and noise
     back = None
@@ -362,8 +394,6 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
                             mask=bad | saturated)
     sky = back.level if cfg.sky is None else float(cfg.sky)
     sigma_sky = back.sigma if cfg.sigma_sky is None else float(cfg.sigma_sky)
-    work = img - sky
-    work[bad] = 0.0
     noise = None
     if weight is not None:
         # pixel variances; bad pixels (set to the sky) and the padding carry no noise
@@ -371,16 +401,26 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
         np.divide(1.0, weight, out=var, where=~bad)
         sigma_sky = float(np.sqrt(np.median(var[~bad])))
     rf = ss.levels(cfg.rf_min, cfg.rf_max, cfg.dlnr)
+    # 2. scale space on a fast FFT size (zero padding = sky): the
+    # sky-subtracted image, bad pixels 0, made in float64 and stored as the
+    # scale space's float32, block by block (no image-sized float64 array)
+    py, px = sfft.next_fast_len(ny, real=True), sfft.next_fast_len(nx, real=True)
+    work = np.zeros((py, px), np.float32)
+    signal = False
+    step = max(1, BLOCK // nx)
+    for a in range(0, ny, step):
+        b = min(a + step, ny)
+        part = img[a:b].astype(np.float64)
+        part -= sky if np.ndim(sky) == 0 else sky[a:b]
+        part[bad[a:b]] = 0.0
+        signal = signal or bool(part.any())
+        work[a:b, :nx] = part
+    del part
     if not np.isfinite(sigma_sky) or sigma_sky <= 0:
-        if not np.any(work):  # a constant image: nothing to find
+        if not signal:  # a constant image: nothing to find
             return Detection(_empty(), sky, float(sigma_sky), rf, np.full(len(rf), np.nan),
                              int(bad.sum()), int(saturated.sum()))
         raise InputError("the sky noise is zero (a noise-free image?): give sigma_sky")
-
-    # 2. scale space on a fast FFT size (zero padding = sky)
-    py, px = sfft.next_fast_len(ny, real=True), sfft.next_fast_len(nx, real=True)
-    if (py, px) != (ny, nx):
-        work = np.pad(work, ((0, py - ny), (0, px - nx)))
     space = ss.ScaleSpace(work, ratio=cfg.ratio, zmax=cfg.zmax)
     del work
     if weight is not None:
@@ -395,6 +435,7 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
     prev_line = np.zeros(0, dtype=np.int64)
     next_line = 0
     for lev, r in enumerate(rf):
+        s = None  # the last level's image is freed before the next is made
         s, (hy, hx) = space.smooth(r)
         # grid rows/columns that lie inside the image (not in the padding)
         jv = int(np.floor((ny - 1) / hy)) + 1
@@ -421,7 +462,7 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
             sd_map = _noise_on_grid(noise, r, s, (hy, hx), (ny, nx), bad, cfg, sigma_d[lev])
             j, i = local_maxima(s, floor * sd_map, jv, iv)
             sd = sd_map[j, i]
-        dy, dx, fs = newton_step(s, j, i)
+        dy, dx, fs = newton_step(s, j, i, cfg.newton)
         x = (i + dx) * hx
         y = (j + dy) * hy
         xy = np.column_stack([x, y])
@@ -527,10 +568,15 @@ def _objects(p, rf, cfg):
     out["ypeak"] = p["ypk"][best]
     out["nu"] = nu
     out["rf"] = rf_best
-    out["rg"] = ss.rg_per_rf(cfg.ratio) * rf_best
+    out["rg"] = rg_per_rf(cfg) * rf_best
     out["flux"] = ss.flux_per_fs(cfg.ratio) * fs * rf_best**2
     out["flags"] = 0
     return out
+
+
+def rg_per_rf(cfg):
+    """rg / rf of the ``rg_scale`` of ``cfg`` (a :class:`FindConfig`)."""
+    return ss.IMCAT_RG_PER_RF if cfg.rg_scale == "imcat" else ss.rg_per_rf(cfg.ratio)
 
 
 def _set_flags(peaks, bad, saturated, cfg):

@@ -83,7 +83,7 @@ TABLES["shapes"] = (
     Column("psh22", F8, "", "shear polarisability P^sh_22"),
     Column("a2", F8, "pix2", "larger eigenvalue A^2 of Q / sum(I W), eq. (21)"),
     Column("b2", F8, "pix2", "smaller eigenvalue B^2 of Q_ij / sum(I W)"),
-    Column("dpos", F8, "pix", "distance from input position to weighted centroid"),
+    Column("dpos", F8, "pix", "peak-to-centroid offset: IMCAT's |d| or the iterated shift"),
     Column("sky", F8, "adu", "local sky level subtracted"),
     Column("sigsky", F8, "adu", "sky noise sigma used for snr"),
     Column("niter", I4, "", "centroid iterations"),

@@ -48,6 +48,8 @@ TOOLS = {
     "skytable": "skytable",
     "report": "report",
     "slurmgrid": "slurmgrid",
+    "posdiff": "posdiff",
+    "validation": "validation",
 }
 
 #: the repository (README.md, docs/) of this checkout

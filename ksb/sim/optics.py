@@ -52,11 +52,11 @@ the transmission samples).  The pupil-averaged wavefront tilt is removed, so
 the PSF's light centroid is the object position whatever the coma.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .. import threads
+from .. import cache, threads
 from ..config import Config, param
 
 ARCSEC = np.pi / (180.0 * 3600.0)
@@ -68,6 +68,16 @@ D80_CONSTANT = {
     "quad_0": 0.172, "quad_22": 0.172,
 }
 TERMS = tuple(D80_CONSTANT)
+#: pupil cells per block of rows when the pupil grid is built (memory)
+BLOCK = 1 << 16
+#: version of the OTF table's computation, part of its cache key (ksb.cache):
+#: bump it when OpticalOTF, PupilGrid or power_ifft2_table change their numbers
+OTF_TABLE_VERSION = 1
+
+
+def baseline_cells(du, baseline_max):
+    """Half-width (cells) of the OTF table: the largest baseline plus a spline margin."""
+    return int(np.ceil(baseline_max / du)) + 4
 
 
 def term_polynomials(x, y, terms=TERMS):
@@ -179,26 +189,49 @@ class PupilGrid:
         import scipy.fft as sfft
         self.pupil = pupil
         self.du = du
-        self.nb = nb = int(np.ceil(baseline_max / du)) + 4  # + margin for the spline
+        self.nb = nb = baseline_cells(du, baseline_max)
         self.m = m = sfft.next_fast_len(int(np.ceil((pupil.m1 + (nb + 2) * du) / du)) + 2)
-        u1 = (np.arange(m) - m // 2) * du
-        # only cells near the clear annulus can transmit light
-        r1 = np.hypot(u1[:, None], u1[None, :])
-        iy, ix = np.nonzero((r1 < 0.5 * pupil.m1 + du) & (r1 > 0.5 * pupil.m2 - du))
-        u, v = u1[ix], u1[iy]
-        trans = pupil.transmission(u, v, du)
-        lit = trans > 0
-        self.iy, self.ix, self.trans = iy[lit], ix[lit], trans[lit]
-        half = 0.5 * pupil.m1
-        self.x, self.y = u[lit] / half, v[lit] / half
-        self._w = self.trans ** 2 / (self.trans ** 2).sum()
+        self._u1 = u1 = (np.arange(m) - m // 2) * du
+        # only cells near the clear annulus can transmit light; in blocks of
+        # rows (the temporaries of a whole m x m grid would be ~100 MB)
+        cells = {"iy": [], "ix": [], "trans": []}
+        step = max(1, BLOCK // m)
+        for a in range(0, m, step):
+            r1 = np.hypot(u1[a:a + step, None], u1[None, :])
+            iy, ix = np.nonzero((r1 < 0.5 * pupil.m1 + du) & (r1 > 0.5 * pupil.m2 - du))
+            iy += a
+            trans = pupil.transmission(u1[ix], u1[iy], du)
+            lit = trans > 0
+            for name, part in zip(cells, (iy.astype(np.int32), ix.astype(np.int32), trans)):
+                cells[name].append(part[lit])
+        for name in list(cells):
+            setattr(self, name, np.concatenate(cells.pop(name)))
+        self._xy = None
         self._polys = {}
+
+    @property
+    def x(self):
+        """Normalised pupil coordinate x of the lit cells (made when first asked)."""
+        return self._coords()[0]
+
+    @property
+    def y(self):
+        """Normalised pupil coordinate y of the lit cells."""
+        return self._coords()[1]
+
+    def _coords(self):
+        # an unaberrated pupil never needs them: ~1e6 cells, 16 MB
+        if self._xy is None:
+            half = 0.5 * self.pupil.m1
+            self._xy = (self._u1[self.ix] / half, self._u1[self.iy] / half)
+        return self._xy
 
     def _poly(self, term):
         if term not in self._polys:
             p, px, py = term_polynomials(self.x, self.y, [term])[term]
             # the polynomial and its transmission-weighted mean gradient
-            self._polys[term] = (p, (self._w * px).sum(), (self._w * py).sum())
+            w = self.trans ** 2 / (self.trans ** 2).sum()
+            self._polys[term] = (p, (w * px).sum(), (w * py).sum())
         return self._polys[term]
 
     def phase(self, d80, wavelength):
@@ -219,6 +252,50 @@ class PupilGrid:
         return phi - tx * self.x - ty * self.y
 
 
+def power_ifft2_table(spec, nb):
+    """``ifft2(|spec|^2)[ix_(idx, idx)]``, ``idx = arange(-nb, nb + 1) % m``, in place.
+
+    The numbers of that expression bit for bit (the same one-dimensional
+    transforms, in the same order, as scipy.fft computes the inverse FFT of
+    a real array: a half-spectrum real FFT of each row, scaled by 1 / m^2,
+    then the columns, then the other half filled with the complex
+    conjugates), but only the 2 nb + 1 rows and columns of the table are
+    kept, and the row transforms overwrite ``spec`` (square, complex), so
+    that nothing of its size is allocated (m ~ 1300: 28 MB a complex
+    array).  Falls back to the whole computation when ``2 nb + 2 >= m``.
+    """
+    import scipy.fft as sfft
+    m = spec.shape[0]
+    nw = threads.workers()
+    idx = np.arange(-nb, nb + 1) % m
+    if 2 * nb + 2 >= m:
+        return sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=nw)[np.ix_(idx, idx)]
+    nh = m // 2 + 1
+    norm = np.float64(1 / np.longdouble(m * m))
+    step = max(1, BLOCK // m)
+    for a in range(0, m, step):
+        part = spec[a:a + step]
+        half = sfft.ihfft(part.real ** 2 + part.imag ** 2, axis=1, norm="forward",
+                          workers=nw)
+        half *= norm
+        spec[a:a + step, :nh] = half
+    # columns 0 .. nb of the half spectrum, at the rows of the table
+    cols = np.empty((len(idx), nb + 1), complex)
+    step = max(1, BLOCK // m)
+    for a in range(0, nb + 1, step):
+        b = min(a + step, nb + 1)
+        cols[:, a:b] = sfft.ifft(spec[:, a:b], axis=0, norm="forward", workers=nw)[idx]
+    # the other half: out[j, -i] = conj(out[-j, i]); column 0 as the in-order
+    # fill leaves it: out[j, 0] for 0 < j < m / 2, else conj(out[-j, 0])
+    flip = np.arange(len(idx))[::-1]  # row -j of the table
+    out = np.empty((len(idx), len(idx)), complex)
+    out[:, nb + 1:] = cols[:, 1:]
+    out[:, :nb] = np.conj(cols[flip, 1:][:, ::-1])
+    keep = (idx > 0) & (2 * idx < m)
+    out[:, nb] = np.where(keep, cols[:, 0], np.conj(cols[flip, 0]))
+    return out
+
+
 class OpticalOTF:
     """The optical transfer function of a pupil, tabulated on a baseline grid.
 
@@ -235,8 +312,9 @@ class OpticalOTF:
         ``lambda / du`` radians.
     baseline_max : float
         Largest baseline (m) that will be asked for; the table covers it.
-    grid : PupilGrid, optional
-        The sampled pupil (made here if not given; share it across nodes).
+    grid : PupilGrid or callable() -> PupilGrid, optional
+        The sampled pupil (made here if not given; share it across nodes),
+        needed only when the table is not in the cache.
 
     Notes
     -----
@@ -244,28 +322,43 @@ class OpticalOTF:
     """
 
     def __init__(self, pupil, d80, wavelength, du, baseline_max, grid=None):
-        import scipy.fft as sfft
         from scipy import ndimage
         self.pupil = pupil
         self.d80 = dict(d80)
         self.wavelength = wavelength
         self.du = du
-        g = grid if grid is not None else PupilGrid(pupil, du, baseline_max)
+        self.nb = baseline_cells(du, baseline_max)
+        # the table depends on these alone: every field of a PSF shares it, so
+        # it is kept in the on-disk cache (the same numbers, 0.3-0.5 s less)
+        key = [OTF_TABLE_VERSION, cache.versions(),
+               {f.name: getattr(pupil, f.name) for f in fields(pupil)},
+               sorted((t, float(v)) for t, v in self.d80.items()), float(wavelength),
+               float(du), float(baseline_max)]
+
+        def build():
+            if grid is None:
+                return {"table": self._table(PupilGrid(pupil, du, baseline_max))}
+            return {"table": self._table(grid() if callable(grid) else grid)}
+
+        self.table = cache.arrays("pupil-otf", key, build)["table"]
+        # table[j, i] = OTF at baseline ((i - nb) du, (j - nb) du)
+        self._re = ndimage.spline_filter(self.table.real, order=3, mode="mirror")
+        self._im = ndimage.spline_filter(self.table.imag, order=3, mode="mirror")
+
+    def _table(self, g):
+        """The OTF table from the sampled pupil ``g`` (a PupilGrid)."""
+        import scipy.fft as sfft
         nb, m = g.nb, g.m
         field = np.zeros((m, m), complex)
         if any(self.d80.get(t, 0.0) for t in TERMS):
-            field[g.iy, g.ix] = g.trans * np.exp(1j * g.phase(self.d80, wavelength))
+            field[g.iy, g.ix] = g.trans * np.exp(1j * g.phase(self.d80, self.wavelength))
         else:
             field[g.iy, g.ix] = g.trans
-        nw = threads.workers()
-        spec = sfft.fft2(field, workers=nw)
-        corr = sfft.ifft2(spec.real ** 2 + spec.imag ** 2, workers=nw)
-        idx = np.arange(-nb, nb + 1) % m
-        table = corr[np.ix_(idx, idx)] / corr[0, 0].real
-        self.nb = nb
-        self.table = table  # table[j, i] = OTF at baseline ((i - nb) du, (j - nb) du)
-        self._re = ndimage.spline_filter(table.real, order=3, mode="mirror")
-        self._im = ndimage.spline_filter(table.imag, order=3, mode="mirror")
+        # C(b) = ifft2(|fft2(E)|^2) at the baselines of the table, in place
+        spec = sfft.fft2(field, workers=threads.workers(), overwrite_x=True)
+        del field
+        corr = power_ifft2_table(spec, nb)
+        return corr / corr[nb, nb].real
 
     def __call__(self, bu, bv):
         """OTF at baselines (bu, bv) in metres (cubic spline of the table)."""
