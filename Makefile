@@ -19,6 +19,7 @@ help:
 	@echo "make grid   - the paper's SkyMaker experiment: every field of PSFS x SHEARS x N"
 	@echo "make table  - grid, then the shear table (table.md, table.csv, figures) of it"
 	@echo "make table-pgsmooth - the table with ksb-shear --pg-smooth rg (P^g_smooth)"
+	@echo "make table-metacal - the table with the calibrated estimate (= make table CALIB=metacal)"
 	@echo "make slurm-grid - the grid and table as Slurm job arrays (rerun: only what did not finish)"
 	@echo "make gauss  - the Gaussian experiment of sect. 4 (GAUSS_N=75000, minutes)"
 	@echo "make gauss-quick - the Gaussian experiment with 5000 galaxies (~25 s)"
@@ -32,6 +33,8 @@ help:
 	@echo "make table-scaled - the table with the weights and P^g cut of configs/chain-iterate.yaml"
 	@echo "make posdiff - the paper's fig. 10 (dpos per magnitude, five ways) from the grid"
 	@echo "make validation - docs/validation-table.md: the table beside the paper's, checks"
+	@echo "make bench-metacal - ksb-metacal galaxies/s on one core, GalSim peer"
+	@echo "make bias   - m, c, alpha of the paper's estimators and the calibrated one (BIAS_ARGS=...)"
 	@echo "make clean  - remove $(WORK)/ (the demo, grids and benchmarks)"
 
 ifdef NO_INSTALL
@@ -61,7 +64,18 @@ demo: $(STAMP)
 	@$(PY) bin/report.py $(DEMO)/psf1/s2/1 $(DEMO)/cat/s2/1/cat.fits
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-scaling
+bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-scaling bench-metacal
+
+# ksb-metacal: objects per second on one core, the GalSim peer (ngmix's recipe)
+bench-metacal: $(STAMP)
+	$(PY) bin/bench_metacal.py
+
+# the shear-bias harness: +-g pairs of 2048^2 GalSim fields through the whole chain,
+# m c alpha with bootstrap errors (hours at the defaults; BIAS_ARGS=--help)
+BIAS_ARGS ?=
+bias: $(STAMP)
+	@mkdir -p $(WORK)/bias
+	$(PY) bin/bias.py --workdir $(WORK)/bias --json $(WORK)/bias/bias.json $(BIAS_ARGS)
 
 bench-measure: $(STAMP)
 	$(PY) bin/bench_measure.py
@@ -147,11 +161,16 @@ GRID_FILES := $(foreach f,$(FIELDS),$(addprefix $(f)/,image.fits peaks.fits shap
 # every field's shapes and PSF model (shear_TAG.fits and .json beside shear.*)
 # and makes table_TAG.md, table_TAG.csv, cells_TAG.csv and the figures from
 # them.  make table is the chain's own shear.json (no tag, no extra options).
-TAGS := pgsmooth scaled
+TAGS := pgsmooth scaled metacal
 # the paper's P^g_smooth (Erben et al. 2001, sect. 4.1)
 SHEAR_ARGS_pgsmooth := --pg-smooth rg
 # the weights and P^g cut of the chain before make posdiff (configs/chain-iterate.yaml)
 SHEAR_ARGS_scaled := --knn-scale spread --snr-axis log --pg-min 0
+# the calibrated estimate, on ksb-metacal's mcal.fits: make table CALIB=metacal
+SHEAR_ARGS_metacal := --calibration metacal
+CALIB ?=
+_calib := $(if $(CALIB),-$(CALIB))
+_shapes = $(if $(filter metacal,$(call _tag,$(1))),mcal.fits,shapes.fits)
 TABLES := $(GRID)/table.md $(foreach t,$(TAGS),$(GRID)/table_$(t).md)
 VARIANT_JSON := $(foreach t,$(TAGS),$(addsuffix /shear_$(t).json,$(FIELDS)))
 # the tag of a field's shear[_TAG].json, given without .json: "" or TAG
@@ -166,8 +185,8 @@ $(addprefix grid-,$(TAGS)): grid-%: $(addsuffix /shear_%.json,$(FIELDS))
 # finished, the table from them.  make's own failure (status 2) lets the
 # table be written; an interrupt stops here.
 table $(addprefix table-,$(TAGS)): table%: | $(STAMP)
-	+@$(MAKE) --no-print-directory -k grid$* || [ $$? -eq 2 ]
-	+@$(MAKE) --no-print-directory $(GRID)/table$(subst -,_,$*).md
+	+@$(MAKE) --no-print-directory -k grid$(or $*,$(_calib)) || [ $$? -eq 2 ]
+	+@$(MAKE) --no-print-directory $(GRID)/table$(subst -,_,$(or $*,$(_calib))).md
 
 $(GRID)/.started:
 	@mkdir -p $(@D) && date +%s > $@
@@ -208,9 +227,15 @@ $(GRID)/psf%/shapes.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits $(CHAI
 $(GRID)/psf%/psf.fits: $(GRID)/psf%/shapes.fits $(GRID)/psf%/image.fits $(CHAIN)
 	$(_step) $(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) $(_opts)
 
-# shear.json, or shear_TAG.json of a variant; the JSON summary is written to a
-# temporary file and renamed, like the FITS
-$(GRID_JSON) $(VARIANT_JSON): %.json: $$(@D)/shapes.fits $$(@D)/psf.fits $(CHAIN)
+# the five metacalibration catalogues of a field (ksb-metacal; seeded)
+$(GRID)/psf%/mcal.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits \
+		$(CHAIN)
+	$(_step) $(KSB)-metacal $(word 1,$^) $(word 2,$^) $(word 3,$^) -o $@ -c $(CHAIN) $(_opts) \
+	    --seed 1
+
+# shear.json, or shear_TAG.json of a variant (on mcal.fits for metacal); the JSON
+# summary is written to a temporary file and renamed, like the FITS
+$(GRID_JSON) $(VARIANT_JSON): %.json: $$(@D)/$$(call _shapes,$$*) $$(@D)/psf.fits $(CHAIN)
 	$(_step) $(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits -c $(CHAIN) $(_opts) \
 	    --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
 	$(if $(call _tag,$*),,@$(PY) bin/gridprogress.py $(GRID) $(words $(ALL_FIELDS)))
@@ -272,7 +297,7 @@ validation: | $(STAMP)
 	    --command "make validation N=$(N) RING=$(RING) PSFS='$(PSFS)' SHEARS='$(SHEARS)'"
 
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
-	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits
+	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(GRID)/psf%/mcal.fits
 
 .PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS)) slurm-grid posdiff \
 	validation
@@ -301,4 +326,4 @@ gauss-quick: $(STAMP)
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker clean
+.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-metacal bias clean

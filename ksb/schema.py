@@ -199,6 +199,34 @@ TABLES["pshpsm"] = (
     Column("nstar", I4, "", "stars without problems at this scale"),
 )
 
+# ksb-psffit, HDU PSFPIX: the pixel PSF model (ksb.psf.pixel), one row per term:
+# P(x, y) = sum_rows image u^xpow v^ypow, u, v as for QPOLY (header keywords)
+TABLES["psfpix"] = (
+    _col("qpoly", "xpow"),
+    _col("qpoly", "ypow"),
+    Column("image", F8, "", "coefficient image of u^xpow v^ypow (PIXSIDE^2 pixels, centre "
+           "at the middle pixel)"),
+)
+
+# ksb-psffit, HDU PIXSTARS: the stars offered to the pixel PSF fit
+TABLES["pixstars"] = (
+    ID,
+    X,
+    Y,
+    Column("role", I2, "", "0 unusable (bad pixels), 1 fitted, 2 reserved for validation, "
+           "3 rejected (chi^2 outlier)"),
+    Column("pixflux", F8, "adu", "flux fitted with the pixel model"),
+    Column("pixdx", F8, "pix", "fitted centre minus the nearest pixel centre, x"),
+    Column("pixdy", F8, "pix", "fitted centre minus the nearest pixel centre, y"),
+    Column("pixchi2", F8, "", "reduced chi^2 of star - flux * model"),
+    Column("e1star", F8, "", "weighted chi_1 of the star (Gaussian weight PIXWSIG)"),
+    Column("e2star", F8, "", "weighted chi_2 of the star"),
+    Column("e1model", F8, "", "weighted chi_1 of the model at the star"),
+    Column("e2model", F8, "", "weighted chi_2 of the model at the star"),
+    Column("tstar", F8, "pix2", "weighted size Tr Q / M00 of the star"),
+    Column("tmodel", F8, "pix2", "weighted size Tr Q / M00 of the model at the star"),
+)
+
 # ksb-shear: one row per selected galaxy
 TABLES["shear"] = (
     ID,
@@ -226,6 +254,27 @@ TABLES["shear"] = (
     Column("g2_scalar", F8, "", "scalar estimate chi^aniso_2 / P^g_s"),
     Column("weight", F8, "", "U = 1 / sigma_g^2 of the tensor estimate (kNN in rg, S/N)"),
     Column("weight_scalar", F8, "", "U = 1 / sigma_g^2 of the scalar estimate"),
+    FLAGS,
+)
+
+# ksb-shear --calibration metacal: one row per galaxy selected on the noshear image
+TABLES["shear_mcal"] = (
+    ID,
+    X,
+    Y,
+    _col("shear", "rg"),
+    _col("stars", "snr"),
+    MAG,
+    _col("stars", "rh"),
+    Column("e1", F8, "", "chi_1 measured on the noshear metacalibration image"),
+    Column("e2", F8, "", "chi_2 measured on the noshear metacalibration image"),
+    Column("r11", F8, "", "the galaxy's shear response d chi_1 / d g1 (matched catalogues)"),
+    Column("r12", F8, "", "d chi_1 / d g2"),
+    Column("r21", F8, "", "d chi_2 / d g1"),
+    Column("r22", F8, "", "d chi_2 / d g2"),
+    Column("g1", F8, "", "(R^-1 chi)_1 with the field's total response R"),
+    Column("g2", F8, "", "(R^-1 chi)_2"),
+    Column("weight", F8, "", "weight of the calibrated mean (from the S/N)"),
     FLAGS,
 )
 

@@ -14,6 +14,7 @@ from ..plots import pyplot
 from ..provenance import config_from_history, merge, wrap
 from ..psf import FitConfig, StarSelectConfig
 from ..psf.file import write as write_psfmodel
+from ..psf.pixel import PixelConfig
 from ..selection import REQUIRED, SelectionConfig
 from .common import Tool
 from .inputs import MAPS
@@ -30,11 +31,13 @@ _REMEASURE = tuple(o.name for o in REMEASURE_OPTIONS)
 _MAPS = tuple(o.name for o in MAPS)
 _FILES = ("mask", "weight", "flag_map")
 
-PLOT = Option("plot", str, None, "", "write PREFIX_rhmag.png and PREFIX_whiskers.png "
-              "(needs matplotlib: pip install 'ksb[plot]')")
+PLOT = Option("plot", str, None, "", "write PREFIX_rhmag.png, PREFIX_whiskers.png and "
+              "PREFIX_psfpix.png (needs matplotlib: pip install 'ksb[plot]')")
+GAIN = Option("gain", float, None, "e-/ADU", "gain for the stars' Poisson noise in the pixel "
+              "PSF fit; default: header GAIN (none: sky noise only)", gt=0.0)
 
 OPTIONS = (SelectionConfig.options(exclude=("snr_min",)) + StarSelectConfig.options()
-           + FitConfig.options() + (PLOT,) + REMEASURE_OPTIONS)
+           + FitConfig.options() + PixelConfig.options() + (GAIN, PLOT) + REMEASURE_OPTIONS)
 
 DESCRIPTION = (
     "Method (Erben et al. 2001, steps 3-6 of sect. 5): the cuts of step 3-4 "
@@ -49,12 +52,22 @@ DESCRIPTION = (
     "and the fit repeated; the kept stars remeasured on IMAGE at every filter scale "
     "(the stars with problems at a scale dropped) and the mean, scatter and count of "
     "tr[P*sh]/tr[P*sm] stored per scale. "
+    "The pixel PSF model (PSFEx-like, for ksb-metacal): a pix_side^2 image whose pixels are "
+    "polynomials of order pix_order in u, v, fitted by weighted least squares to the clean "
+    "locus stars after sub-pixel registration (Fourier shift), each star's sky from an "
+    "annulus outside its stamp corrected for its own extrapolated wings, flux and centre "
+    "refitted to the model, 5-sigma pixels and pix_clip-sigma chi^2 outliers rejected, "
+    "a fraction pix_reserve of the stars (chosen with --seed) not fitted but used to "
+    "validate: header PIXDE1 PIXDE2 PIXDT = mean model - star weighted ellipticity and "
+    "relative size on them. "
     "Output: HDU STARS (every object in the locus box: " + schema.help_columns("stars")
     + "; used = 1 for the final fit, flags with the reasons for the others: "
     + ", ".join(f"{f.name}={f.bit}" for f in F.FLAGS if f.bit >= F.SEL_BORDER)
     + "), HDU QPOLY (" + schema.help_columns("qpoly") + "), HDU PSHPSM ("
     + schema.help_columns("pshpsm") + "), HDU QPOLYRG (" + schema.help_columns("qpolyrg")
-    + "). The STARS header records ORDER, NSTARS, the locus bounds (RHMIN RHMAX "
+    + "), HDU PSFPIX (" + schema.help_columns("psfpix") + "), HDU PIXSTARS ("
+    + schema.help_columns("pixstars") + "; absent with the pixel model if too few clean "
+    "stars: a warning). The STARS header records ORDER, NSTARS, the locus bounds (RHMIN RHMAX "
     "MAGBRI MAGFNT MAGSAT) and how each was chosen, and the counts of every cut. "
     "Too few stars for the polynomial: one-line error, exit status 2."
 )
@@ -94,11 +107,13 @@ def run(r):
                                nonempty=True)
     values, maps = measure_config(c, shead.get("HISTORY", []), shapes_path, r.log)
     fit = api.psffit(shapes, image_path, measure_config=values, config=c,
-                     source=shapes_path, **maps)
+                     source=shapes_path, seed=c["seed"], log=r.log, **maps)
     model, stars, locus, info, mcfg = fit.model, fit.stars, fit.locus, fit.info, fit.measure
     if c["plot"]:
-        from ..plots import psffit_plots
+        from ..plots import psffit_plots, psfpix_plots
         psffit_plots(c["plot"], shapes, stars, locus, model)
+        if model.pixel is not None:
+            psfpix_plots(c["plot"], model, info["pixstars"])
     cards = r.cards(previous=merge(shead, fit.header))
     # the measurement actually used for the stars at every filter scale
     cards += [("HISTORY", line, "") for item in
@@ -107,11 +122,16 @@ def run(r):
     cards += [("HISTORY", line, "") for name in _MAPS if name == "mask" or maps[name]
               for line in wrap(f"ksb-psffit remeasure: {name} = {maps[name]!r}")]
     cards += skywcs.cards(fit.header) if fit.sky is not None else []
-    write_psfmodel(r.output, model, stars, cards, locus, info)
+    write_psfmodel(r.output, model, stars, cards, locus, info, info.get("pixstars"))
     r.log(f"{info['nstars']} stars kept of {info['ncand']} in the locus "
           f"(r_h {locus.rh_min:.3f}-{locus.rh_max:.3f} px, mag {locus.mag_bright:.2f}-"
           f"{locus.mag_faint:.2f}); sigma_q = {model.sigma_q[0]:.3g}, "
           f"{model.sigma_q[1]:.3g} pix^2 -> {r.output}")
+    if model.pixel is not None:
+        m = model.pixel.meta
+        r.log(f"pixel PSF {model.pixel.side}^2, order {model.pixel.order}: {m['nfit']} stars "
+              f"fitted, {m['nreject']} rejected; on {m['nreserve']} reserved stars model - star "
+              f"de = ({m['de1']:+.1e}, {m['de2']:+.1e}), dT/T = {m['dt']:+.1e}")
 
 
 TOOL = Tool(
@@ -123,8 +143,8 @@ TOOL = Tool(
      ("IMAGE", ("The FITS image SHAPES was measured on (the stars are remeasured at "
                 "every filter scale; FILE[EXT] or --hdu for one extension; the weight and "
                 "flag maps mask pixels there)."))],
-    OPTIONS, run, DESCRIPTION,
-    configs=(SelectionConfig, StarSelectConfig, FitConfig))
+    OPTIONS, run, DESCRIPTION, seed=True,
+    configs=(SelectionConfig, StarSelectConfig, FitConfig, PixelConfig))
 
 
 def main(argv=None):

@@ -46,6 +46,14 @@ from .grid import field_dir, true_shear
 
 ESTIMATORS = (("scalar", "g1_scalar", "g2_scalar", "weight_scalar"),
               ("tensor", "g1", "g2", "weight"))
+#: the calibrated estimate (ksb-shear --calibration metacal): g1, g2 are R^-1 chi
+#: with the field's response, so their weighted mean is the field's shear
+CALIBRATED = (("metacal", "g1", "g2", "weight"),)
+
+
+def estimators_of(table):
+    """The estimators a shear table holds: the paper's two, or the calibrated one."""
+    return ESTIMATORS if "g1_scalar" in table.dtype.names else CALIBRATED
 
 
 def _need(path):
@@ -70,7 +78,7 @@ def read_cell(grid, p, k, reals, base="shear"):
 def estimator_arrays(table):
     """[(name, g (N, 2), w (N,))] of both estimators; unusable rows get weight 0."""
     out = []
-    for name, c1, c2, cw in ESTIMATORS:
+    for name, c1, c2, cw in estimators_of(table):
         w = table[cw].astype(float)
         g = np.stack([table[c1], table[c2]], axis=1).astype(float)
         ok = np.isfinite(w) & np.isfinite(g).all(axis=1) & (w > 0)
@@ -118,14 +126,14 @@ def ring_gain(cell_tables, reals):
             continue
         one, two = _pasted_mean(tables, ["1"]), _pasted_mean(tables, ["2"])
         p1, p2 = _pasted_mean(tables, ["1", "1r"]), _pasted_mean(tables, ["2", "2r"])
-        for name, *_ in ESTIMATORS:
+        for name in one:
             d_img.setdefault(name, []).append(one[name] - two[name])
             d_pair.setdefault(name, []).append(p1[name] - p2[name])
     if not d_img:
         return None
     out = {}
-    for name in d_img:
-        v_img = np.mean(np.square(d_img[name])) / 2
+    for name, diffs in d_img.items():
+        v_img = np.mean(np.square(diffs)) / 2
         v_pair = np.mean(np.square(d_pair[name])) / 2
         out[name] = (np.sqrt(v_img), np.sqrt(v_pair), v_img / v_pair / 2)
     return out
@@ -147,6 +155,8 @@ class SkyTable:
         Galaxies used per arcmin^2 and the stars' r_h (pix), first shear.
     gain : dict or None
         :func:`ring_gain`.
+    names : tuple of str
+        The estimators (the paper's scalar and tensor, or the calibrated one).
     status : list of ksb.experiments.grid.FieldStatus
         Every field, in grid order (with ``skip_failed``; else empty).
     """
@@ -160,6 +170,7 @@ class SkyTable:
     rh_star: dict
     gain: dict
     status: list = ()
+    names: tuple = ("scalar", "tensor")
 
     @property
     def left_out(self):
@@ -209,6 +220,7 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None, skip_f
     rng = np.random.default_rng(seed)
     base = f"shear_{tag}" if tag else "shear"
     cells, cell_tables, density, rh_star = {}, {}, {}, {}
+    names = None
     for p in psfs:
         for k in shears:
             if not have[p, k]:
@@ -217,6 +229,7 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None, skip_f
             cell_tables[p, k] = tables
             table = np.concatenate(list(tables.values()))
             cells[p, k] = cell_estimates(table, rng, nboot) | {"ngal": len(table)}
+            names = tuple(name for name, *_ in estimators_of(table))
             if k == shears[0]:
                 hdr = fitsio.read_header(os.path.join(field_dir(grid, p, k, have[p, k][0]),
                                                       "image.fits"))
@@ -226,7 +239,7 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None, skip_f
         if log:
             log(f"PSF_{p} done")
     return SkyTable(psfs, shears, reals, gtrue, cells, density, rh_star,
-                    ring_gain(cell_tables, reals), status)
+                    ring_gain(cell_tables, reals), status, names or ("scalar", "tensor"))
 
 
 def markdown(t, tag=""):
@@ -235,7 +248,7 @@ def markdown(t, tag=""):
             "objects/arcmin^2", "r_h (stars)"]
     rows = []
     for p in t.psfs:
-        for name, *_ in ESTIMATORS:
+        for name in t.names:
             rel = []
             for k in t.shears:
                 if (p, k) not in t.cells:  # every field of the cell left out
@@ -254,6 +267,14 @@ def markdown(t, tag=""):
     if t.left_out:
         note += (f"\n{layout.summarize(t.status)} (listed in failures{'_' * bool(tag)}{tag}"
                  ".csv).\n")
+    if t.names == tuple(name for name, *_ in CALIBRATED):
+        strong = [k for k in t.shears if np.hypot(*t.gtrue[k]) >= 0.02]
+        med = {p: np.median([100 * (t.cells[p, k]["metacal"][j] - t.gtrue[k][j])
+                             / t.gtrue[k][j] for k in strong if (p, k) in t.cells
+                             for j in (0, 1)]) for p in t.psfs}
+        note += (f"\nMedian relative error over the {len(strong)} strong shears (|g| >= 0.02), "
+                 "both components, per cent: " + ", ".join(f"PSF_{p} {v:+.2f}"
+                                                           for p, v in med.items()) + ".\n")
     if t.gain:
         note += ("\nRing pairs (from this grid: images 1, 2 and their 90-degree twins): "
                  + "; ".join(f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a "
@@ -285,7 +306,7 @@ def write(t, md_path, tag="", log=None):
             w.writerow(["psf", "shear", "g1_true", "g2_true", "estimator", "g1", "g2",
                         "g1err", "g2err", "ngal"])
             for (p, k), c in t.cells.items():
-                for name, *_ in ESTIMATORS:
+                for name in t.names:
                     w.writerow([p, k, *t.gtrue[k], name, *(f"{v:.6f}" for v in c[name]),
                                 c["ngal"]])
     failures = os.path.join(outdir, f"failures{sfx}.csv")
@@ -329,7 +350,8 @@ def figures(t, outdir, sfx=""):
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 3.0 * nrow), squeeze=False)
     for ax, p in zip(axes.ravel(), psfs):
         ks = [k for k in shears if (p, k) in cells]  # cells left out are not drawn
-        for name, marker in (("tensor", "o"), ("scalar", "s")):
+        for name in t.names:
+            marker = {"tensor": "o", "scalar": "s"}.get(name, "^")
             for j, col in ((0, "C0"), (1, "C3")):
                 gt = [gtrue[k][j] for k in ks]
                 gm = [cells[p, k][name][j] for k in ks]
@@ -350,7 +372,8 @@ def figures(t, outdir, sfx=""):
 
     fig, ax = plt.subplots(figsize=(5, 4))
     for p in psfs:
-        for name, marker in (("tensor", "D"), ("scalar", "+")):
+        for name in t.names:
+            marker = {"tensor": "D", "scalar": "+"}.get(name, "x")
             tt, dt = [], []
             for k in shears:
                 g1, g2 = gtrue[k]
