@@ -77,6 +77,9 @@ from .errors import KsbValueError
 #: the five images, in output order
 SHEARS = ("noshear", "1p", "1m", "2p", "2m")
 
+#: with scale="image" the stamps leave room for rg to grow by this factor
+GROW = 1.15
+
 
 def shear_steps(dg):
     """name -> (g1, g2) of the five images."""
@@ -120,6 +123,13 @@ class MetacalConfig(Config):
                       "measured on each sheared image (metadetect)", choices=("stamp", "image"))
     tile: int = param(256, "pix", "--mode image: side of the tiles over which the PSF is "
                       "taken as constant", ge=32)
+    scale: str = param("image", "", "--mode stamp: 'image' = each object's position and "
+                       "weight scale rg found again on each of the five images (the maximum "
+                       "of ksb-findpeaks' significance nu over position and filter radius, "
+                       "in the continuum; rg = SHAPES' rg / rf times it), so that the "
+                       "response of the detection's position and scale is measured; "
+                       "'detection' = rg kept from SHAPES and the peak found again at "
+                       "SHAPES' rf", choices=("image", "detection"))
     band: float = 1e-4    # frequencies where T(S^-1 k) < band are dropped
     p_floor: float = 1e-6  # the target stays below |P| down to this level
 
@@ -627,7 +637,10 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
     # output box: ksb-measure's stamp for the object's rg plus a pixel; objects
     # are grouped by the FFT-friendly stamp side, each group with the box of
     # its largest object (a bigger tile only adds pixels the measurement ignores)
-    need = np.where(good, stamp_half_size(np.where(good, rg, 1.0), measure_cfg) + 1, 0)
+    # (with scale="image" room for rg to grow by GROW on the sheared images)
+    grow = GROW if cfg.scale == "image" else 1.0
+    need = np.where(good, stamp_half_size(np.where(good, grow * rg, 1.0), measure_cfg) + 1, 0)
+    rg_per = np.where(good, rg / rf, 1.0)
     # the stamp holds the whole PSF model too (its wings are continued beyond it)
     sides = np.array([max(stamp_side(int(h), cfg.margin),
                           sfft.next_fast_len(pixel.side, real=True)) for h in need])
@@ -673,9 +686,20 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
                 # the detection position on this image: the peak of the image
                 # smoothed with ksb-findpeaks' filter at the object's scale
                 # (so that dpos compares two positions of the same image)
-                start = redetect(imgs[k], d @ smat.T, rf[chunk])
-                res = measure_stamps(imgs[k], start[:, 0], start[:, 1], rg[chunk], measure_cfg,
+                if cfg.scale == "image":
+                    # position and scale of the detection found again on this image
+                    start, rf_k, ok = peak_and_scale(imgs[k], d @ smat.T, rf[chunk])
+                    rg_k = rg_per[chunk] * rf_k
+                    # the measurement must fit the tile (ksb-measure's stamp + 1)
+                    fits = stamp_half_size(rg_k, measure_cfg) + 1 <= h
+                    rg_k = np.where(ok & fits, rg_k, rg[chunk])
+                    lost = np.where(ok & fits, 0, F.NOCONVERGE)
+                else:
+                    start = redetect(imgs[k], d @ smat.T, rf[chunk])
+                    rg_k, lost = rg[chunk], 0
+                res = measure_stamps(imgs[k], start[:, 0], start[:, 1], rg_k, measure_cfg,
                                      sig[chunk])
+                res["flags"] |= lost
                 # the stamp centre in the field sheared about its centre
                 base = centre + (c - centre) @ smat.T + 1.0
                 t = out[name]
@@ -784,3 +808,147 @@ def _cut(padded, ix, iy, side):
     if side % 2 == 0:   # the odd stamp of half h is one pixel too big: drop the last
         st, status = st[:, :side, :side], status[:, :side, :side]
     return st, status
+
+
+# -- the detection re-derived on each image: peak and scale of maximum significance -----
+
+def _hat_moments(images, x0, y0, rf, ratio):
+    """M_j[p, q] = sum I ty^p tx^q g_j of the two Gaussians of W_d about (x0, y0).
+
+    j = 0, 1: sigma rf and ratio * rf; tx = (x - x0) / sigma_j, g_j =
+    exp(-(tx^2 + ty^2) / 2); p, q = 0 .. 4.  Separable: one batched matrix
+    product per Gaussian.  Returns (2, N, 5, 5).
+    """
+    nobj, m, _ = images.shape
+    off = (np.arange(m) - m // 2).astype(images.dtype)
+    out = []
+    for rho in (1.0, ratio):
+        sj = (rho * rf)[:, None]
+        tx = (off[None, :] - x0[:, None]) / sj
+        ty = (off[None, :] - y0[:, None]) / sj
+        gx = np.exp(-0.5 * tx * tx)
+        gy = np.exp(-0.5 * ty * ty)
+        px = gx[..., None] * tx[..., None] ** np.arange(5)      # (N, m, 5)
+        py = gy[..., None] * ty[..., None] ** np.arange(5)
+        v = images @ px                                           # (N, m[y], 5[q])
+        out.append(np.einsum("nyp,nyq->npq", py, v))
+    return np.stack(out)
+
+
+def _hat_derivatives(mom, rf, ratio):
+    """S = W_d * I at the point, and its derivatives in x0, y0 and s = ln rf.
+
+    From :func:`_hat_moments`; W_d = G(rf) - G(ratio rf) with unit-integral
+    Gaussians (Erben et al. 2001, eq. (18)).  Returns a dict of (N,) arrays
+    ``s, x, y, xx, xy, yy, s_, xs, ys, ss`` (``s_`` = dS/ds).
+    """
+    d = {k: 0.0 for k in ("s", "x", "y", "xx", "xy", "yy", "s_", "xs", "ys", "ss")}
+    for j, (rho, sign) in enumerate(((1.0, 1.0), (ratio, -1.0))):
+        m = mom[j]
+        r = rho * rf
+        c = sign / (2.0 * np.pi * r * r)
+        a = lambda p, q, m=m: m[:, p, q]   # noqa: E731  ty^p tx^q
+        d["s"] = d["s"] + c * a(0, 0)
+        d["x"] = d["x"] + c / r * a(0, 1)
+        d["y"] = d["y"] + c / r * a(1, 0)
+        d["xx"] = d["xx"] + c / r**2 * (a(0, 2) - a(0, 0))
+        d["xy"] = d["xy"] + c / r**2 * a(1, 1)
+        d["yy"] = d["yy"] + c / r**2 * (a(2, 0) - a(0, 0))
+        d["s_"] = d["s_"] + c * (a(0, 2) + a(2, 0) - 2.0 * a(0, 0))
+        d["xs"] = d["xs"] + c / r * (a(0, 3) + a(2, 1) - 4.0 * a(0, 1))
+        d["ys"] = d["ys"] + c / r * (a(3, 0) + a(1, 2) - 4.0 * a(1, 0))
+        d["ss"] = d["ss"] + c * (a(0, 4) + 2.0 * a(2, 2) + a(4, 0)
+                                 - 6.0 * (a(0, 2) + a(2, 0)) + 4.0 * a(0, 0))
+    return d
+
+
+def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.5,
+                   max_dlnr=0.15):
+    """ksb-findpeaks' detection redone on each image: the peak of nu over position and scale.
+
+    ksb-findpeaks places an object at the maximum over position and filter
+    radius of its significance nu = (W_d * I)(x) / sigma_d(rf) (Erben et
+    al. 2001, step 1; sigma_d ~ 1/rf for white noise), found on a grid of
+    radii and interpolated.  Here the same maximum is found in the
+    continuum, by Newton's method in (x, y, ln rf) on L = ln rf +
+    ln (W_d * I)(x), with the filter sums evaluated exactly over the
+    image's pixels (:func:`_hat_moments`).  The result is a smooth function
+    of the image alone (not of the start): measured on each of the five
+    metacalibration images it carries the response of the detection's
+    position and scale, which a scale kept from the unsheared detection
+    misses.
+
+    Parameters
+    ----------
+    images : ndarray (N, m, m)
+    start : ndarray (N, 2)
+        Start (x, y) offsets from the centre pixel m // 2.
+    rf : ndarray (N,)
+        Start filter radius.
+    ratio : float
+        The filter's ratio (IMCAT rfratio, 2).
+    iters, tol : int, float
+        Newton iterations, and the step size (pixels, ln rf) that ends them.
+    max_step, max_dlnr : float
+        Step limits per iteration.
+
+    Returns
+    -------
+    pos : ndarray (N, 2)
+        Peak offsets (x, y) from the centre pixel.
+    rf : ndarray (N,)
+        Filter radius of maximum significance.
+    ok : ndarray of bool (N,)
+        Converged to a maximum within the image (False: start values returned).
+    """
+    images = np.asarray(images)
+    dt = images.dtype if images.dtype in (np.float32, np.float64) else np.float64
+    images = images.astype(dt, copy=False)
+    x = np.asarray(start[:, 0], dtype=float).copy()
+    y = np.asarray(start[:, 1], dtype=float).copy()
+    s = np.log(np.asarray(rf, dtype=float))
+    s0 = s.copy()
+    m = images.shape[-1]
+    done = np.zeros(len(x), dtype=bool)
+    good = np.ones(len(x), dtype=bool)
+    for _ in range(iters):
+        act = np.flatnonzero(~done)
+        if not act.size:
+            break
+        r = np.exp(s[act])
+        mom = _hat_moments(images[act], x[act].astype(dt), y[act].astype(dt), r.astype(dt),
+                           ratio).astype(float)
+        d = _hat_derivatives(mom, r, ratio)
+        f = d["s"]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.stack([d["x"] / f, d["y"] / f, 1.0 + d["s_"] / f], axis=1)
+            h = np.empty((len(act), 3, 3))
+            keys = (("xx", "x", "x"), ("xy", "x", "y"), ("xs", "x", "s_"),
+                    ("xy", "y", "x"), ("yy", "y", "y"), ("ys", "y", "s_"),
+                    ("xs", "s_", "x"), ("ys", "s_", "y"), ("ss", "s_", "s_"))
+            for k, (ab, a_, b_) in enumerate(keys):
+                h[:, k // 3, k % 3] = d[ab] / f - d[a_] * d[b_] / (f * f)
+        fine = (f > 0) & np.isfinite(h).all(axis=(1, 2)) & np.isfinite(g).all(axis=1)
+        # Newton where the Hessian is negative definite, else a gradient step
+        ev = np.full((len(act), 3), np.inf)
+        ev[fine] = np.linalg.eigvalsh(h[fine])
+        nd = fine & (ev.max(axis=1) < 0)
+        step = np.zeros((len(act), 3))
+        if nd.any():
+            step[nd] = -np.linalg.solve(h[nd], g[nd][..., None])[..., 0]
+        grad = fine & ~nd
+        step[grad] = 0.1 * g[grad]
+        lim = np.array([max_step, max_step, max_dlnr])
+        scale = np.max(np.abs(step) / lim, axis=1)
+        step /= np.maximum(scale, 1.0)[:, None]
+        x[act] += step[:, 0]
+        y[act] += step[:, 1]
+        s[act] += step[:, 2]
+        good[act] &= fine
+        done[act] = ~fine | (nd & (np.abs(step).max(axis=1) < tol))
+    ok = good & done & (np.abs(x) < m // 2 - 1) & (np.abs(y) < m // 2 - 1) & \
+        (np.abs(s - s0) < 0.7)
+    pos = np.column_stack([x, y])
+    pos[~ok] = start[~ok]
+    rf_out = np.where(ok, np.exp(s), np.asarray(rf, dtype=float))
+    return pos, rf_out, ok

@@ -76,7 +76,9 @@ def spec_for(args, psf, g, seed):
                         bulge_fraction=args.bulge_fraction,
                         layout=args.layout, group_size=args.group_size,
                         group_radius=args.group_radius,
-                        shear_positions=args.layout != "grid", cell=args.cell)
+                        shear_positions=(args.layout != "grid" if args.positions == "auto"
+                                         else args.positions == "sheared"),
+                        shear_stars=args.positions == "sheared", cell=args.cell)
 
 
 def run_field(workdir, spec, args):
@@ -222,6 +224,14 @@ def main(argv=None):
                          "galaxies within group-radius, sheared about the group centre: each "
                          "galaxy keeps its noise between +g and -g), random (blends "
                          "everywhere, sheared about the field centre)")
+    ap.add_argument("--positions", choices=("auto", "sheared", "fixed"), default="auto",
+                    help="whether the galaxy positions are sheared with the sky between the "
+                         "+g and -g fields: 'sheared' (the whole scene sheared: about the "
+                         "field centre in the grid and random layouts, stars too, so that "
+                         "every galaxy has the same neighbours in both fields; about each "
+                         "group's centre in the groups layout), 'fixed' (each galaxy "
+                         "sheared about its own centre only), 'auto' = fixed for the grid "
+                         "layout, sheared otherwise")
     ap.add_argument("--group-size", type=int, default=2)
     ap.add_argument("--group-radius", type=float, default=6.0, help="pixels (half the separation of a pair)")
     ap.add_argument("--truth-peaks", action="store_true",

@@ -71,6 +71,10 @@ class FieldSpec:
     group_radius: float = 7.0         # pixels
     shear_positions: bool = False     # positions sheared about the image centre too
                                       # (the lensed sky: blends change with the shear)
+    shear_stars: bool = False         # with shear_positions about the image centre, the
+                                      # stars' positions too (the whole scene keeps its
+                                      # layout: a galaxy's neighbours are the same
+                                      # objects in the +g and -g fields)
 
 
 def _psf_at(spec, x, y):
@@ -133,6 +137,8 @@ def render(spec):
         smat = np.array([[1 + spec.g1, spec.g2], [spec.g2, 1 - spec.g1]]) / np.sqrt(1 - gg)
         c0 = 0.5 * (n + 1) if centres is None else centres
         xy[:2 * spec.npairs] = c0 + (xy[:2 * spec.npairs] - c0) @ smat.T
+        if spec.shear_stars and centres is None:
+            xy[2 * spec.npairs:] = c0 + (xy[2 * spec.npairs:] - c0) @ smat.T
 
     full = galsim.ImageF(n, n, scale=ps)
     rows = []
