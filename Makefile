@@ -167,7 +167,9 @@ SHEAR_ARGS_pgsmooth := --pg-smooth rg
 # the weights and P^g cut of the chain before make posdiff (configs/chain-iterate.yaml)
 SHEAR_ARGS_scaled := --knn-scale spread --snr-axis log --pg-min 0
 # the calibrated estimate, on ksb-metacal's mcal.fits: make table CALIB=metacal
-SHEAR_ARGS_metacal := --calibration metacal
+# (the paper's strong shears, |g| up to 0.3, need the response about the shear itself:
+# the isotropic form, exact there; the linear R^-1 <chi> is high by 5-20 %)
+SHEAR_ARGS_metacal := --calibration metacal --mcal-response isotropic
 CALIB ?=
 _calib := $(if $(CALIB),-$(CALIB))
 _shapes = $(if $(filter metacal,$(call _tag,$(1))),mcal.fits,shapes.fits)

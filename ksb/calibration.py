@@ -7,8 +7,11 @@ and estimates (Sheldon & Huff 2017, eqs. 8-12; Sheldon et al. 2020)::
 
     R_ij = (<chi_i>_{j+} - <chi_i>_{j-}) / (2 dg),     g = R^-1 <chi>_noshear,
 
-where every mean <.>_s is over the galaxies that pass the cuts **on
-catalogue s, with catalogue s's own measurements**: the paper's cuts of
+(with ``mcal_response="isotropic"``: R^-1 replaced by the inverse
+of R with its component along the shear's direction taken from the one
+across it, :func:`isotropic_shear`, exact at large shear for isotropic
+ensembles), where every mean <.>_s is over the galaxies that pass the cuts
+**on catalogue s, with catalogue s's own measurements**: the paper's cuts of
 :mod:`ksb.selection` (border, eigenvalues, flux, dpos, neighbours, flags,
 S/N) and the galaxy cuts (r_h above the stellar locus of the target PSF,
 fainter than saturation).  The mean of each catalogue over its own
@@ -66,6 +69,14 @@ class CalibrationConfig(Config):
                              "galaxy_weights); 0 = hard cuts as the paper's", ge=0.0, le=1.0)
     mcal_emax: float = param(1.0, "", "galaxies with |chi| above this are cut (softened below "
                              "it): failed measurements", gt=0.0)
+    mcal_response: str = param("linear", "", "how the field shear follows from <chi> and "
+                               "R: 'linear' = R^-1 <chi> (exact to first order in g for any "
+                               "set of galaxies; +5..+20 % at |g| = 0.3), 'isotropic' = the "
+                               "response across the shear's direction used along it too, "
+                               "after undoing the shear composition (exact at any shear for "
+                               "an isotropic set of galaxies, which the round target PSF keeps "
+                               "isotropic; see isotropic_shear): for strong shears",
+                               choices=("linear", "isotropic"))
     mcal_snr_min: float = param(10.0, "", "S/N cut of the calibrated estimate (softened; "
                                 "--snr-min overrides): objects near the detection threshold "
                                 "must carry no weight, since whether they are detected jumps "
@@ -208,18 +219,95 @@ def _cell_sums(table, w, image_shape, cell):
                      np.bincount(idx, w * e2, ncell)], axis=1)
 
 
-def _estimate(sums, dg):
+def _solve(r, e):
+    """R^-1 e for (..., 2, 2) and (..., 2) arrays (NaN where R is singular)."""
+    det = r[..., 0, 0] * r[..., 1, 1] - r[..., 0, 1] * r[..., 1, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g1 = (r[..., 1, 1] * e[..., 0] - r[..., 0, 1] * e[..., 1]) / det
+        g2 = (r[..., 0, 0] * e[..., 1] - r[..., 1, 0] * e[..., 0]) / det
+    return np.stack([g1, g2], axis=-1)
+
+
+def isotropic_shear(r, e, iters=4):
+    """The field shear from <chi> and the response R, exact at any |g| for isotropic ensembles.
+
+    For an ensemble of random orientations measured through a round PSF
+    (the metacalibration target), the mean ellipticity is a covariant
+    function of the shear alone, <chi>(g) = f(|g|^2) g, whatever f is
+    (galaxy profiles, weights, selection).  Its derivative in the total
+    shear is D = f 1 + 2 f' g g^T: across the shear's direction it is f
+    itself, along it f + 2 f' |g|^2.  Metacalibration applies its +-dg
+    after the data's shear g, so it measures R = D J with J the Jacobian of
+    the shear composition (:func:`composition_jacobian`; 1 -+ |g|^2 along
+    and across g).  So g = A^-1 <chi> with D = R J^-1 and A = D - (D_par -
+    D_perp) u u^T (u = g / |g|, D_par = u^T D u, D_perp = v^T D v, v = u
+    turned by 90 degrees) recovers g without the O(|g|^2) error of
+    R^-1 <chi>.  A keeps R's other terms (its anisotropy, off-diagonal
+    leakage).  u and J come from the previous iterate, starting from
+    R^-1 <chi>; at small |g| the correction is O(|g|^2) and u's noise does
+    not matter (D_par ~ D_perp).
+
+    Parameters
+    ----------
+    r : ndarray (..., 2, 2)
+    e : ndarray (..., 2)
+    iters : int
+
+    Returns
+    -------
+    ndarray (..., 2)
+    """
+    g = _solve(r, e)
+    for _ in range(iters):
+        g = _solve(effective_response(r, g), e)
+    return g
+
+
+def composition_jacobian(g):
+    """d g_tot / d dg at dg = 0 for a shear dg applied after g (GalSim's shears).
+
+    The product S(dg) S(g) is a shear g_tot after a rotation, g_tot = (g +
+    dg) / (1 + conj(dg) g) in complex notation, so g_tot = g + dg - conj(dg)
+    g^2 to first order: along g the step is shortened by 1 - |g|^2, across
+    it lengthened by 1 + |g|^2 (the rotation does not change an isotropic
+    ensemble's mean).  Returns (..., 2, 2).
+    """
+    g = np.asarray(g, dtype=float)
+    p = g[..., 0] ** 2 - g[..., 1] ** 2
+    q = 2.0 * g[..., 0] * g[..., 1]
+    return np.stack([np.stack([1.0 - p, -q], axis=-1), np.stack([-q, 1.0 + p], axis=-1)],
+                    axis=-2)
+
+
+def effective_response(r, g):
+    """The matrix A of :func:`isotropic_shear` about the shear g: <chi> = A g.
+
+    D = R J^-1 is the derivative of <chi> in the total shear (J:
+    :func:`composition_jacobian`), and A = D - (D_par - D_perp) u u^T with u
+    the direction of g.
+    """
+    g = np.asarray(g, dtype=float)
+    j = composition_jacobian(np.nan_to_num(g))
+    # D = R J^-1, i.e. D^T = J^-T R^T
+    d = np.swapaxes(np.linalg.solve(np.swapaxes(j, -1, -2), np.swapaxes(r, -1, -2)), -1, -2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = g / np.hypot(g[..., :1], g[..., 1:])
+    u = np.where(np.isfinite(u), u, np.array([1.0, 0.0]))
+    v = np.stack([-u[..., 1], u[..., 0]], axis=-1)
+    dpar = np.einsum("...i,...ij,...j->...", u, d, u)
+    dperp = np.einsum("...i,...ij,...j->...", v, d, v)
+    return d - (dpar - dperp)[..., None, None] * u[..., :, None] * u[..., None, :]
+
+
+def _estimate(sums, dg, response="linear"):
     """g, R, <chi> from the summed (..., 5, 3) [sum w, sum w e1, sum w e2] per catalogue."""
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = sums[..., 1:] / sums[..., :1]                 # (..., 5, 2)
     r = np.stack([(mean[..., 1, :] - mean[..., 2, :]), (mean[..., 3, :] - mean[..., 4, :])],
                  axis=-1) / (2.0 * dg)                       # (..., 2 [i], 2 [j])
     e0 = mean[..., 0, :]
-    det = r[..., 0, 0] * r[..., 1, 1] - r[..., 0, 1] * r[..., 1, 0]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        g1 = (r[..., 1, 1] * e0[..., 0] - r[..., 0, 1] * e0[..., 1]) / det
-        g2 = (r[..., 0, 0] * e0[..., 1] - r[..., 1, 0] * e0[..., 0]) / det
-    return np.stack([g1, g2], axis=-1), r, e0
+    g = isotropic_shear(r, e0) if response == "isotropic" else _solve(r, e0)
+    return g, r, e0
 
 
 def metacal_shear(tables, image_shape, dg, selection_cfg, cfg, rh_min, mag_min=None,
@@ -262,7 +350,7 @@ def metacal_shear(tables, image_shape, dg, selection_cfg, cfg, rh_min, mag_min=N
             counts = c
         sums.append(_cell_sums(t, w[name], image_shape, cfg.mcal_cell))
     sums = np.stack(sums, axis=1)                        # (ncell, 5, 3)
-    g, r, e0 = _estimate(sums.sum(axis=0), dg)
+    g, r, e0 = _estimate(sums.sum(axis=0), dg, cfg.mcal_response)
     # the shear response alone: the same (noshear-selected) rows in the sheared images
     r_gamma = np.full((2, 2), np.nan)
     t0 = tables["noshear"]
@@ -280,18 +368,19 @@ def metacal_shear(tables, image_shape, dg, selection_cfg, cfg, rh_min, mag_min=N
         draws = rng.integers(0, ncell, size=(nboot, ncell))
         counts_per = np.stack([np.bincount(d, minlength=ncell) for d in draws]).astype(float)
         boot = np.einsum("bc,cst->bst", counts_per, sums)
-        gb, rb, _ = _estimate(boot, dg)
+        gb, rb, _ = _estimate(boot, dg, cfg.mcal_response)
         g_err = np.nanstd(gb, axis=0)
         r_err = np.nanstd(rb, axis=0)
     return CalibratedShear(g=g, g_err=g_err, r=r, r_gamma=r_gamma, r_err=r_err, mean_e=e0,
                            ngal=ngal, keep=keep, weights=w, counts=counts)
 
 
-def shear_table(tables, cs, dg):
+def shear_table(tables, cs, dg, response="linear"):
     """The ``shear_mcal`` table: the noshear galaxies and their calibrated estimates.
 
-    g1, g2 are R^-1 chi with the field's total response R (their weighted
-    mean is the field's g); r11 .. r22 the galaxy's own shear response
+    g1, g2 are R^-1 chi with the field's total response R (with
+    ``response="isotropic"`` the matrix A of :func:`isotropic_shear`), so
+    that their weighted mean is the field's g; r11 .. r22 the galaxy's own shear response
     (chi(j+) - chi(j-)) / (2 dg) where the catalogues are matched row by
     row (NaN otherwise).
     """
@@ -302,8 +391,10 @@ def shear_table(tables, cs, dg):
     for name in ("id", "x", "y", "rg", "snr", "mag", "rh", "e1", "e2", "flags"):
         out[name] = rows[name]
     e = np.column_stack([rows["e1"], rows["e2"]]).astype(float)
-    if np.isfinite(cs.r).all() and np.linalg.det(cs.r) != 0:
-        g = e @ np.linalg.inv(cs.r).T
+    # the matrix the field estimate inverts (R, or A of isotropic_shear)
+    a = effective_response(cs.r, cs.g) if response == "isotropic" else cs.r
+    if np.isfinite(a).all() and np.linalg.det(a) != 0:
+        g = e @ np.linalg.inv(a).T
     else:
         g = np.full_like(e, np.nan)
     out["g1"], out["g2"] = g[:, 0], g[:, 1]

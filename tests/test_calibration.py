@@ -55,6 +55,40 @@ def _catalogues(g, n=4000, seed=0, dg=0.01, select_on=None):
     return tables
 
 
+def test_composition_jacobian_matches_the_shear_matrices():
+    """J = d g_tot / d dg of S(dg) S(g), g_tot from the symmetric part of the product."""
+    from scipy.linalg import sqrtm
+
+    from ksb.metacal import shear_matrix
+
+    def gtot(m):
+        p = np.real(sqrtm(m @ m.T))
+        return np.array([p[0, 0] - p[1, 1], 2.0 * p[0, 1]]) / (p[0, 0] + p[1, 1])
+
+    g, h = np.array([0.25, -0.2]), 1e-6
+    num = np.column_stack([(gtot(shear_matrix(*(e * h)) @ shear_matrix(*g))
+                            - gtot(shear_matrix(*(-e * h)) @ shear_matrix(*g))) / (2 * h)
+                           for e in np.eye(2)])
+    assert np.allclose(cal.composition_jacobian(g), num, atol=1e-8)
+
+
+@pytest.mark.parametrize("g", [(0.02, 0.02), (0.25, 0.2), (-0.3, 0.1)])
+def test_isotropic_shear_exact_at_large_shear(g):
+    """<chi> = f(|g|^2) g, R = D J: the isotropic form recovers g, the linear one is high."""
+    g = np.array(g)
+    x = g @ g
+    f, fp = 1.1 / (1.0 + 0.8 * x), -0.88 / (1.0 + 0.8 * x) ** 2     # some f and its f'
+    chi = f * g
+    d = f * np.eye(2) + 2.0 * fp * np.outer(g, g)
+    r = d @ cal.composition_jacobian(g)
+    assert np.allclose(cal.isotropic_shear(r, chi, iters=8), g, rtol=1e-6, atol=1e-9)
+    lin = np.linalg.solve(r, chi)
+    assert abs(np.hypot(*lin) / np.hypot(*g) - 1) > 0.5 * x
+    # batched (the bootstrap's shape)
+    gb = cal.isotropic_shear(np.stack([r, r]), np.stack([chi, chi]), iters=8)
+    assert np.allclose(gb, g[None], rtol=1e-6, atol=1e-9)
+
+
 @pytest.mark.parametrize("select_on", [False, True])
 def test_metacal_shear_recovers_g_with_its_selection_response(select_on):
     g = (0.03, -0.02)

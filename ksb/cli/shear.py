@@ -58,7 +58,8 @@ DESCRIPTION = (
     "fainter than MAGSAT unless --mag-min) are applied to each catalogue with its own "
     "measurements; R_ij = (<chi_i>_{j+} - <chi_i>_{j-}) / (2 dg) from the weighted means of "
     "each catalogue's own selection (shear and selection response together), g = R^-1 "
-    "<chi>_noshear, errors from nboot resamplings of spatial cells of mcal_cell pixels "
+    "<chi>_noshear (--mcal-response isotropic: R's component along the shear taken from "
+    "the one across it, exact at large shear), errors from nboot resamplings of spatial cells of mcal_cell pixels "
     "(--seed). Output: one row per galaxy of the noshear selection: "
     + schema.help_columns("shear_mcal") + ", then SHAPES' other columns; header G1 G2 "
     "G1ERR G2ERR, R11 R12 R21 R22 (total response), RG11 .. RG22 (shear response of the "
@@ -165,7 +166,7 @@ def run_metacal(r):
     dg = float(head["MCALDG"])
     cs = metacal_shear(tables, shape, dg, selcfg, ccfg, rh_min, mag_min, cfg.nboot,
                        np.random.default_rng(cfg.seed))
-    table = schema.carry(mcal_table(tables, cs, dg), tables["noshear"][cs.keep["noshear"]])
+    table = schema.carry(mcal_table(tables, cs, dg, ccfg.mcal_response), tables["noshear"][cs.keep["noshear"]])
     ngal = cs.ngal["noshear"]
     if ngal == 0:
         r.log("warning: no galaxy survived the cuts; the field means are NaN")
@@ -184,6 +185,7 @@ def run_metacal(r):
     summary["cuts"] = cs.counts
     cards = r.cards(previous=merge(mhead, head))
     cards += [("CALIB", "metacal", "g = R^-1 <chi>, response measured on the data"),
+              ("MCALRESP", ccfg.mcal_response, "linear: R^-1 <chi>; isotropic: A^-1 <chi>"),
               ("G1", float(cs.g[0]), "calibrated mean shear g1"),
               ("G2", float(cs.g[1]), "calibrated mean shear g2"),
               ("G1ERR", float(cs.g_err[0]), "bootstrap error of G1 (spatial cells)"),
