@@ -77,8 +77,10 @@ from .errors import KsbValueError
 #: the five images, in output order
 SHEARS = ("noshear", "1p", "1m", "2p", "2m")
 
-#: with scale="image" the stamps leave room for rg to grow by this factor
-GROW = 1.15
+#: with scale="image" the stamps leave room for rg to grow by this factor (the
+#: scale of maximum significance on the target-PSF images is up to ~1.3 times
+#: ksb-findpeaks' on the original; beyond the room rg is capped)
+GROW = 1.3
 
 
 def shear_steps(dg):
@@ -654,6 +656,8 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
         side = int(side)
         sel = np.flatnonzero(good & (sides == side))
         h = int(need[sel].max())
+        # the largest rg whose ksb-measure stamp (+ 1) fits the tile
+        rg_cap = (h - 2 - measure_cfg.max_shift) / measure_cfg.box_factor
         nchunk = max(1, int(np.ceil(len(sel) * side * side / 4e5)))
         for chunk in np.array_split(sel, nchunk):
             st, status = _cut(padded, ix[chunk], iy[chunk], side)
@@ -689,11 +693,13 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
                 if cfg.scale == "image":
                     # position and scale of the detection found again on this image
                     start, rf_k, ok = peak_and_scale(imgs[k], d @ smat.T, rf[chunk])
-                    rg_k = rg_per[chunk] * rf_k
-                    # the measurement must fit the tile (ksb-measure's stamp + 1)
-                    fits = stamp_half_size(rg_k, measure_cfg) + 1 <= h
-                    rg_k = np.where(ok & fits, rg_k, rg[chunk])
-                    lost = np.where(ok & fits, 0, F.NOCONVERGE)
+                    # the measurement must fit the tile (ksb-measure's stamp + 1):
+                    # rg is capped there (the cap, a function of the tile alone, is
+                    # the same on the five images; flagging the objects instead
+                    # would make a selection that jumps between them)
+                    rg_k = np.minimum(rg_per[chunk] * rf_k, rg_cap)
+                    rg_k = np.where(ok, rg_k, rg[chunk])
+                    lost = np.where(ok, 0, F.NOCONVERGE)
                 else:
                     start = redetect(imgs[k], d @ smat.T, rf[chunk])
                     rg_k, lost = rg[chunk], 0
