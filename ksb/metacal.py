@@ -692,7 +692,15 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
                 # (so that dpos compares two positions of the same image)
                 if cfg.scale == "image":
                     # position and scale of the detection found again on this image
-                    start, rf_k, ok = peak_and_scale(imgs[k], d @ smat.T, rf[chunk])
+                    # (the sheared images start from the noshear maximum, O(dg) away:
+                    # Newton then needs two or three steps instead of five or six)
+                    if k == 0:
+                        start, rf_k, ok = peak_and_scale(imgs[k], d @ smat.T, rf[chunk])
+                        start0, rf0, ok0 = start, rf_k, ok
+                    else:
+                        start, rf_k, ok = peak_and_scale(
+                            imgs[k], np.where(ok0[:, None], start0, d) @ smat.T,
+                            np.where(ok0, rf0, rf[chunk]), rf_ref=rf[chunk])
                     # the measurement must fit the tile (ksb-measure's stamp + 1):
                     # rg is capped there (the cap, a function of the tile alone, is
                     # the same on the five images; flagging the objects instead
@@ -869,7 +877,7 @@ def _hat_derivatives(mom, rf, ratio):
 
 
 def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.5,
-                   max_dlnr=0.15):
+                   max_dlnr=0.15, rf_ref=None):
     """ksb-findpeaks' detection redone on each image: the peak of nu over position and scale.
 
     ksb-findpeaks places an object at the maximum over position and filter
@@ -897,6 +905,9 @@ def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.
         Newton iterations, and the step size (pixels, ln rf) that ends them.
     max_step, max_dlnr : float
         Step limits per iteration.
+    rf_ref : ndarray (N,), optional
+        The radius the result may not stray from by more than a factor 2
+        (default: the start ``rf``); on failure ``rf_ref`` is returned.
 
     Returns
     -------
@@ -913,7 +924,8 @@ def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.
     x = np.asarray(start[:, 0], dtype=float).copy()
     y = np.asarray(start[:, 1], dtype=float).copy()
     s = np.log(np.asarray(rf, dtype=float))
-    s0 = s.copy()
+    rf_ref = np.asarray(rf if rf_ref is None else rf_ref, dtype=float)
+    s0 = np.log(rf_ref)
     m = images.shape[-1]
     done = np.zeros(len(x), dtype=bool)
     good = np.ones(len(x), dtype=bool)
@@ -956,5 +968,5 @@ def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.
         (np.abs(s - s0) < 0.7)
     pos = np.column_stack([x, y])
     pos[~ok] = start[~ok]
-    rf_out = np.where(ok, np.exp(s), np.asarray(rf, dtype=float))
+    rf_out = np.where(ok, np.exp(s), rf_ref)
     return pos, rf_out, ok

@@ -102,8 +102,9 @@ def main(argv=None):
     # the measurement's share: ksb-measure five times on stamps of the same sizes
     from .. import metacal as mc
 
-    t_meas = 0.0
-    orig = mc.measure_stamps
+    # and the detection redone on the five images (--scale image: peak_and_scale)
+    t_meas, t_peak = 0.0, 0.0
+    orig, orig_peak = mc.measure_stamps, mc.peak_and_scale
 
     def timed(*a, **k):
         nonlocal t_meas
@@ -112,12 +113,24 @@ def main(argv=None):
         t_meas += time.perf_counter() - t0
         return out
 
-    mc.measure_stamps = timed
+    def timed_peak(*a, **k):
+        nonlocal t_peak
+        t0 = time.perf_counter()
+        out = orig_peak(*a, **k)
+        t_peak += time.perf_counter() - t0
+        return out
+
+    mc.measure_stamps, mc.peak_and_scale = timed, timed_peak
     try:
         metacal_objects(image, shapes, model.pixel, sigma, cfg, mcfg, noise=noise,
                         background=back)
     finally:
-        mc.measure_stamps = orig
+        mc.measure_stamps, mc.peak_and_scale = orig, orig_peak
+    from dataclasses import replace
+
+    t_det, _ = _best(lambda: metacal_objects(image, shapes, model.pixel, sigma,
+                                             replace(cfg, scale="detection"), mcfg,
+                                             noise=noise, background=back), 1)
     t_image, tables = _best(lambda: metadetect(image, model.pixel, sigma, cfg,
                                                FindConfig(noise="measured"), mcfg, noise=noise),
                             1)
@@ -127,8 +140,10 @@ def main(argv=None):
     print(f"ksb-metacal speed, {args.n}^2 field, {n} objects (one core; load average "
           f"{load:.1f}: re-measure on a quiet machine)")
     print(f"  --mode stamp: {n / t_stamp:8.0f} objects/s ({1e3 * t_stamp / n:.3f} ms each; "
-          f"measurement {100 * t_meas / t_stamp:.0f} %, image operations "
-          f"{100 * (1 - t_meas / t_stamp):.0f} %)")
+          f"measurement {100 * t_meas / t_stamp:.0f} %, detection redone "
+          f"{100 * t_peak / t_stamp:.0f} %, image operations "
+          f"{100 * (1 - (t_meas + t_peak) / t_stamp):.0f} %)")
+    print(f"  --mode stamp --scale detection: {n / t_det:8.0f} objects/s")
     print(f"  --mode image: {ndet / t_image:8.0f} detections/s ({t_image:.1f} s for the "
           f"field: five sheared images, ksb-findpeaks and ksb-measure on each)")
     print(f"  GalSim peer (ngmix's recipe, images only): {1 / t_peer:8.0f} objects/s "
