@@ -196,11 +196,12 @@ $(GRID)/psf%/shapes.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits $(CHAI
 $(GRID)/psf%/psf.fits: $(GRID)/psf%/shapes.fits $(GRID)/psf%/image.fits $(CHAIN)
 	$(_step) $(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) $(_opts)
 
-# shear.json, or shear_TAG.json of a variant; the JSON summary is written to a
-# temporary file and renamed, like the FITS
+# shear.json, or shear_TAG.json of a variant: ksb-shear writes the JSON summary
+# itself (--json), atomically and together with the FITS, so that no fixed
+# temporary name is shared by two makes running at once
 $(GRID_JSON) $(VARIANT_JSON): %.json: $$(@D)/shapes.fits $$(@D)/psf.fits $(CHAIN)
-	$(_step) $(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits -c $(CHAIN) $(_opts) \
-	    --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
+	$(_step) $(KSB)-shear $(word 1,$^) $(word 2,$^) -o $*.fits --json $@ -c $(CHAIN) \
+	    $(_opts) --seed 1 $(SHEAR_ARGS_$(call _tag,$*)) > /dev/null
 	$(if $(call _tag,$*),,@$(PY) bin/gridprogress.py $(GRID) $(words $(ALL_FIELDS)))
 
 # table.md, or table_TAG.md (stem _TAG), from the fields that finished and

@@ -36,6 +36,8 @@ from . import wcs as skywcs
 from .errors import InputError, KsbValueError
 from .fits import (
     check_mask,
+    check_science_image,
+    check_numeric,
     check_weight,
     flag_mask,
     header_dict,
@@ -79,6 +81,7 @@ def image_input(image, header=None, hdu=None):
     data = np.asarray(image)
     if data.ndim != 2:
         raise KsbValueError(f"image must be 2-D, not {data.ndim}-D", "image")
+    check_science_image(data, "image")
     return data, as_header(header), "image"
 
 
@@ -215,6 +218,12 @@ def peaks_input(peaks, columns=None, rg=None):
     if rg is None and "rg" not in have:
         raise InputError("table has no column 'rg'; give --rg PIX (or map one with "
                          "--columns rg=...)", name)
+    check_numeric(table, ("x", "y") + (("rg",) if rg is None else ()), name)
+    if "flags" in have:
+        check_numeric(table, ("flags",), name)
+        if table.dtype["flags"].kind == "f":
+            raise InputError("column 'flags' holds floating-point values; flags are integer "
+                             "bit masks", name)
     return table, hdr, name
 
 
@@ -299,7 +308,8 @@ def psffit(shapes, image, *, header=None, hdu=None, mask=None, weight=None, flag
         source = os.fspath(shapes)
         shapes, _ = read_table(source, required=REQUIRED + ("rh", "mag", "snr", "sky"),
                                nonempty=True)
-    data, hdr, _ = image_input(image, header, hdu)
+    data, hdr, image_name = image_input(image, header, hdu)
+    _check_positions(shapes, data.shape, image_name, source)
     bad, w = pixel_maps(data.shape, mask, weight, flag_map, flag_bits, hdu)
     if w is not None:
         bad = ~(w > 0) if bad is None else bad | ~(w > 0)
@@ -317,6 +327,23 @@ def psffit(shapes, image, *, header=None, hdu=None, mask=None, weight=None, flag
         StarSelectConfig.from_values(values, saturate=saturate), FitConfig.from_values(values),
         mcfg, mask=bad, source=source)
     return PSFFit(model, skywcs.add_radec(stars, sky), locus, info, hdr, mcfg, sky)
+
+
+def _check_positions(table, shape, image_name, table_name):
+    """Refuse an image that is not the one the table was measured on: most of the
+    table's positions off it (a 1 x 1 image, a chip of another size).  The
+    image is blamed: the table's positions are what it was measured with."""
+    x, y = np.asarray(table["x"], float), np.asarray(table["y"], float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not ok.any():
+        return
+    ny, nx = shape
+    on = (x[ok] >= 0.5) & (x[ok] <= nx + 0.5) & (y[ok] >= 0.5) & (y[ok] <= ny + 0.5)
+    if on.mean() < 0.5:
+        raise InputError(f"{nx} x {ny} pixels, but {int((~on).sum())} of the {int(ok.sum())} "
+                         f"objects of {table_name} lie off it (x up to {x[ok].max():.0f}, y up "
+                         f"to {y[ok].max():.0f}): not the image {table_name} was measured on",
+                         image_name)
 
 
 # -- ksb-shear --------------------------------------------------------------------------

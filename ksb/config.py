@@ -35,6 +35,7 @@ standard library (YAML is imported when a file is read).
 import dataclasses
 import math
 import os
+import stat
 from dataclasses import dataclass, field
 
 from .errors import ConfigError
@@ -380,9 +381,14 @@ def load(path, options, section):
 
     path = find(path)
     try:
-        with open(path) as fh:
+        with open(path, encoding="utf-8") as fh:
             data = yaml.safe_load(fh)
-    except (OSError, yaml.YAMLError) as exc:
+    except UnicodeDecodeError:
+        raise ConfigError("not a text file (a YAML config is UTF-8 text)", path) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read ({exc.strerror or type(exc).__name__})",
+                          path) from None
+    except yaml.YAMLError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError(f"not valid YAML ({first})", path) from None
     if data is None:
@@ -434,6 +440,13 @@ def find(name):
     config of that name (``psf5`` -> configs/psf/psf5.yaml)."""
     if os.path.isfile(name):
         return name
+    if os.path.isdir(name):
+        raise ConfigError("is a directory, not a config file", name)
+    if os.path.exists(name):
+        if stat.S_ISFIFO(os.stat(name).st_mode):
+            return name  # -c <(...): a pipe is read once, like a file
+        raise ConfigError("is not a regular file (a device or socket), not a config file",
+                          name)
     if os.path.basename(name) == name and not name.endswith((".yaml", ".yml")):
         for sub in ("", "psf"):
             candidate = os.path.join(PACKAGED, sub, name + ".yaml")

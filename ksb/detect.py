@@ -72,6 +72,10 @@ from .errors import ConfigError, InputError
 from .sky import robust_sigma
 
 
+#: the largest |pixel - background| / sigma_sky the float32 filters resolve
+DYNAMIC_RANGE = 1e8
+
+
 @dataclass(frozen=True)
 class FindConfig(Config):
     """Parameters of :func:`detect`: the ksb-findpeaks options.
@@ -85,32 +89,33 @@ class FindConfig(Config):
 
     nu_min: float = param(4.0, "", "reject objects whose significance nu (at their best "
                           "scale) is below this (IMCAT -n; Erben et al. 2001, sect. 5: 4)",
-                          ge=0.0)
-    rf_min: float = param(0.5, "pix", "smallest filter radius rf (IMCAT -r)", ge=0.1)
+                          ge=0.0, le=1e6)
+    rf_min: float = param(0.5, "pix", "smallest filter radius rf (IMCAT -r)", ge=0.1,
+                          le=1e4)
     rf_max: float = param(20.0, "pix", "filter radii run up to (not including) this",
                           ge=0.2, le=1e4)
     dlnr: float = param(0.2, "", "step in ln rf between filter levels (IMCAT -d)", ge=0.01,
                         le=1.0)
     link: float = param(1.0, "rf", "peaks of adjacent levels closer than link * rf belong "
-                        "to the same object (IMCAT -l)", ge=0.1)
+                        "to the same object (IMCAT -l)", ge=0.1, le=100.0)
     noise: str = param("white", "", "sigma_d from sigma_sky and the filter (white pixel "
                        "noise, the paper's eq.) or the robust rms of each smoothed image "
                        "(measured: correlated noise, e.g. resampled or co-added images)",
                        choices=("white", "measured"))
     sigma_sky: float = param(None, "ADU", "sky noise sigma per pixel; default: median of "
-                             "the background mesh cells' clipped sigma", gt=0.0)
+                             "the background mesh cells' clipped sigma", ge=1e-30, le=1e30)
     sky: float = param(None, "ADU", "constant sky level to subtract instead of the mesh "
-                       "background (0 for a sky-subtracted image)")
+                       "background (0 for a sky-subtracted image)", ge=-1e30, le=1e30)
     back_size: int = param(64, "pix", "background mesh cell size (SExtractor BACK_SIZE)",
-                           ge=4)
+                           ge=4, le=65536)
     back_filter: int = param(3, "", "median filter of the background mesh, in cells "
-                             "(SExtractor BACK_FILTERSIZE; 1 = none)", ge=1)
+                             "(SExtractor BACK_FILTERSIZE; 1 = none)", ge=1, le=99)
     nu_floor: float = param(None, "", "peaks below this nu are not followed across levels "
                             "(speed only); default 0.6 * nu_min (on a 2048^2 field and a "
                             "pure-noise image the objects found are the same as with a "
-                            "floor of 1, to one object in 600)", ge=0.0)
+                            "floor of 1, to one object in 600)", ge=0.0, le=1e6)
     saturate: float = param(None, "ADU", "saturation level (before sky subtraction); "
-                            "default: header SATURATE")
+                            "default: header SATURATE", ge=-1e30, le=1e30)
     ratio: float = ss.RATIO
     footprint: float = 2.0
     zmax: float = ss.ZMAX
@@ -376,6 +381,15 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
             return Detection(_empty(), sky, float(sigma_sky), rf, np.full(len(rf), np.nan),
                              int(bad.sum()), int(saturated.sum()))
         raise InputError("the sky noise is zero (a noise-free image?): give sigma_sky")
+    # The filters are float32 FFTs: their round-off, ~1e-7 of the brightest pixel
+    # spread over the whole image, must stay far below the noise (a hot pixel of
+    # 1e12 ADU on a sky of sigma 4 gave thousands of false peaks).
+    peak = float(np.max(np.abs(work[~bad]))) if (~bad).any() else 0.0
+    if peak > DYNAMIC_RANGE * sigma_sky:
+        raise InputError(f"pixel values reach {peak:.3g} ADU from the background, "
+                         f"{peak / sigma_sky:.2g} times the sky noise: more than the "
+                         f"{DYNAMIC_RANGE:.0e} the filters resolve (mask such pixels: NaN "
+                         "or --mask)")
 
     # 2. scale space on a fast FFT size (zero padding = sky)
     py, px = sfft.next_fast_len(ny, real=True), sfft.next_fast_len(nx, real=True)

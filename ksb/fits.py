@@ -26,16 +26,15 @@
   DATASUM.
 """
 
-import contextlib
 import os
 import re
-import tempfile
 
 import fitsio
 import numpy as np
 
 from . import flags, schema
 from .errors import InputError
+from .outputs import atomic_output
 
 #: Header keywords read from images, and the option that overrides each.
 IMAGE_KEYS = ("GAIN", "SATURATE", "MAGZP", "PIXSCALE")
@@ -100,6 +99,9 @@ def _open(path):
         raise InputError("no such file", path)
     if os.path.isdir(path):
         raise InputError("is a directory, not a FITS file", path)
+    if not os.path.isfile(path):
+        raise InputError("is not a regular file (a device, pipe or socket), not a FITS file",
+                         path)
     try:
         return fitsio.FITS(path, "r")
     except (OSError, ValueError) as exc:
@@ -178,28 +180,68 @@ def read_image(path, hdu=None, raw=False):
     if ext is None:
         ext = parse_ext(hdu, "--hdu")
     with _open(path) as fits:
-        if ext is not None:
-            i = _find_hdu(fits, ext, spec)
-            h = fits[i]
-            dims = h.get_dims() if h.get_exttype() == "IMAGE_HDU" else None
-            if dims is None:
-                raise InputError(f"HDU {i} is a table, not an image", spec)
-            if len(dims) != 2:
-                raise InputError(f"HDU {i} is a {len(dims)}-D image; a 2-D image is needed"
-                                 if dims else f"HDU {i} holds no image data", spec)
-            return _read_image_hdu(fits, i, spec, raw)
-        other = None
-        for i in range(len(fits)):
-            h = fits[i]
-            dims = h.get_dims() if h.get_exttype() == "IMAGE_HDU" else []
-            if len(dims) == 2:
-                return _read_image_hdu(fits, i, spec, raw)
-            if dims and other is None:
-                other = (i, len(dims))
-        if other:
-            raise InputError(f"HDU {other[0]} is a {other[1]}-D image; a 2-D image is needed",
-                             spec)
-        raise InputError("holds no 2-D image", spec)
+        return _read_image_hdu(fits, _image_hdu(fits, ext, spec), spec, raw)
+
+
+def image_shape(path, hdu=None):
+    """(NAXIS2, NAXIS1) of the image :func:`read_image` would read, from the
+    header alone (no pixel is read): for memory estimates before the work."""
+    spec = os.fspath(path)
+    path, ext = split_spec(spec)
+    if ext is None:
+        ext = parse_ext(hdu, "--hdu")
+    with _open(path) as fits:
+        dims = fits[_image_hdu(fits, ext, spec)].get_dims()
+    return int(dims[0]), int(dims[1])
+
+
+def _image_hdu(fits, ext, spec):
+    """Index of the 2-D image HDU: ``ext``, or the first one."""
+    if ext is not None:
+        i = _find_hdu(fits, ext, spec)
+        h = fits[i]
+        dims = h.get_dims() if h.get_exttype() == "IMAGE_HDU" else None
+        if dims is None:
+            raise InputError(f"HDU {i} is a table, not an image", spec)
+        if len(dims) != 2:
+            raise InputError(f"HDU {i} is a {len(dims)}-D image; a 2-D image is needed"
+                             if dims else f"HDU {i} holds no image data", spec)
+        return i
+    other = None
+    for i in range(len(fits)):
+        h = fits[i]
+        dims = h.get_dims() if h.get_exttype() == "IMAGE_HDU" else []
+        if len(dims) == 2:
+            return i
+        if dims and other is None:
+            other = (i, len(dims))
+    if other:
+        raise InputError(f"HDU {other[0]} is a {other[1]}-D image; a 2-D image is needed",
+                         spec)
+    raise InputError("holds no 2-D image", spec)
+
+
+def table_rows(path, ext=None):
+    """The number of rows of the table :func:`read_table` would read (header only)."""
+    spec = os.fspath(path)
+    path, given = split_spec(spec)
+    ext = given if given is not None else parse_ext(ext, spec)
+    with _open(path) as fits:
+        return _table_hdu(fits, ext, spec).get_nrows()
+
+
+def _table_hdu(fits, ext, spec):
+    if ext is None:
+        tables = [h for h in fits if h.get_exttype() in _TABLES]
+        ldac = [h for h in tables if h.get_extname().strip().upper() == LDAC_OBJECTS]
+        hdu = (ldac or tables or [None])[0]
+        if hdu is None:
+            raise InputError("holds no table (expected a FITS binary table in HDU 1)", spec)
+        return hdu
+    hdu = fits[_find_hdu(fits, ext, spec)]
+    if hdu.get_exttype() not in _TABLES:
+        raise InputError(f"extension {_ext_text(ext)} is not a table", spec)
+    return hdu
 
 
 def _read_image_hdu(fits, i, spec, raw):
@@ -217,11 +259,35 @@ def _read_image_hdu(fits, i, spec, raw):
     return (data if raw else _as_float(data)), hdr
 
 
+#: the largest pixel value (in magnitude) an image may hold: beyond it the
+#: float32 arithmetic of the FFTs and tables overflows (NaN = a bad pixel)
+PIXEL_MAX = 1e30
+#: the smallest image side: a peak needs its 3 x 3 neighbourhood
+MIN_SIDE = 3
+
+
+def check_science_image(image, source="image"):
+    """Raise InputError naming ``source`` unless ``image`` is a usable science
+    image: at least MIN_SIDE pixels a side, some finite pixel, none beyond
+    +-PIXEL_MAX."""
+    ny, nx = image.shape
+    if min(ny, nx) < MIN_SIDE:
+        raise InputError(f"image is {nx} x {ny} pixels: too small (at least {MIN_SIDE} x "
+                         f"{MIN_SIDE})", source)
+    finite = np.isfinite(image)
+    if not finite.any():
+        raise InputError("image has no finite pixels", source)
+    peak = float(np.max(np.abs(image[finite])))
+    if peak > PIXEL_MAX:
+        raise InputError(f"pixel values reach {peak:.3g}: beyond the {PIXEL_MAX:g} ksb's "
+                         "float32 arithmetic carries (a corrupted image? set bad pixels to "
+                         "NaN)", source)
+
+
 def read_science_image(path, hdu=None):
-    """:func:`read_image`, refusing an image with no finite pixel."""
+    """:func:`read_image`, checked by :func:`check_science_image`."""
     image, header = read_image(path, hdu)
-    if not np.isfinite(image).any():
-        raise InputError("image has no finite pixels", path)
+    check_science_image(image, path)
     return image, header
 
 
@@ -347,17 +413,7 @@ def read_table(path, required=(), ext=None, nonempty=False):
     path, given = split_spec(spec)
     ext = given if given is not None else parse_ext(ext, spec)
     with _open(path) as fits:
-        if ext is None:
-            tables = [h for h in fits if h.get_exttype() in _TABLES]
-            ldac = [h for h in tables if h.get_extname().strip().upper() == LDAC_OBJECTS]
-            hdu = (ldac or tables or [None])[0]
-            if hdu is None:
-                raise InputError("holds no table (expected a FITS binary table in HDU 1)",
-                                 spec)
-        else:
-            hdu = fits[_find_hdu(fits, ext, spec)]
-            if hdu.get_exttype() not in _TABLES:
-                raise InputError(f"extension {_ext_text(ext)} is not a table", spec)
+        hdu = _table_hdu(fits, ext, spec)
         try:
             nrows = hdu.get_nrows()
             data = hdu.read() if nrows else None
@@ -380,9 +436,25 @@ def read_table(path, required=(), ext=None, nonempty=False):
     missing = [c for c in required if c not in data.dtype.names]
     if missing:
         raise InputError(f"table has no column {', '.join(repr(m) for m in missing)}", spec)
+    check_numeric(data, required, spec)
     if nonempty and len(data) == 0:
         raise InputError("table is empty", spec)
     return data, header_dict(hdr)
+
+
+def check_numeric(table, names, source):
+    """Raise InputError naming ``source`` unless each column of ``names`` present in
+    ``table`` holds one number per row (not text, not a vector)."""
+    for name in names:
+        if name not in table.dtype.names:
+            continue
+        dt = table.dtype[name]
+        if dt.shape:
+            raise InputError(f"column {name!r} holds {int(np.prod(dt.shape))} values per row "
+                             "(a vector); one number per row is needed", source)
+        if dt.kind not in "iufb":
+            what = "text" if dt.kind in "SUa" else f"values of type {dt}"
+            raise InputError(f"column {name!r} holds {what}, not numbers", source)
 
 
 def _ext_text(ext):
@@ -398,29 +470,6 @@ def _tform_dtype(form):
 
 
 # -- writing ----------------------------------------------------------------------------
-
-@contextlib.contextmanager
-def atomic_output(path):
-    """Yield a temporary path in ``path``'s directory; rename it on success.
-
-    On any exception (including KeyboardInterrupt) the temporary file is
-    removed and ``path`` is left as it was.
-    """
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise InputError("output directory does not exist", path)
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp",
-                               dir=directory)
-    os.close(fd)
-    os.unlink(tmp)  # fitsio wants to create the file itself
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
 
 #: longest string value that fits on one card ('...' after "KEY     = ")
 _CARD_STRING = 68

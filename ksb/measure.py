@@ -48,21 +48,29 @@ class MeasureConfig(Config):
 
     box_factor: float = param(3.0, "rg", "integration box |dx|, |dy| <= box_factor * rg "
                               "(Erben et al. 2001, sect. 5: 3); also the aperture radius for "
-                              "flux and rh", ge=0.5)
-    max_iter: int = param(30, "", "centroid iterations cap (flag NOCONVERGE)", ge=1)
-    tol: float = param(1e-4, "pix", "centroid converged when a step is below this", ge=0.0)
+                              "flux and rh", ge=0.5, le=20.0)
+    max_iter: int = param(30, "", "centroid iterations cap (flag NOCONVERGE)", ge=1,
+                         le=1000)
+    tol: float = param(1e-4, "pix", "centroid converged when a step is below this", ge=0.0,
+                        le=10.0)
     max_shift: float = param(2.0, "pix", "flag WANDER and stop when the centroid moves "
-                             "further than this from the PEAKS position", ge=0.0)
+                             "further than this from the PEAKS position", ge=0.0,
+                             le=1000.0)
     sky: float = param(None, "ADU", "fixed sky level to subtract instead of each object's "
-                       "annulus estimate (0 for sky-subtracted images)")
-    sky_inner: float = param(5.0, "rg", "inner radius of the sky annulus", ge=0.0)
-    sky_inner_min: float = param(6.0, "pix", "the inner radius is at least this", ge=0.0)
-    sky_width: float = param(10.0, "pix", "width of the sky annulus", ge=1.0)
+                       "annulus estimate (0 for sky-subtracted images)", ge=-1e30,
+                       le=1e30)
+    sky_inner: float = param(5.0, "rg", "inner radius of the sky annulus", ge=0.0,
+                              le=100.0)
+    sky_inner_min: float = param(6.0, "pix", "the inner radius is at least this", ge=0.0,
+                                  le=1000.0)
+    sky_width: float = param(10.0, "pix", "width of the sky annulus", ge=1.0,
+                              le=1000.0)
     sigma_sky: float = param(None, "ADU", "sky noise sigma for snr; default: median of the "
-                             "annuli's clipped sigma", gt=0.0)
-    saturate: float = param(None, "ADU", "saturation level; default: header SATURATE")
+                             "annuli's clipped sigma", ge=1e-30, le=1e30)
+    saturate: float = param(None, "ADU", "saturation level; default: header SATURATE",
+                            ge=-1e30, le=1e30)
     magzp: float = param(None, "mag", "magnitude zero-point; default: header MAGZP, else "
-                         f"{DEFAULT_MAGZP:g}")
+                         f"{DEFAULT_MAGZP:g}", ge=-100.0, le=100.0)
     #: at most this many annulus pixels are used (evenly thinned)
     sky_max_pixels: int = 256
     #: pixels per processing chunk (bounds memory: ~25 float64 arrays of this
@@ -270,9 +278,18 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
     ix0 = np.rint(np.clip(x0, -2**40, 2**40)).astype(np.int64)
     iy0 = np.rint(np.clip(y0, -2**40, 2**40)).astype(np.int64)
     rg_safe = np.where(good_in, rg, 1.0)
+    # An integration box wider than the image (rg = 1e6 in a PEAKS table) lies off
+    # the image wherever the object is: flagged EDGE and not measured, so that its
+    # stamp (more pixels than the image has) is never allocated.
+    huge = good_in & (2 * (cfg.box_factor * rg_safe + cfg.max_shift) + 3 > max(nx, ny))
+    flags[huge] |= F.EDGE
+    rg_safe[huge] = 1.0
     half = stamp_half_size(rg_safe, cfg)
     _, r_out = _annulus(rg_safe, cfg)
-    pad = int(max(half.max(), np.ceil(r_out.max()) + 1)) + 1
+    # likewise a sky annulus wider than the image: no sky (NOSKY)
+    no_annulus = r_out > max(nx, ny)
+    r_pad = r_out[~no_annulus].max() if (~no_annulus).any() else 0.0
+    pad = int(max(half.max(), np.ceil(r_pad) + 1)) + 1
     far = (ix0 < -pad) | (ix0 >= nx + pad) | (iy0 < -pad) | (iy0 >= ny + pad)
     flags[far] |= F.EDGE
     ix0 = np.clip(ix0, -pad, nx + pad - 1)
@@ -291,7 +308,9 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
 
     # 1. sky
     if cfg.sky is None or cfg.sigma_sky is None:
-        level, sig_local = local_sky(padded, ix0, iy0, rg_safe, cfg)
+        level, sig_local = np.full(n, np.nan), np.full(n, np.nan)
+        ok = ~no_annulus
+        level[ok], sig_local[ok] = local_sky(padded, ix0[ok], iy0[ok], rg_safe[ok], cfg)
     if cfg.sky is None:
         sky = level
         flags[~np.isfinite(sky)] |= F.NOSKY
@@ -338,7 +357,7 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
     with np.errstate(divide="ignore", invalid="ignore"):
         magzp = DEFAULT_MAGZP if cfg.magzp is None else cfg.magzp
         out["mag"] = np.where(out["flux"] > 0, magzp - 2.5 * np.log10(out["flux"]), np.nan)
-    bad_rows = ~good_in | far  # nothing measurable there
+    bad_rows = ~good_in | far | huge  # nothing measurable there
     for name in out.dtype.names:
         if out.dtype[name].kind == "f" and name not in ("xin", "yin", "rg"):
             out[name][bad_rows] = np.nan

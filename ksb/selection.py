@@ -44,15 +44,19 @@ class SelectionConfig(Config):
     """Parameters of :func:`select` (the paper's cuts; 0 or None switches one off)."""
 
     border: float = param(3.0, "rg", "cut objects closer than this to the image border "
-                          "(Erben et al. 2001, sect. 5, step 3; 0 = off)", ge=0.0)
+                          "(Erben et al. 2001, sect. 5, step 3; 0 = off)", ge=0.0,
+                          le=100.0)
     max_dpos: float = param(0.1, "pix", "cut objects whose weighted centroid is further than "
-                            "this from the PEAKS position (step 3; blends; 0 = off)", ge=0.0)
+                            "this from the PEAKS position (step 3; blends; 0 = off)", ge=0.0,
+                            le=1000.0)
     neighbour: float = param(3.0, "rg", "cut objects with another object closer than this "
-                             "(step 4; 0 = off)", ge=0.0)
+                             "(step 4; 0 = off)", ge=0.0, le=100.0)
     reject_flags: int = param(DEFAULT_REJECT, "", "cut objects with any of these flag bits "
-                              "(see README; NEGEIG and NEGFLUX are always cut)", ge=0)
+                              "(see README; NEGEIG and NEGFLUX are always cut)", ge=0,
+                              le=2**31 - 1)
     snr_min: float = param(None, "", "cut galaxies below this S/N (off by default: the paper "
-                           "uses all objects, the weights take care of the noisy ones)", ge=0.0)
+                           "uses all objects, the weights take care of the noisy ones)", ge=0.0,
+                           le=1e6)
 
 
 @dataclass

@@ -214,11 +214,13 @@ class ShearConfig(Config):
     is the tool's --seed."""
 
     rh_min: float = param(None, "pix", "galaxies have r_h above this; default: the upper "
-                          "edge of the stellar locus in PSFMODEL (RHMAX)", ge=0.0)
+                          "edge of the stellar locus in PSFMODEL (RHMAX)", ge=0.0,
+                          le=1000.0)
     mag_min: float = param(None, "mag", "galaxies are fainter than this; default: the "
-                           "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one")
+                           "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one",
+                           ge=-100.0, le=100.0)
     pg_min: float = param(0.0, "", "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
-                          "(P^g <= 0 objects carry no shear signal)")
+                          "(P^g <= 0 objects carry no shear signal)", ge=-10.0, le=10.0)
     q_scale: str = param("star", "", "q* for the anisotropy correction: 'star' = measured at "
                          "the stars' own scale (Erben et al. 2001), 'rg' = the stars "
                          "remeasured with the galaxy's weight scale (Hoekstra et al. 1998; "
@@ -227,14 +229,15 @@ class ShearConfig(Config):
                            "choice), 'rg' = its median over the pg_knn nearest galaxies in rg "
                            "(the paper's P^g_smooth, sect. 4.1), which removes the noise bias "
                            "of the tensor inverse", choices=("none", "rg"))
-    pg_knn: int = param(20, "", "neighbours in rg for --pg-smooth rg", ge=1)
+    pg_knn: int = param(20, "", "neighbours in rg for --pg-smooth rg", ge=1, le=10000)
     knn: int = param(20, "", "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
-                     "the galaxy itself included (Erben et al. 2001, sect. 5: 20)", ge=1)
+                     "the galaxy itself included (Erben et al. 2001, sect. 5: 20)", ge=1,
+                     le=10000)
     snr_axis: str = param("log", "", "S/N axis of the weight space: log10(S/N) or S/N, "
                           "divided by its robust spread (rg is divided by its own)",
                           choices=("log", "linear"))
     nboot: int = param(200, "", "bootstrap resamplings for the errors of the field means",
-                       ge=2)
+                       ge=2, le=100000)
     seed: int = 0
 
 

@@ -325,7 +325,7 @@ def test_empty_and_bad_images():
         img = np.zeros((256, 256))
         img[100:103, 100:103] = 1.0  # noise-free: every mesh cell has sigma 0
         detect(img)
-    with pytest.raises(ConfigError, match="sigma_sky: 0 must be above 0"):
+    with pytest.raises(ConfigError, match="sigma_sky: 0 is below the minimum 1e-30"):
         FindConfig(sigma_sky=0.0)
     with pytest.raises(ConfigError, match="rf_max: 1 must exceed rf_min"):
         FindConfig(rf_min=2.0, rf_max=1.0)

@@ -205,9 +205,9 @@ def test_psf_model_file_round_trip(tmp_path):
     m = _model()
     m.q_scales = np.array([2.0, 4.0])
     m.q_coef = np.stack([m.coef, -m.coef])
-    stars = np.zeros(3, dtype=[("id", "i8"), ("x", "f8"), ("used", "i2")])
+    stars = np.zeros(3, dtype=[("id", "i8"), ("x", "f8"), ("y", "f8"), ("used", "i2")])
     path = str(tmp_path / "psf.fits")
-    psffile.write(path, m, stars, cards=[("KSBTOOL", "test", "")])
+    psffile.write(path, m, stars)  # KSBTOOL = ksb-psffit: the mark read() wants
     back, st, head = psffile.read(path)
     assert head["ORDER"] == 2 and head["NSTARS"] == 20
     assert back.image_shape == m.image_shape and back.terms == m.terms

@@ -1,9 +1,10 @@
 """The simulator does not import the analysis.
 
 Each module of ksb.sim, imported by itself in a fresh interpreter, may pull
-in ksb.sim and the shared core only (errors, config, schema, FITS I/O,
-flags, cache, provenance, progress, threads, the WCS): the simulations that test the
-analysis must not share its code.
+in ksb.sim and the shared core only (errors, config, schema, FITS I/O and
+its atomic outputs, flags, cache, provenance, progress, threads, the memory
+limit, the WCS): the simulations that test the analysis must not share its
+code.
 """
 
 import json
@@ -14,7 +15,8 @@ import sys
 import ksb.sim
 
 CORE = {"ksb", "ksb.errors", "ksb.config", "ksb.schema", "ksb.fits", "ksb.flags", "ksb.cache",
-        "ksb.provenance", "ksb.progress", "ksb.threads", "ksb.wcs", "ksb._version"}
+        "ksb.provenance", "ksb.progress", "ksb.threads", "ksb.wcs", "ksb._version",
+        "ksb.outputs", "ksb.memory"}
 MODULES = ["ksb.sim"] + sorted(f"ksb.sim.{m.name}" for m in pkgutil.iter_modules(ksb.sim.__path__))
 PROBE = ("import json, sys; import {0}; "
          "print(json.dumps(sorted(m for m in sys.modules if m.startswith('ksb'))))")

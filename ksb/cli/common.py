@@ -11,9 +11,23 @@ and returns the exit status, so tests call it directly:
 * 130 interrupted; 143 terminated (SIGTERM: a batch system cancelling it).
 
 Every tool also takes ``--threads N`` (FFT workers and BLAS threads,
-:mod:`ksb.threads`; default the CPUs this process may use), ``-v`` and
-``-q`` (:class:`ksb.progress.RunLog`: off a terminal, timestamped start and
-end lines).  With ``KSB_FAILURE_FILE`` set, a run that fails (status 1 or 2)
+:mod:`ksb.threads`; default the CPUs this process may use), ``--max-memory
+GB`` (a run whose estimated memory exceeds it is refused before it starts,
+:mod:`ksb.memory`; default the machine's memory), ``-v`` and ``-q``
+(:class:`ksb.progress.RunLog`: off a terminal, timestamped start and end
+lines).
+
+Before any work the frame checks the files: every input exists; every
+output can be written (:func:`ksb.outputs.check`: its directory exists and
+is writable, its name is not too long, it is not a directory or a device)
+and is none of the inputs (config files and the ``--mask``, ``--weight``
+and ``--flag-map`` maps included) nor another output, compared by identity
+(:func:`ksb.outputs.same_file`: a symbolic or hard link to an input is that
+input).  Python warnings raised during a run never reach stderr as
+tracebacks: with ``-v`` each is one line, otherwise they are dropped (the
+run's own messages and its one-line error say what matters).
+
+With ``KSB_FAILURE_FILE`` set, a run that fails (status 1 or 2)
 writes there one JSON line: the tool, the status and its one-line error
 (how a grid records which step of a field failed and why).
 """
@@ -24,11 +38,12 @@ import signal
 import sys
 import threading
 import traceback
+import warnings
 
 import click
 import numpy as np
 
-from .. import __version__, progress, provenance, threads
+from .. import __version__, memory, outputs, progress, provenance, threads
 from .. import config as cfg
 from ..config import Option
 from ..errors import ConfigError, InputError, KsbError
@@ -44,6 +59,9 @@ CONVENTIONS = (
 
 #: options shared by several tools, declared here once
 MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
+
+#: options that name input files (pixel maps): never an output's name
+FILE_OPTIONS = ("mask", "weight", "flag_map")
 
 
 def _click_option(o):
@@ -80,7 +98,8 @@ def _terminate(signum, frame):
 class Run:
     """What a tool's ``run`` function receives."""
 
-    def __init__(self, tool, inputs, output, config, quiet, argv, verbose=False, nthreads=1):
+    def __init__(self, tool, inputs, output, config, quiet, argv, verbose=False, nthreads=1,
+                 max_memory=None):
         self.tool = tool
         self.inputs = inputs      # role -> path
         self.output = output      # path of -o
@@ -88,6 +107,7 @@ class Run:
         self.quiet = quiet
         self.argv = argv
         self.threads = nthreads   # --threads
+        self.max_memory = max_memory  # --max-memory, bytes (None: the machine's)
         self.messages = progress.RunLog(tool.name, quiet, verbose)
 
     def cards(self, previous=()):
@@ -129,11 +149,13 @@ class Tool:
         Further --help text (output columns, method), after the summary.
     seed : bool
         Whether the tool takes ``--seed N``.
-    outputs : sequence of str
+    outputs : sequence of str or (str, tuple of str)
         Names of the options that are further output files (``truth``,
-        ``regions``, ...).  With -o they must all differ from each other and
-        from the inputs, and their directories must exist: checked before any
-        work is done.
+        ``regions``, ...), or (name, suffixes) for an option that is a
+        prefix of several files (``("plot", ("_rhmag.png", ...))``).  With
+        -o they must all differ from each other and from the inputs, and
+        each must be writable (:func:`ksb.outputs.check`): checked before
+        any work is done.
     configs : sequence of Config classes
         The config dataclasses the options make (``MeasureConfig``): each is
         built once before the run, so that its checks fail early and name
@@ -141,10 +163,15 @@ class Tool:
     stdout : bool
         Whether -o may be left out: the run then writes its text to stdout
         (``Run.output`` is None).
+    estimate : callable(Run) -> sequence of (bytes, what, source), optional
+        The parts of the memory the run will need, from its inputs (image
+        sizes from their headers, table rows, options): their sum is checked
+        against --max-memory before the run starts
+        (:func:`ksb.memory.require`), the message naming the largest.
     """
 
     def __init__(self, name, section, summary, inputs, options, run, description="",
-                 seed=False, outputs=(), configs=(), stdout=False):
+                 seed=False, outputs=(), configs=(), stdout=False, estimate=None):
         self.name = name
         self.section = section
         self.summary = summary
@@ -152,12 +179,13 @@ class Tool:
         self.options = tuple(options)
         if seed:
             self.options += (Option("seed", int, 0, "", "random seed; same inputs + same "
-                                    "seed = identical output", ge=0),)
+                                    "seed = identical output", ge=0, le=2**63 - 1),)
         self.run = run
         self.description = description
         self.outputs = tuple(outputs)
         self.configs = tuple(configs)
         self.stdout = stdout
+        self.estimate = estimate
 
     # -- click -----------------------------------------------------------------
     def command(self):
@@ -189,10 +217,15 @@ class Tool:
                                    "as YAML (which -c reads back) and exit"))
         for o in self.options:
             params.append(_click_option(o))
-        params.append(click.option("--threads", "threads", type=click.IntRange(min=1),
+        params.append(click.option("--threads", "threads", type=click.IntRange(1, 4096),
                                    default=None, metavar="N", help="threads for the FFTs and "
                                    "BLAS [default: the CPUs this process may use (its affinity, "
                                    f"as a batch system sets it), here {threads.available()}]"))
+        params.append(click.option("--max-memory", "max_memory", type=float, default=None,
+                                   metavar="GB", help="refuse, before it starts, a run whose "
+                                   "estimated memory exceeds this many GB (1e9 bytes) "
+                                   "[default: the memory of this machine or of its control "
+                                   f"group, here {memory.available() / memory.GB:.3g}]"))
         params.append(click.option("-q", "--quiet", is_flag=True, default=False,
                                    help="no progress or messages on stderr"))
         params.append(click.option("-v", "--verbose", is_flag=True, default=False,
@@ -252,29 +285,37 @@ class Tool:
         record = os.environ.get("KSB_FAILURE_FILE")
         if record and status in (1, 2):
             try:
-                with open(record, "w") as fh:
+                with outputs.atomic_output(record) as tmp, open(tmp, "w") as fh:
                     fh.write(json.dumps({"step": self.name, "status": status,
                                          "error": message}) + "\n")
-            except OSError:
+            except (OSError, InputError):
                 pass  # the one-line error above says it all
         return status
 
-    def _check_outputs(self, output, extra, inputs):
-        """Outputs differ from each other and from the inputs; their directories exist."""
+    def _output_names(self, output, config):
+        """Every file the run will write: -o and the output options."""
+        names = [output] if output is not None else []
+        for entry in self.outputs:
+            name, suffixes = (entry, ("",)) if isinstance(entry, str) else entry
+            if config.get(name):
+                names += [config[name] + sfx for sfx in suffixes]
+        return names
+
+    def _check_outputs(self, outs, inputs):
+        """Outputs differ from each other and from every input file (by identity:
+        links count), and each can be written (:func:`ksb.outputs.check`)."""
         from ..fits import split_spec
 
-        ins = {os.path.abspath(split_spec(p)[0]): role for role, p in inputs.items()}
-        outs = set()
-        for path in [p for p in (output, *extra) if p is not None]:
-            full = os.path.abspath(path)
-            if full in ins:
-                raise InputError(f"the output would overwrite an input file ({ins[full]})",
-                                 path)
-            if full in outs:
+        seen = []
+        for path in outs:
+            for role, p in inputs.items():
+                if outputs.same_file(path, split_spec(p)[0]):
+                    raise InputError(f"the output would overwrite an input file ({role})",
+                                     path)
+            if any(outputs.same_file(path, other) for other in seen):
                 raise InputError("two outputs are the same file", path)
-            if not os.path.isdir(os.path.dirname(full)):
-                raise InputError("output directory does not exist", path)
-            outs.add(full)
+            outputs.check(path)
+            seen.append(path)
 
     def _check_configs(self, run):
         """Build every config dataclass the options belong to, so that their
@@ -306,6 +347,10 @@ class Tool:
         config_path = kw.pop("config") or ()
         quiet, verbose = kw.pop("quiet"), kw.pop("verbose")
         nthreads = kw.pop("threads") or threads.available()
+        max_memory = kw.pop("max_memory")
+        if max_memory is not None and not (0 < max_memory < float("inf")):
+            raise ConfigError(f"{max_memory:g} is not a positive number of GB", "--max-memory")
+        max_memory = None if max_memory is None else max_memory * memory.GB
         from_cli = {}
         for o in self.options:
             raw = kw.pop(o.name.replace(".", "__"), None)
@@ -317,22 +362,41 @@ class Tool:
         if print_config:
             sys.stdout.write(cfg.to_yaml(config, self.section))
             return 0
-        self._check_outputs(output, [config[o] for o in self.outputs if config[o]], inputs)
-        run = Run(self, inputs, output, config, quiet, [self.name, *argv], verbose, nthreads)
+        files = dict(inputs)
+        files.update({f"--{o.replace('_', '-')}": config[o] for o in FILE_OPTIONS
+                      if config.get(o)})
+        files.update({f"-c {p}": cfg.find(p) for p in config_path})
+        self._check_outputs(self._output_names(output, config), files)
+        run = Run(self, inputs, output, config, quiet, [self.name, *argv], verbose, nthreads,
+                  max_memory)
         flags = {o.name: o.flag for o in self.options}
         try:
             self._check_configs(run)
         except ConfigError as exc:  # a cross-field check: name the flag the user knows
             raise ConfigError(exc.problem, flags.get(exc.source, exc.source)) from None
+        if self.estimate is not None:
+            # the whole run's memory, named after its largest part
+            parts = list(self.estimate(run))
+            if parts:
+                _, what, source = max(parts, key=lambda p: p[0])
+                with memory.limit(max_memory):
+                    memory.require(memory.BASE + sum(p[0] for p in parts), what, source)
         progress.set_verbose(verbose)
         run.messages.start(" ".join([*inputs.values(), "->", output or "stdout"])
                            + f", {nthreads} thread{'s' * (nthreads > 1)}"
                            + (f" (BLAS via {threads.blas_control()})" if verbose else ""))
+        caught = []
         try:
-            with np.errstate(all="ignore"), threads.limit(nthreads):
+            with np.errstate(all="ignore"), threads.limit(nthreads), \
+                    memory.limit(max_memory), warnings.catch_warnings():
+                # a warning is one line with -v, never a traceback-like pair of lines
+                warnings.showwarning = lambda message, category, *a, **k: caught.append(
+                    f"{category.__name__}: {message}")
                 self.run(run)
         except BaseException as exc:
             run.messages.flush(start=isinstance(exc, KeyboardInterrupt))
             raise
+        for text in dict.fromkeys(caught):  # each once, in order
+            run.detail(f"warning: {' '.join(text.split())}")
         run.messages.end()
         return 0

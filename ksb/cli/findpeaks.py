@@ -4,13 +4,13 @@ import contextlib
 
 import numpy as np
 
-from .. import api, regions, schema
+from .. import api, memory, regions, schema
 from .. import flags as F
 from .. import scalespace as ss
 from .. import wcs as skywcs
 from ..config import Option
 from ..detect import FindConfig
-from ..fits import atomic_output, write_table
+from ..fits import atomic_output, image_shape, write_table
 from ..progress import Progress
 from ..provenance import merge
 from .common import Tool
@@ -49,6 +49,13 @@ DESCRIPTION = (
     "WCS cards are copied into the header. Header: SIGSKY, "
     "SKYLEVEL (median background), NLEVELS, SATURATE, NBADPIX."
 )
+
+
+def estimate(r):
+    """The memory of the filter levels, from the image size (its header)."""
+    ny, nx = image_shape(r.inputs["IMAGE"], r.config["hdu"])
+    per = memory.FINDPEAKS_PER_PIXEL + (16 if r.config["weight"] else 0)
+    return [(per * ny * nx, f"a {nx} x {ny} image", r.inputs["IMAGE"])]
 
 
 def run(r):
@@ -94,7 +101,7 @@ TOOL = Tool(
       "multi-extension file; sky need not be subtracted; NaN = bad pixel; header "
       "SATURATE and the WCS used if present)."))],
     OPTIONS, run, DESCRIPTION, outputs=("regions",),
-    configs=(FindConfig,))
+    configs=(FindConfig,), estimate=estimate)
 
 
 def main(argv=None):

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from .. import api, schema
+from .. import api, memory, schema
 from .. import flags as F
 from .. import wcs as skywcs
 from ..config import Option
-from ..fits import write_table
+from ..fits import image_shape, table_rows, write_table
 from ..measure import MeasureConfig
 from ..progress import Progress
 from ..provenance import merge
@@ -15,7 +15,7 @@ from .inputs import COLUMNS, MAPS, MASK, maps
 
 #: ksb-measure's own options (file-level); the measurement's are MeasureConfig's
 RG = Option("rg", float, None, "pix", "Gaussian weight scale (sigma of W) for every object, "
-            "instead of PEAKS' rg column", ge=0.05)
+            "instead of PEAKS' rg column", ge=0.05, le=1e4)
 
 OPTIONS = (RG,) + MeasureConfig.options() + MAPS + (COLUMNS,)
 __all__ = ["MASK", "OPTIONS", "TOOL", "main"]
@@ -41,6 +41,17 @@ DESCRIPTION = (
     "failures are NaN plus flag bits " + ", ".join(f"{f.name}={f.bit}" for f in F.FLAGS[:8])
     + "."
 )
+
+
+def estimate(r, image="IMAGE", table="PEAKS"):
+    """The memory of the measurement: the image and its padded copy (its size
+    from the header), one chunk of stamps, the table's rows."""
+    ny, nx = image_shape(r.inputs[image], r.config["hdu"])
+    npix = ny * nx
+    stamps = min(MeasureConfig.chunk_pixels, npix)
+    return [(memory.MEASURE_PER_PIXEL * npix + memory.MEASURE_PER_STAMP_PIXEL * stamps,
+             f"a {nx} x {ny} image", r.inputs[image]),
+            (memory.PER_ROW * table_rows(r.inputs[table]), "the table", r.inputs[table])]
 
 
 def run(r):
@@ -71,7 +82,7 @@ TOOL = Tool(
      ("PEAKS", ("FITS table of positions (from ksb-findpeaks, or a SExtractor catalogue "
                 "with --columns sextractor; FILE[EXT] for another table HDU)."))],
     OPTIONS, run, DESCRIPTION,
-    configs=(MeasureConfig,))
+    configs=(MeasureConfig,), estimate=estimate)
 
 
 def main(argv=None):

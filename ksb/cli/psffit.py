@@ -17,6 +17,7 @@ from ..psf.file import write as write_psfmodel
 from ..selection import REQUIRED, SelectionConfig
 from .common import Tool
 from .inputs import MAPS
+from .measure import estimate as measure_estimate
 
 #: ksb-measure options that matter when the stars are remeasured: all of the
 #: measurement's but the header overrides (ksb-psffit has its own --saturate), and
@@ -124,7 +125,8 @@ TOOL = Tool(
                 "every filter scale; FILE[EXT] or --hdu for one extension; the weight and "
                 "flag maps mask pixels there)."))],
     OPTIONS, run, DESCRIPTION,
-    configs=(SelectionConfig, StarSelectConfig, FitConfig))
+    configs=(SelectionConfig, StarSelectConfig, FitConfig),
+    estimate=lambda r: measure_estimate(r, "IMAGE", "SHAPES"))
 
 
 def main(argv=None):

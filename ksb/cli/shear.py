@@ -1,18 +1,24 @@
 """ksb-shear SHAPES PSFMODEL -o SHEAR: PSF correction, shear estimators, field means."""
 
+import contextlib
 import json
 import math
 
-from .. import api, schema
+from .. import api, memory, schema
 from .. import wcs as skywcs
-from ..fits import read_table, write_table
+from ..config import Option
+from ..fits import atomic_output, read_table, table_rows, write_table
 from ..provenance import merge
 from ..psf.file import read as read_psfmodel
 from ..selection import REQUIRED, SelectionConfig
 from ..shear import ShearConfig
 from .common import Tool
 
-OPTIONS = SelectionConfig.options() + ShearConfig.options()
+#: ksb-shear's own option (a file); the estimation's are ShearConfig's
+JSON = Option("json", str, None, "", "also write the JSON summary line (as on stdout) to this "
+              "file; it and SHEAR land together or not at all")
+
+OPTIONS = SelectionConfig.options() + ShearConfig.options() + (JSON,)
 
 #: header keyword -> (FieldShear attribute, component)
 SUMMARY = (("G1", "g", 0), ("G2", "g", 1), ("G1ERR", "g_err", 0), ("G2ERR", "g_err", 1),
@@ -62,6 +68,15 @@ def _num(v):
     return v if math.isfinite(v) else None
 
 
+def estimate(r):
+    """The memory of the k-nearest-neighbour weights and the table, from its rows."""
+    c, path = r.config, r.inputs["SHAPES"]
+    n = table_rows(path)
+    k = min(c["knn"], n) + min(c["pg_knn"], n)
+    return [(memory.PER_ROW * n + memory.SHEAR_PER_NEIGHBOUR * n * k,
+             f"a table of {n} rows", path), (64 * c["nboot"], "the bootstrap", "--nboot")]
+
+
 def run(r):
     c = r.config
     shapes_path, model_path = r.inputs["SHAPES"], r.inputs["PSFMODEL"]
@@ -98,8 +113,15 @@ def run(r):
         cards += skywcs.cards(shead)
     for name, count in counts.items():
         cards.append((f"NCUT{name[:4].upper()}", int(count), f"objects removed by '{name}'"))
-    write_table(r.output, table, header=cards, table_name="shear", extname="SHEAR")
-    print(json.dumps(summary), flush=True)
+    line = json.dumps(summary)
+    # SHEAR and the JSON file land together or not at all
+    with contextlib.ExitStack() as stack:
+        if c["json"]:
+            tmp = stack.enter_context(atomic_output(c["json"]))
+            with open(tmp, "w") as fh:
+                fh.write(line + "\n")
+        write_table(r.output, table, header=cards, table_name="shear", extname="SHEAR")
+    print(line, flush=True)
     r.log(f"{fs.ngal} galaxies; tensor g = ({fs.g[0]:+.4f} +- {fs.g_err[0]:.4f}, "
           f"{fs.g[1]:+.4f} +- {fs.g_err[1]:.4f}), scalar g = ({fs.g_s[0]:+.4f} +- "
           f"{fs.g_s_err[0]:.4f}, {fs.g_s[1]:+.4f} +- {fs.g_s_err[1]:.4f}) -> {r.output}")
@@ -113,7 +135,7 @@ TOOL = Tool(
     [("SHAPES", "FITS table from ksb-measure."),
      ("PSFMODEL", "PSF model from ksb-psffit for the same image.")],
     OPTIONS, run, DESCRIPTION, seed=True,
-    configs=(SelectionConfig, ShearConfig))
+    configs=(SelectionConfig, ShearConfig), estimate=estimate, outputs=("json",))
 
 
 def main(argv=None):

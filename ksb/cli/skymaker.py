@@ -1,17 +1,28 @@
 """ksb-skymaker CATALOG -o IMAGE: simulate an image (E. Bertin's SkyMaker)."""
 
 import contextlib
+import gzip
+import os
 
 import numpy as np
 
-from .. import config
+from .. import config, memory
 from .. import wcs as skywcs
 from ..config import Option
-from ..fits import atomic_output, read_table, split_spec, write_image, write_table
+from ..errors import InputError
+from ..fits import (
+    atomic_output,
+    check_numeric,
+    read_table,
+    split_spec,
+    table_rows,
+    write_image,
+    write_table,
+)
 from ..progress import Progress
 from ..provenance import merge
-from ..sim.skylist import read_skymaker_list
-from ..sim.skymaker import SkyConfig, header_cards, simulate, wcs_cards
+from ..sim.skylist import parse_skymaker_list, read_skymaker_list
+from ..sim.skymaker import GALAXY_COLUMNS, SkyConfig, header_cards, simulate, wcs_cards
 from .common import Tool
 
 #: the image's options are SkyConfig's (psf.* from its PSFConfig); these are the run's own
@@ -42,18 +53,76 @@ DESCRIPTION = (
 
 def read_catalog(path, rng):
     """A FITS table (ksb-stuff catalogue; ``FILE[EXT]`` allowed) or a SkyMaker ASCII
-    list; returns the table and its HISTORY (empty for a list)."""
-    with open(split_spec(path)[0], "rb") as fh:
+    list, either of them gzipped; returns the table and its HISTORY (empty for a
+    list).  An empty file, a list without an object line or a file that is
+    neither is an InputError (a catalogue that says nothing is a mistake, not an
+    image of stars only); a FITS table without rows is a valid empty catalogue."""
+    name = split_spec(path)[0]
+    if os.path.isdir(name):
+        raise InputError("is a directory, not a catalogue", path)
+    if not os.path.isfile(name):
+        raise InputError("is not a regular file (a device, pipe or socket), not a catalogue",
+                         path)
+    with open(name, "rb") as fh:
         head = fh.read(9)
+    packed = head[:2] == b"\x1f\x8b"
+    if packed:  # gzip, as CFITSIO reads it: look inside
+        try:
+            with gzip.open(name, "rb") as fh:
+                head = fh.read(9)
+        except (OSError, EOFError) as exc:
+            raise InputError(f"not a readable gzip file ({type(exc).__name__})", path) from None
+    if not head:
+        raise InputError("is empty: neither a FITS table nor a SkyMaker list", path)
     if head.startswith(b"SIMPLE"):
         table, header = read_table(path, required=("x", "y", "mag"))
+        check_numeric(table, GALAXY_COLUMNS + ("id", "code", "bulge_n"), path)
         return table, header.get("HISTORY", [])
-    return read_skymaker_list(path, rng=rng), []
+    if packed:
+        try:
+            with gzip.open(name, "rt", encoding="ascii") as fh:
+                text = fh.read()
+        except (OSError, EOFError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read as an ASCII list ({type(exc).__name__})",
+                             path) from None
+        table = parse_skymaker_list(text, source=path, rng=rng)
+    else:
+        table = read_skymaker_list(path, rng=rng)
+    if len(table) == 0:
+        raise InputError("holds no object line (100 for a star, 200 or 210 for a galaxy): "
+                         "neither a SkyMaker list nor a FITS table", path)
+    return table, []
 
 
 def sky_config(path=None):
     """The :class:`SkyConfig` a YAML file gives ksb-skymaker (validated, defaults filled)."""
     return SkyConfig.from_values(config.load(path, TOOL.options, "skymaker") if path else {})
+
+
+def estimate(r):
+    """The memory of the image with its aureole margin, the optical PSF and the
+    objects (catalogue rows, internal stars), from the options."""
+    cfg = r.make(SkyConfig)
+    m = cfg.margin
+    h, w = cfg.ny + 2 * m, cfg.nx + 2 * m
+    parts = [(memory.SKYMAKER_PER_PIXEL * h * w,
+              f"a {cfg.nx} x {cfg.ny} image" + (f" (with its {m}-pixel aureole margin)"
+                                                if m else ""), "--nx, --ny")]
+    if cfg.psf.model == "optical":
+        parts.append((memory.OPTICS_PER_PIXEL * cfg.psf.optics_size ** 2,
+                      f"the optical PSF on {cfg.psf.optics_size}^2 pixels",
+                      "--psf-optics-size"))
+    area = h * w * (cfg.pixscale / 3600.0) ** 2
+    parts.append((memory.SKYMAKER_PER_OBJECT * cfg.star_density * area,
+                  f"{cfg.star_density * area:.3g} internal stars", "--stars-density"))
+    path = r.inputs["CATALOG"]
+    name = split_spec(path)[0]
+    try:
+        rows = table_rows(path)
+    except InputError:  # a SkyMaker list (or not a catalogue: read_catalog says so)
+        rows = os.path.getsize(name) // 20 if os.path.isfile(name) else 0
+    parts.append((memory.SKYMAKER_PER_OBJECT * rows, f"a catalogue of {rows} rows", path))
+    return parts
 
 
 def run(r):
@@ -96,7 +165,7 @@ TOOL = Tool(
                   "in deg) or a SkyMaker ASCII list (100 star: x y mag; 200 galaxy: x y mag "
                   "bt bulge_re bulge_q bulge_pa disk_h disk_q disk_pa [z]; 210: as 200 with "
                   "the Sersic n after bt)."))],
-    OPTIONS, run, DESCRIPTION, seed=True, outputs=("truth", "psf_out"))
+    OPTIONS, run, DESCRIPTION, seed=True, outputs=("truth", "psf_out"), estimate=estimate)
 
 
 def main(argv=None):

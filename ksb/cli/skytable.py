@@ -16,9 +16,9 @@ OPTIONS = (
     Option("reals", str, "1 2 3 4 5 6 7 8 9 10", "", "the images I of each cell (<I>/ "
            "directories; <I>r for a ring twin), pasted together in this order"),
     Option("nboot", int, 200, "", "bootstrap resamplings of each cell's pasted catalogue",
-           ge=2),
+           ge=2, le=100000),
     Option("seed", int, 1, "", "seed of the bootstrap; same grid + same seed = same table",
-           ge=0),
+           ge=0, le=2**63 - 1),
     Option("tag", str, "", "", "read every field's shear_TAG.{json,fits} (a ksb-shear "
            "variant) instead of shear.*, and write cells_TAG.csv etc."),
     Option("skip_failed", bool, False, "", "make the table from the fields that finished, "

@@ -17,7 +17,8 @@ OPTIONS = StuffConfig.options() + (
     Option("g2", float, 0.0, "", "reduced shear g2 (g2 > 0 stretches along x = y)",
            ge=-1.0, le=1.0),
     Option("rotate", float, 0.0, "deg", "add this angle to every intrinsic position angle "
-           "(90 with the same seed: the ring partner, intrinsic ellipticities flipped)"),
+           "(90 with the same seed: the ring partner, intrinsic ellipticities flipped)",
+           ge=-360.0, le=360.0),
     Option("list", str, None, "", "also write SkyMaker's ASCII list (code 200 lines) to "
            "this file"),
 )

@@ -28,7 +28,7 @@ import numpy as np
 from .. import schema
 from ..errors import InputError
 from ..fits import PIXCONV, read_table, write_table
-from .model import Normalisation, PSFModel, PshPsmTable
+from .model import Normalisation, PSFModel, PshPsmTable, poly_terms
 
 
 def _f(v):
@@ -134,6 +134,8 @@ def write(path, model, stars, cards=(), locus=None, info=None):
     # in the STARS header and in the primary header, where a user looks first
     summary = model_cards(model, locus, info)
     head = list(cards) + summary
+    if "KSBTOOL" not in {c[0].upper() for c in head}:  # the mark read() looks for
+        head.insert(0, ("KSBTOOL", "ksb-psffit", "ksb tool that wrote this file"))
     norm = model.norm
     qcards = [("ORDER", int(model.order), "order of the q* polynomials"),
               ("XOFF", norm.xoff, "u = (x - XOFF) / XSCALE"),
@@ -153,18 +155,118 @@ def write(path, model, stars, cards=(), locus=None, info=None):
                 extra_hdus=extra, primary=summary)
 
 
-def _key(header, key, path, cast=float):
+def _key(header, key, path, cast=float, hdu="STARS"):
     if key not in header:
-        raise InputError(f"PSF model header has no {key} (not written by ksb-psffit?)", path)
+        raise InputError(f"PSF model header ({hdu}) has no {key} (not written by "
+                         "ksb-psffit?)", path)
+    value = header[key]
     try:
-        return cast(header[key])
-    except (TypeError, ValueError):
-        raise InputError(f"PSF model header {key} = {header[key]!r} is not a number",
+        if isinstance(value, bool) or isinstance(value, str):
+            raise TypeError
+        out = cast(value)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"PSF model header ({hdu}) {key} = {value!r} is not a number",
                          path) from None
+    if not np.isfinite(out):
+        raise InputError(f"PSF model header ({hdu}) {key} = {value!r} is not finite", path)
+    return out
+
+
+def _bad(path, hdu, problem):
+    return InputError(f"not a PSF model as ksb-psffit writes it: HDU {hdu}: {problem}", path)
+
+
+def _finite(table, cols, path, hdu, rows=None):
+    for c in cols:
+        v = np.asarray(table[c], dtype=float)
+        bad = ~np.isfinite(v) if rows is None else rows & ~np.isfinite(v)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise _bad(path, hdu, f"row {i + 1}: {c} = {v[i]:g} is not finite")
+
+
+def _check_stars(stars, head, path):
+    """The STARS HDU: written by ksb-psffit (KSBTOOL), its header cards valid."""
+    tool = head.get("KSBTOOL")
+    if tool != "ksb-psffit":
+        raise _bad(path, "STARS", f"KSBTOOL is {tool!r}, not 'ksb-psffit'")
+    order = _key(head, "ORDER", path, int)
+    if not 0 <= order <= 6:
+        raise _bad(path, "STARS", f"ORDER = {order} is not 0 ... 6")
+    for key in ("IMNAXIS1", "IMNAXIS2"):
+        if _key(head, key, path, int) < 1:
+            raise _bad(path, "STARS", f"{key} = {head[key]} is not a positive image size")
+    if not _key(head, "RHMAX", path) > 0:
+        raise _bad(path, "STARS", f"RHMAX = {head['RHMAX']} is not a positive radius")
+    for key in ("NSTARS",):
+        if _key(head, key, path, int) < 0:
+            raise _bad(path, "STARS", f"{key} = {head[key]} is negative")
+    return order
+
+
+def _check_qpoly(qpoly, qhead, order, path):
+    """QPOLY: one row per term u^i v^j, i + j <= ORDER, each once; finite coefficients;
+    the normalisation cards finite, the scales positive."""
+    if _key(qhead, "ORDER", path, int, "QPOLY") != order:
+        raise _bad(path, "QPOLY", f"ORDER = {qhead['ORDER']} differs from STARS' {order}")
+    norm = [_key(qhead, k, path, float, "QPOLY") for k in ("XOFF", "XSCALE", "YOFF", "YSCALE")]
+    if not (norm[1] > 0 and norm[3] > 0):
+        raise _bad(path, "QPOLY", "XSCALE and YSCALE must be positive")
+    _finite(qpoly, ("xpow", "ypow", "q1", "q2"), path, "QPOLY")
+    terms = [(int(i), int(j)) for i, j in zip(qpoly["xpow"], qpoly["ypow"])]
+    if sorted(terms) != sorted(poly_terms(order)):
+        raise _bad(path, "QPOLY", f"its rows (xpow, ypow) are not the {len(poly_terms(order))} "
+                   f"terms u^i v^j, i + j <= {order}, each once")
+    return Normalisation(*norm), terms
+
+
+def _check_pshpsm(pshpsm, path):
+    """PSHPSM: rg positive and increasing, nstar >= 0, the mean finite where a scale
+    has stars (NaN where none), sigma and error finite where it has two or more."""
+    _finite(pshpsm, ("rg", "nstar"), path, "PSHPSM")
+    rg = pshpsm["rg"].astype(float)
+    nstar = pshpsm["nstar"].astype(float)
+    if (rg <= 0).any():
+        raise _bad(path, "PSHPSM", "rg must be positive")
+    if (np.diff(rg) <= 0).any():
+        raise _bad(path, "PSHPSM", "rg must increase from row to row")
+    if (nstar < 0).any() or (nstar != np.round(nstar)).any():
+        raise _bad(path, "PSHPSM", "nstar must be a count (integer >= 0)")
+    _finite(pshpsm, ("pshpsm",), path, "PSHPSM", rows=nstar > 0)
+    _finite(pshpsm, ("pshpsm_sig", "pshpsm_err"), path, "PSHPSM", rows=nstar > 1)
+    if not (nstar > 0).any():
+        raise _bad(path, "PSHPSM", "no filter scale has a star")
+
+
+def _check_qpolyrg(qrg, terms, path):
+    """QPOLYRG: for each scale rg the terms of QPOLY, each once; coefficients finite,
+    or NaN for the whole of a scale that had too few stars."""
+    _finite(qrg, ("rg", "xpow", "ypow"), path, "QPOLYRG")
+    scales = np.unique(qrg["rg"].astype(float))
+    want = sorted(terms)
+    coef = np.column_stack([qrg["q1"], qrg["q2"]]).astype(float)
+    for s in scales:
+        rows = qrg["rg"].astype(float) == s
+        got = sorted((int(i), int(j)) for i, j in zip(qrg["xpow"][rows], qrg["ypow"][rows]))
+        if got != want:
+            raise _bad(path, "QPOLYRG", f"the rows of rg = {s:g} are not QPOLY's terms, "
+                       "each once")
+        c = coef[rows]
+        if not (np.isfinite(c).all() or np.isnan(c).all()):
+            raise _bad(path, "QPOLYRG", f"the coefficients of rg = {s:g} are neither all "
+                       "finite nor all NaN (a scale without enough stars)")
+    return scales
 
 
 def read(path):
-    """Read a PSF model file.
+    """Read a PSF model file, validating every HDU ksb-psffit writes.
+
+    STARS (KSBTOOL = ksb-psffit; ORDER, IMNAXIS1/2, RHMAX, NSTARS valid), QPOLY
+    (exactly the polynomial's terms, finite coefficients and normalisation),
+    PSHPSM (rg increasing, the means finite wherever a scale has stars) and,
+    when present, QPOLYRG (every scale with QPOLY's terms): a file that is not
+    what ksb-psffit writes (rows reordered, NaN where a number belongs) is
+    refused rather than giving a wrong shear without a word.
 
     Returns
     -------
@@ -175,23 +277,21 @@ def read(path):
     Raises
     ------
     InputError
-        Not a PSF model file, or a part is missing.
+        Not a PSF model file, a part missing or not valid.
     """
-    stars, head = read_table(path, ext="STARS")
+    stars, head = read_table(path, ext="STARS", required=("x", "y", "used"))
+    order = _check_stars(stars, head, path)
     qpoly, qhead = read_table(path, ext="QPOLY", required=("xpow", "ypow", "q1", "q2"),
                               nonempty=True)
-    pshpsm, _ = read_table(path, ext="PSHPSM", required=("rg", "pshpsm", "nstar"),
+    norm, terms = _check_qpoly(qpoly, qhead, order, path)
+    pshpsm, _ = read_table(path, ext="PSHPSM", required=("rg", "pshpsm", "pshpsm_sig",
+                                                          "pshpsm_err", "nstar"),
                            nonempty=True)
-    norm = Normalisation(_key(qhead, "XOFF", path), _key(qhead, "XSCALE", path),
-                         _key(qhead, "YOFF", path), _key(qhead, "YSCALE", path))
-    terms = [(int(i), int(j)) for i, j in zip(qpoly["xpow"], qpoly["ypow"])]
+    _check_pshpsm(pshpsm, path)
     coef = np.column_stack([qpoly["q1"], qpoly["q2"]]).astype(float)
-    n = len(pshpsm)
     table = PshPsmTable(rg=pshpsm["rg"].astype(float), mean=pshpsm["pshpsm"].astype(float),
-                        sigma=(pshpsm["pshpsm_sig"].astype(float)
-                               if "pshpsm_sig" in pshpsm.dtype.names else np.full(n, np.nan)),
-                        err=(pshpsm["pshpsm_err"].astype(float)
-                             if "pshpsm_err" in pshpsm.dtype.names else np.full(n, np.nan)),
+                        sigma=pshpsm["pshpsm_sig"].astype(float),
+                        err=pshpsm["pshpsm_err"].astype(float),
                         nstar=pshpsm["nstar"].astype(np.int32))
     shape = (_key(head, "IMNAXIS2", path, int), _key(head, "IMNAXIS1", path, int))
     meta = {}
@@ -206,18 +306,18 @@ def read(path):
     q_scales = q_coef = None
     try:
         qrg, _ = read_table(path, ext="QPOLYRG", required=("rg", "xpow", "ypow", "q1", "q2"))
-    except InputError:
+    except InputError as exc:
+        if "has no extension" not in exc.problem:
+            raise
         qrg = None   # an older model without per-scale fits
     if qrg is not None and len(qrg):
-        q_scales = np.unique(qrg["rg"].astype(float))
+        q_scales = _check_qpolyrg(qrg, terms, path)
         index = {t: k for k, t in enumerate(terms)}
         q_coef = np.full((len(q_scales), len(terms), 2), np.nan)
-        for row in qrg:
-            k = index.get((int(row["xpow"]), int(row["ypow"])))
-            if k is not None:
-                si = int(np.searchsorted(q_scales, float(row["rg"])))
-                q_coef[si, k] = row["q1"], row["q2"]
-    model = PSFModel(order=int(qhead.get("ORDER", max(i + j for i, j in terms))), terms=terms,
-                     coef=coef, norm=norm, pshpsm=table, image_shape=shape, sigma_q=sigma_q,
-                     meta=meta, q_scales=q_scales, q_coef=q_coef)
+        si = np.searchsorted(q_scales, qrg["rg"].astype(float))
+        k = np.array([index[(int(i), int(j))] for i, j in zip(qrg["xpow"], qrg["ypow"])])
+        q_coef[si, k, 0], q_coef[si, k, 1] = qrg["q1"], qrg["q2"]
+    model = PSFModel(order=order, terms=terms, coef=coef, norm=norm, pshpsm=table,
+                     image_shape=shape, sigma_q=sigma_q, meta=meta, q_scales=q_scales,
+                     q_coef=q_coef)
     return model, stars, head

@@ -54,6 +54,13 @@ def _lstsq(a, b):
     return coef
 
 
+def min_stars(order):
+    """The fewest stars a q* polynomial of ``order`` is fitted to: one more than
+    its terms (so that the scatter sigma_q about it is defined), before and
+    after the clipping alike."""
+    return len(poly_terms(order)) + 1
+
+
 def fit_q(u, v, q, order=2, clip_nsigma=1.0, clip_iter=1, source="stars"):
     """Fit q*_1(u, v) and q*_2(u, v) with 2-D polynomials, clipping outliers.
 
@@ -90,7 +97,7 @@ def fit_q(u, v, q, order=2, clip_nsigma=1.0, clip_iter=1, source="stars"):
     nterm = len(terms)
     finite = np.isfinite(u) & np.isfinite(v) & np.isfinite(q).all(axis=1)
     used = finite.copy()
-    need = nterm + 1
+    need = min_stars(order)
     if used.sum() < need:
         raise InputError(f"{int(used.sum())} stars with a usable q*: a polynomial of order "
                          f"{order} needs at least {need}; lower --order or check the star "
@@ -112,10 +119,11 @@ def fit_q(u, v, q, order=2, clip_nsigma=1.0, clip_iter=1, source="stars"):
                 good = used & (res <= clip_nsigma * sigma[None, :] + slack).all(axis=1)
             if good.sum() == used.sum():
                 break
-            if good.sum() < nterm:
+            if good.sum() < need:
                 raise InputError(f"only {int(good.sum())} stars survive the "
-                                 f"{clip_nsigma:g}-sigma clipping; order {order} needs "
-                                 f"{nterm}: lower --order or raise --clip-nsigma", source)
+                                 f"{clip_nsigma:g}-sigma clipping; a polynomial of order "
+                                 f"{order} needs at least {need}: lower --order or raise "
+                                 "--clip-nsigma", source)
             used = good
             coef = _lstsq(a[used], q[used])
             sigma = sigma_of(used, coef)
@@ -223,11 +231,12 @@ class FitConfig(Config):
                        "(Erben et al. 2001, sect. 5: 2)", ge=0, le=6)
     clip_nsigma: float = param(1.0, "sigma_q", "reject stars deviating by more than this in "
                                "q*_1 or q*_2 and refit (Erben et al. 2001: 1; 0 = no clipping)",
-                               ge=0.0)
-    clip_iter: int = param(1, "", "reject-and-refit rounds (Erben et al. 2001: 1)", ge=0)
+                               ge=0.0, le=100.0)
+    clip_iter: int = param(1, "", "reject-and-refit rounds (Erben et al. 2001: 1)", ge=0,
+                          le=100)
     scales: tuple = param((1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0), "pix",
                           "filter scales rg at which the kept stars are remeasured for "
-                          "<tr P*sh / tr P*sm> (comma-separated)", ge=0.05)
+                          "<tr P*sh / tr P*sm> (comma-separated)", ge=0.05, le=1000.0)
 
     def check(self):
         if not self.scales:

@@ -73,26 +73,28 @@ class StarSelectConfig(Config):
     """
 
     rh_min: float = param(None, "pix", "lower r_h edge of the stellar locus; default: found "
-                          "automatically", ge=0.0)
+                          "automatically", ge=0.0, le=1000.0)
     rh_max: float = param(None, "pix", "upper r_h edge of the stellar locus; default: found "
-                          "automatically", ge=0.0)
+                          "automatically", ge=0.0, le=1000.0)
     mag_bright: float = param(None, "mag", "brightest star magnitude; default: the brightest "
-                              "clean locus object (saturated stars are removed separately)")
+                              "clean locus object (saturated stars are removed separately)",
+                              ge=-100.0, le=100.0)
     mag_faint: float = param(None, "mag", "faintest star magnitude; default: where the locus "
-                             "merges with galaxies and noise")
+                             "merges with galaxies and noise", ge=-100.0, le=100.0)
     bright_fraction: float = param(0.2, "", "fraction of the clean objects (brightest first) "
                                    "searched for the locus r_h (0.5 let the galaxies drown the "
                                    "stars' peak on 8 of 224 paper fields)", ge=0.01, le=1.0)
     nsigma: float = param(3.0, "", "half-width of the locus band in units of its robust "
-                          "scatter in log r_h", ge=0.5, name="locus_nsigma")
+                          "scatter in log r_h", ge=0.5, le=100.0, name="locus_nsigma")
     merge_ratio: float = param(0.5, "", "faint end: side-band / band object density above "
-                               "which stars and galaxies have merged", ge=0.0)
+                               "which stars and galaxies have merged", ge=0.0, le=100.0)
     saturate: float = param(None, "ADU", "saturation level of IMAGE; default: header "
-                            "SATURATE, else found from the flattening of the locus")
+                            "SATURATE, else found from the flattening of the locus",
+                            ge=-1e30, le=1e30)
     sat_drop: float = param(0.1, "", "relative drop of a star's peak/flux ratio that marks it "
                             "saturated (at least 3x the locus's scatter)", ge=0.0, le=1.0)
     snr_min: float = param(None, "", "minimum S/N of a star (off by default)", ge=0.0,
-                           name="star_snr_min")
+                           le=1e6, name="star_snr_min")
     window: float = 0.02
     peak_fraction: float = 0.2
     min_halfwidth: float = 0.015

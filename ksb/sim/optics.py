@@ -136,11 +136,12 @@ class Pupil(Config):
     follow every 360/arms degrees after the first.
     """
 
-    m1: float = param(3.5, "m", "primary mirror diameter", ge=1e-3)
-    m2: float = param(1.0, "m", "central obstruction diameter (0 = none)", ge=0.0)
-    arms: int = param(4, "", "number of spider arms", ge=0)
-    arm_width: float = param(20.0, "mm", "spider arm thickness", ge=0.0)
-    arm_angle: float = param(30.0, "deg", "position angle of the first arm (CCW from +x)")
+    m1: float = param(3.5, "m", "primary mirror diameter", ge=1e-3, le=100.0)
+    m2: float = param(1.0, "m", "central obstruction diameter (0 = none)", ge=0.0, le=100.0)
+    arms: int = param(4, "", "number of spider arms", ge=0, le=100)
+    arm_width: float = param(20.0, "mm", "spider arm thickness", ge=0.0, le=10000.0)
+    arm_angle: float = param(30.0, "deg", "position angle of the first arm (CCW from +x)",
+                             ge=-360.0, le=360.0)
 
     def transmission(self, u, v, du):
         """Grey-level transmission of pupil cells of side ``du`` centred at (u, v).

@@ -53,7 +53,8 @@ def _d80(what, first=False):
     across the field."""
     how = (": c0, or c0,cx,cy for d80 = c0 + cx u + cy v with u = (x-1)/(nx-1) - 1/2 "
            "and v = (y-1)/(ny-1) - 1/2 across the field" if first else ", as --psf-defocus")
-    return param((0.0,), "arcsec", f"d80 of the {what}{how}", length=(1, 3))
+    return param((0.0,), "arcsec", f"d80 of the {what}{how}", ge=-100.0, le=100.0,
+                 length=(1, 3))
 
 
 @dataclass(frozen=True)
@@ -97,25 +98,27 @@ class PSFConfig(Config):
                        "gaussian (psf.gauss_a, _b, _angle; paper sect. 4)",
                        choices=("optical", "gaussian"))
     seeing: float = param(0.7, "arcsec", "atmospheric FWHM (long-exposure Kolmogorov OTF; "
-                          "0 = none)", ge=0.0)
-    wavelength: float = param(0.8, "micron", "monochromatic wavelength", ge=1e-3)
+                          "0 = none)", ge=0.0, le=60.0)
+    wavelength: float = param(0.8, "micron", "monochromatic wavelength", ge=1e-3, le=100.0)
     pupil: Pupil = nested(Pupil, prefix="")
     d80: Aberrations = nested(Aberrations, prefix="")
     drift: float = param(0.0, "arcsec", "tracking drift: full length of a uniform drift",
-                         ge=0.0)
-    drift_angle: float = param(0.0, "deg", "drift direction (CCW from +x)")
-    jitter: float = param(0.0, "arcsec", "tracking jitter rms (Gaussian)", ge=0.0)
+                         ge=0.0, le=1000.0)
+    drift_angle: float = param(0.0, "deg", "drift direction (CCW from +x)", ge=-360.0,
+                               le=360.0)
+    jitter: float = param(0.0, "arcsec", "tracking jitter rms (Gaussian)", ge=0.0, le=100.0)
     jitter_axis: str = param("isotropic", "", "jitter in both directions (isotropic, as "
                              "SkyMaker) or only across the drift (orthogonal)",
                              choices=("isotropic", "orthogonal"))
     grid: int = param(5, "", "PSFs per axis on the field grid when aberrations vary "
-                      "(bilinear interpolation between them)", ge=2)
+                      "(bilinear interpolation between them)", ge=2, le=100)
     optics_size: int = param(256, "pix", "field of the optical PSF computation (sets the "
-                             "pupil sampling lambda / (size * pixscale))", ge=16)
+                             "pupil sampling lambda / (size * pixscale))", ge=16, le=16384)
     gauss_a: float = param(2.012, "pix", "Gaussian PSF a* in exp(-x'^2/a^2 - y'^2/b^2) "
-                           "(paper: 2.012 for 0.7\" at 0.2\"/pix)", ge=1e-3)
-    gauss_b: float = param(2.012, "pix", "Gaussian PSF b*", ge=1e-3)
-    gauss_angle: float = param(0.0, "deg", "Gaussian PSF angle of a* (CCW from +x)")
+                           "(paper: 2.012 for 0.7\" at 0.2\"/pix)", ge=1e-3, le=1000.0)
+    gauss_b: float = param(2.012, "pix", "Gaussian PSF b*", ge=1e-3, le=1000.0)
+    gauss_angle: float = param(0.0, "deg", "Gaussian PSF angle of a* (CCW from +x)",
+                               ge=-360.0, le=360.0)
     pixel: bool = param(True, "", "convolve with the square pixel footprint")
 
     @property

@@ -38,6 +38,11 @@ from .stars import star_field
 
 #: SkyMaker list code of a star
 STAR_CODE = 100
+#: the most photo-electrons an object (or the sky in a pixel) may hold: numpy's
+#: Poisson draws stop near 1e19, and float32 pixels in ADU stay exact far below
+MAX_ELECTRONS = 1e17
+#: the largest object size drawn (pixels): the largest stamp of the renderer
+MAX_SIZE_PIX = 1215
 #: aberration term -> header keyword stem (D80<stem>, DX<stem>, DY<stem>)
 HEADER_CODE = {"defocus": "DEF", "spherical": "SPH", "coma_x": "COMX", "coma_y": "COMY",
                "ast_0": "AST0", "ast_45": "AST45", "tri_0": "TRI0", "tri_30": "TRI30",
@@ -55,27 +60,27 @@ class SkyConfig(Config):
     :class:`~ksb.sim.psf.PSFConfig` (options ``psf.*``).
     """
 
-    nx: int = param(2048, "pix", "image width (NAXIS1)", ge=1)
-    ny: int = param(2048, "pix", "image height (NAXIS2)", ge=1)
-    pixscale: float = param(0.206, "arcsec", "pixel scale (arcsec/pixel)", ge=1e-6)
+    nx: int = param(2048, "pix", "image width (NAXIS1)", ge=1, le=10**6)
+    ny: int = param(2048, "pix", "image height (NAXIS2)", ge=1, le=10**6)
+    pixscale: float = param(0.206, "arcsec", "pixel scale (arcsec/pixel)", ge=1e-6, le=3600.0)
     magzp: float = param(32.6, "mag", "magnitude of 1 ADU in the image (the paper: 32.6 for "
-                         "12 x 600 s at CFHT)")
+                         "12 x 600 s at CFHT)", ge=-100.0, le=100.0)
     gain: float = param(36.0, "e-/ADU", "equivalent conversion factor (the paper: 36)",
-                        ge=1e-6)
+                        ge=1e-6, le=1e6)
     ron: float = param(17.3, "e-", "read-out noise of the image in equivalent electrons "
-                       "(12 reads of 5 e-: 17.3)", ge=0.0)
+                       "(12 reads of 5 e-: 17.3)", ge=0.0, le=1e6)
     saturate: float = param(65535.0, "ADU", "saturation level; pixels above are clipped "
-                            "(0 = none)", ge=0.0)
-    exptime: float = param(7200.0, "s", "exposure time (header EXPTIME only)", ge=0.0)
+                            "(0 = none)", ge=0.0, le=1e30)
+    exptime: float = param(7200.0, "s", "exposure time (header EXPTIME only)", ge=0.0, le=1e9)
     sky_mag: float = param(19.9, "mag/arcsec2", "sky surface brightness (the paper: 19.9 "
-                           "in I)")
+                           "in I)", ge=-10.0, le=50.0)
     add_sky: bool = param(True, "", "leave the sky level in the image (--no-add-sky: "
                           "sky-subtracted image, same noise)")
     noise: str = param("poisson", "", "noise model: poisson (photon noise on sky + objects "
                        "and Gaussian read-out noise), gaussian (constant sigma), none",
                        choices=NOISE_MODELS)
     noise_sigma: float = param(None, "ADU", "sigma of the gaussian noise model; default: "
-                               "the sky noise sqrt(sky gain + ron^2) / gain", ge=0.0)
+                               "the sky noise sqrt(sky gain + ron^2) / gain", ge=0.0, le=1e30)
     galaxy_model: str = param("bulge_disk", "", "bulge_disk (de Vaucouleurs or Sersic bulge "
                               "+ exponential disk) or gaussian (one exp(-x'^2/a^2 - y'^2/b^2) "
                               "with the scale, axis ratio and angle of the dominant "
@@ -83,23 +88,23 @@ class SkyConfig(Config):
     trunc: float = param(0.05, "sigma", "cut galaxy wings at the isophote of this fraction "
                          "of the sky noise sigma (keeping between trunc_keep and 99.9 % of "
                          "each component's light); fluxes are renormalised to the "
-                         "catalogue's", ge=0.0)
+                         "catalogue's", ge=0.0, le=100.0)
     trunc_keep: float = param(0.995, "", "least fraction of each bulge or disk's light kept "
                               "inside its truncation isophote", ge=0.5, le=0.999)
     star_density: float = param(42000.0, "deg-2", "internal stars per square degree brighter "
                                 "than stars.faint (the paper: 42000 to I = 25; 0 = none)",
-                                ge=0.0, name="stars.density")
+                                ge=0.0, le=1e8, name="stars.density")
     star_slope: float = param(0.3, "dex/mag", "slope of the star counts d log N / dm",
-                              ge=1e-3, name="stars.slope")
+                              ge=1e-3, le=5.0, name="stars.slope")
     star_bright: float = param(15.0, "mag", "bright limit of the star field",
-                               name="stars.bright")
+                               ge=-10.0, le=50.0, name="stars.bright")
     star_faint: float = param(25.0, "mag", "faint limit of the star field",
-                              name="stars.faint")
+                              ge=-10.0, le=50.0, name="stars.faint")
     aureole_sb: float = param(16.0, "mag/arcsec2", "aureole (r^-2 halo) surface brightness "
-                              "1' from a 0-mag star", name="aureole.sb")
+                              "1' from a 0-mag star", ge=-10.0, le=50.0, name="aureole.sb")
     aureole_radius: int = param(200, "pix", "aureole radius, also the margin around the frame "
-                                "where objects still shine in (0 = no aureole)", ge=0,
-                                name="aureole.radius")
+                                "where objects still shine in (0 = no aureole)",
+                                ge=0, le=10000, name="aureole.radius")
     wcs_ra: float = param(150.0, "deg", "right ascension (ICRS) of the image centre: CRVAL1 of "
                           "the TAN WCS written into the header", ge=0.0, lt=360.0,
                           name="wcs.ra")
@@ -115,6 +120,17 @@ class SkyConfig(Config):
         if self.star_density > 0 and self.star_faint <= self.star_bright:
             raise ConfigError(f"must be fainter than stars.bright ({self.star_bright:g}) "
                               "when stars.density > 0", "stars.faint")
+        if self.sky * self.gain > MAX_ELECTRONS:
+            raise ConfigError(f"{self.sky_mag:g} mag/arcsec2 is {self.sky:.2g} ADU per pixel "
+                              f"({self.sky * self.gain:.2g} e-) with magzp {self.magzp:g} and "
+                              f"gain {self.gain:g}: above the {MAX_ELECTRONS:.0e} e- whose "
+                              "photon noise can be drawn", "sky_mag")
+        star = 10.0 ** (0.4 * (self.magzp - self.star_bright)) * self.gain
+        if self.star_density > 0 and star > MAX_ELECTRONS:
+            raise ConfigError(f"a star of {self.star_bright:g} mag is {star:.2g} e- with "
+                              f"magzp {self.magzp:g} and gain {self.gain:g}: above the "
+                              f"{MAX_ELECTRONS:.0e} e- whose photon noise can be drawn",
+                              "stars.bright")
 
     @property
     def sky(self):
@@ -178,6 +194,21 @@ def sources_from_table(table, cfg, source="catalogue"):
     mag = np.asarray(table["mag"], float)
     if not (np.isfinite(x).all() and np.isfinite(y).all() and np.isfinite(mag).all()):
         raise InputError("x, y and mag must be finite in every row", source)
+    far = (np.abs(x) > 1e9) | (np.abs(y) > 1e9)
+    if far.any():
+        i = int(np.argmax(far))
+        raise InputError(f"row {i + 1}: x, y = {x[i]:g}, {y[i]:g} lie more than 1e9 pixels "
+                         "from the image", source)
+    with np.errstate(over="ignore"):
+        electrons = 10.0 ** (0.4 * (cfg.magzp - mag)) * cfg.gain
+    bright = ~(electrons <= MAX_ELECTRONS)
+    if bright.any():
+        i = int(np.argmax(bright))
+        limit = cfg.magzp - 2.5 * np.log10(MAX_ELECTRONS / cfg.gain)
+        raise InputError(f"row {i + 1}: mag {mag[i]:g} is {electrons[i]:.2g} e- (magzp "
+                         f"{cfg.magzp:g}, gain {cfg.gain:g}): brighter than the "
+                         f"{MAX_ELECTRONS:.0e} e- whose photon noise can be drawn "
+                         f"(mag < {limit:.1f})", source)
     ids = np.asarray(table["id"], np.int64) if "id" in names else np.arange(1, n + 1)
     is_star = np.zeros(n, bool)
     if "code" in names:
@@ -205,6 +236,12 @@ def sources_from_table(table, cfg, source="catalogue"):
         pa = np.radians(col(f"{part}_pa", 0.0))
         if (present & ~(a > 0)).any():
             raise InputError(f"{size} must be > 0 where the {part} is present", source)
+        big = present & (a > MAX_SIZE_PIX)
+        if big.any():
+            i = int(np.argmax(big))
+            raise InputError(f"row {i + 1}: {size} = {a[i] * p:g} arcsec is {a[i]:.3g} pixels: "
+                             f"larger than the largest stamp ({MAX_SIZE_PIX} pixels) "
+                             "ksb-skymaker draws", source)
         if (present & ~((q > 0) & (q <= 1))).any():
             raise InputError(f"{part}_q must lie in (0, 1]", source)
         comp[part] = (np.where(present, a, 1.0), np.where(present, q, 1.0), pa)

@@ -53,7 +53,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ksb import cache, schema
+from ksb import cache, memory, schema
 from ksb.config import Config, param
 from ksb.errors import ConfigError
 from ksb.sim import luminosity
@@ -78,9 +78,9 @@ class StuffConfig(Config):
     """
 
     # field
-    nx: int = param(2048, "pix", "field width (the paper: 2048)", ge=1)
-    ny: int = param(2048, "pix", "field height", ge=1)
-    pixscale: float = param(0.206, "arcsec", "pixel scale (the paper: 0.206)", ge=1e-4)
+    nx: int = param(2048, "pix", "field width (the paper: 2048)", ge=1, le=10**6)
+    ny: int = param(2048, "pix", "field height", ge=1, le=10**6)
+    pixscale: float = param(0.206, "arcsec", "pixel scale (the paper: 0.206)", ge=1e-4, le=3600.0)
     margin: float = param(0.05, "", "galaxies are also placed this fraction of the field "
                           "beyond each edge (x, y outside 0.5 ... n + 0.5), as Stuff does",
                           ge=0.0, le=1.0)
@@ -94,22 +94,22 @@ class StuffConfig(Config):
     ref_magsys: str = param("vega", "", "magnitude system of the luminosity functions",
                             choices=MAGSYS)
     mag_limits: tuple = param((16.0, 28.0), "mag", "keep galaxies with bright <= mag <= "
-                              "faint", length=2)
+                              "faint", length=2, ge=-100.0, le=100.0)
     limit_band: str = param("observed", "", "band of mag_limits: the observed band, or the "
                             "reference band as Stuff does", choices=("observed", "reference"))
     igm: bool = param(True, "", "Madau (1995) intergalactic absorption")
     r_v: float = param(3.1, "", "R_V of the internal extinction law (Cardelli et al. 1989)",
                        ge=1.0, le=10.0)
     # cosmology
-    h0: float = param(65.0, "km/s/Mpc", "Hubble constant (the paper: 65)", ge=1.0)
+    h0: float = param(65.0, "km/s/Mpc", "Hubble constant (the paper: 65)", ge=1.0, le=1000.0)
     omega_m: float = param(0.3, "", "matter density", ge=0.0, le=10.0)
     omega_l: float = param(0.7, "", "cosmological-constant density", ge=0.0, le=10.0)
     zmax: float = param(20.0, "", "farthest redshift simulated", ge=0.01, le=20.0)
-    slice_depth: float = param(5.0, "Mpc/h", "comoving depth of a redshift slice", ge=0.01)
+    slice_depth: float = param(5.0, "Mpc/h", "comoving depth of a redshift slice", ge=0.01, le=1e4)
     # galaxy types
     hubble_t: tuple = param((-6.0, -2.0, 2.0, 4.0, 6.0, 10.0), "", "de Vaucouleurs stage T "
                             "of each galaxy type; its length is the number of types, every "
-                            "per-type list must match")
+                            "per-type list must match", ge=-10.0, le=20.0)
     bt: tuple = param((1.0, 0.57, 0.32, 0.16, 0.049, 0.0), "", "bulge/total in the reference "
                       "band, per type", ge=0.0, le=1.0)
     sed_bulge: tuple = param(("E", "E", "E", "E", "E", "E"), "", "bulge SED per type (E, Sbc, "
@@ -118,43 +118,44 @@ class StuffConfig(Config):
                             "comma-separated", item=str)
     # luminosity functions (reference band)
     lf_phistar: tuple = param((4.95e-3, 4.95e-3, 7.2e-3, 5.0e-3, 1.2e-3, 1.2e-3), "h^3/Mpc^3",
-                              "Schechter phi* per type", ge=0.0, name="lf.phistar")
+                              "Schechter phi* per type", ge=0.0, le=1.0, name="lf.phistar")
     lf_mstar: tuple = param((-19.58, -19.58, -19.53, -19.17, -19.15, -19.15), "mag",
-                            "Schechter M* - 5 log10 h per type", name="lf.mstar")
+                            "Schechter M* - 5 log10 h per type", ge=-40.0, le=0.0, name="lf.mstar")
     lf_alpha: tuple = param((-0.54, -0.54, -0.99, -1.24, -1.50, -1.50), "",
-                            "Schechter alpha per type", name="lf.alpha")
+                            "Schechter alpha per type", ge=-5.0, le=5.0, name="lf.alpha")
     lf_phistar_evol: tuple = param((-1.7, -1.7, -1.2, -1.2, -1.2, 1.9), "",
-                                   "dln(phi*)/dln(1+z) per type", name="lf.phistar_evol")
+                                   "dln(phi*)/dln(1+z) per type", ge=-20.0, le=20.0,
+                                   name="lf.phistar_evol")
     lf_mstar_evol: tuple = param((-1.0, -1.0, -1.0, -1.0, -1.0, -1.5), "mag",
-                                 "dM*/dln(1+z) per type", name="lf.mstar_evol")
+                                 "dM*/dln(1+z) per type", ge=-20.0, le=20.0, name="lf.mstar_evol")
     lf_mag_limits: tuple = param((-27.0, -13.0), "mag", "bright and faint limits of the "
                                  "luminosity functions (M - 5 log10 h)", length=2,
-                                 name="lf.mag_limits")
+                                 ge=-40.0, le=0.0, name="lf.mag_limits")
     # internal extinction (de Vaucouleurs' alpha per type)
     disk_extinct: tuple = param((0.0, 0.75, 1.23, 1.47, 1.47, 1.23), "mag", "internal "
                                 "extinction alpha per type: alpha log10(1/cos i) in the "
-                                "reference band", ge=0.0, name="disk.extinct")
+                                "reference band", ge=0.0, le=10.0, name="disk.extinct")
     # disk sizes (de Jong & Lacey 2000)
     disk_beta: float = param(-0.214, "", "de Jong & Lacey size-luminosity slope: h ~ L^-beta",
-                             name="disk.beta")
-    disk_rstar: float = param(3.85, "kpc/h", "effective radius of an L* disk", ge=0.0,
-                              name="disk.rstar")
+                             ge=-5.0, le=5.0, name="disk.beta")
+    disk_rstar: float = param(3.85, "kpc/h", "effective radius of an L* disk",
+                              ge=0.0, le=1000.0, name="disk.rstar")
     disk_sigma_lambda: float = param(0.36, "", "log-normal scatter of disk sizes (sigma of "
-                                     "ln h)", ge=0.0, name="disk.sigma_lambda")
+                                     "ln h)", ge=0.0, le=5.0, name="disk.sigma_lambda")
     disk_revol: float = param(-0.40, "", "disk size evolution dln(h)/dln(1+z)",
-                              name="disk.revol")
+                              ge=-10.0, le=10.0, name="disk.revol")
     disk_thickness: float = param(0.1, "", "axis ratio of an edge-on disk (Stuff: 0)",
                                   ge=0.0, le=1.0, name="disk.thickness")
     # bulge sizes (Binggeli et al. 1984)
     bulge_mknee: float = param(-20.0, "mag", "Binggeli et al. knee magnitude (M - 5 log10 h)",
-                               name="bulge.mknee")
-    bulge_rknee: float = param(1.58, "kpc/h", "bulge effective radius at the knee", ge=0.0,
-                               name="bulge.rknee")
+                               ge=-40.0, le=0.0, name="bulge.mknee")
+    bulge_rknee: float = param(1.58, "kpc/h", "bulge effective radius at the knee",
+                               ge=0.0, le=1000.0, name="bulge.rknee")
     bulge_revol: float = param(-0.50, "", "bulge size evolution dln(re)/dln(1+z)",
-                               name="bulge.revol")
+                               ge=-10.0, le=10.0, name="bulge.revol")
     bulge_q_mean: float = param(0.65, "", "mean intrinsic bulge axis ratio", ge=0.0, le=1.0,
                                 name="bulge.q_mean")
-    bulge_q_sigma: float = param(0.18, "", "its scatter", ge=0.0, name="bulge.q_sigma")
+    bulge_q_sigma: float = param(0.18, "", "its scatter", ge=0.0, le=1.0, name="bulge.q_sigma")
     # inclinations
     inclination: str = param("isotropic", "", "disk inclinations: isotropic (cos i uniform) "
                              "or uniform_angle (Stuff: i uniform in 0 ... max_inclination)",
@@ -307,7 +308,9 @@ def make_catalogue(cfg, rng, g1=0.0, g2=0.0, rotate=0.0, model=None):
     zlo, zhi, vol = cosmo.slices(cfg.slice_depth / h, cfg.zmax)
     zmid = 0.5 * (zlo + zhi)
     m_bright = cfg.lf_mag_limits[0] + dmh
-    parts = []
+    # the mean counts of every type and slice first (no random draw): the memory
+    # the galaxies will take is known before any is drawn
+    means, faint = [], []
     for t in range(len(cfg.hubble_t)):
         mstar0 = cfg.lf_mstar[t] + dmh
         phistar0 = cfg.lf_phistar[t] * h ** 3  # Mpc^-3
@@ -318,6 +321,16 @@ def make_catalogue(cfg, rng, g1=0.0, g2=0.0, rotate=0.0, model=None):
         mean = np.zeros(len(zlo))
         mean[ok] = vol[ok] * omega * luminosity.number(m_bright, m_faint[ok], ps[ok],
                                                        ms[ok], cfg.lf_alpha[t])
+        means.append(mean)
+        faint.append(m_faint)
+    total = float(np.sum([m.sum() for m in means]))
+    memory.require(memory.STUFF_PER_GALAXY * total, f"a {cfg.nx} x {cfg.ny} field of "
+                   f"{total:.3g} galaxies", "--nx, --ny")
+    parts = []
+    for t in range(len(cfg.hubble_t)):
+        mstar0 = cfg.lf_mstar[t] + dmh
+        phistar0 = cfg.lf_phistar[t] * h ** 3  # Mpc^-3
+        mean, m_faint = means[t], faint[t]
         n = rng.poisson(mean)
         sl = np.repeat(np.arange(len(zlo)), n)
         z = zlo[sl] + (zhi[sl] - zlo[sl]) * rng.random(len(sl))
