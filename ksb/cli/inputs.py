@@ -21,7 +21,7 @@ FLAG_MAP = Option("flag_map", str, None, "", "flag map of the same shape (an int
                   "e.g. SExtractor's FLAG_IMAGE): pixels with any of --flag-bits set are bad "
                   "(masked)")
 FLAG_BITS = Option("flag_bits", int, None, "", "the bits of --flag-map that make a pixel bad; "
-                   "default: any non-zero flag", ge=1)
+                   "default: any non-zero flag", ge=1, le=2**63 - 1)
 COLUMNS = Option("columns", str, None, "", "which PEAKS columns give x, y, rg, id, nu: "
                  "'x=X_IMAGE,y=Y_IMAGE,rg=1.33*FLUX_RADIUS' (COLUMN, FACTOR*COLUMN), or the "
                  "preset 'sextractor' (id=NUMBER, x=X_IMAGE, y=Y_IMAGE, "

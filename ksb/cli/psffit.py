@@ -126,6 +126,7 @@ TOOL = Tool(
                 "flag maps mask pixels there)."))],
     OPTIONS, run, DESCRIPTION,
     configs=(SelectionConfig, StarSelectConfig, FitConfig),
+    outputs=(("plot", ("_rhmag.png", "_whiskers.png")),),
     estimate=lambda r: measure_estimate(r, "IMAGE", "SHAPES"))
 
 

@@ -165,7 +165,8 @@ TOOL = Tool(
                   "in deg) or a SkyMaker ASCII list (100 star: x y mag; 200 galaxy: x y mag "
                   "bt bulge_re bulge_q bulge_pa disk_h disk_q disk_pa [z]; 210: as 200 with "
                   "the Sersic n after bt)."))],
-    OPTIONS, run, DESCRIPTION, seed=True, outputs=("truth", "psf_out"), estimate=estimate)
+    OPTIONS, run, DESCRIPTION, seed=True, outputs=("truth", "psf_out"), configs=(SkyConfig,),
+    estimate=estimate)
 
 
 def main(argv=None):

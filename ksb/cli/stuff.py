@@ -79,7 +79,7 @@ TOOL = Tool(
     "ksb-stuff", "stuff",
     "Make a galaxy catalogue with E. Bertin's Stuff model (Erben et al. 2001, "
     "sect. 3), optionally sheared by a constant reduced shear.",
-    [], OPTIONS, run, DESCRIPTION, seed=True, outputs=("list",))
+    [], OPTIONS, run, DESCRIPTION, seed=True, outputs=("list",), configs=(StuffConfig,))
 
 
 def main(argv=None):

@@ -13,11 +13,13 @@ test can assert that a refused run wrote nothing and changed no input.
 """
 
 import contextlib
+import dataclasses
 import gzip
 import hashlib
 import importlib
 import io
 import os
+import re
 import shutil
 import stat
 
@@ -281,7 +283,8 @@ def _hostile(d):
     # config files
     with open(j("binary.yaml"), "wb") as fh:
         fh.write(b"\xff\xfe\x00\x01 not text")
-    for name, text in (("nan.yaml", "nu_min: .nan\n"), ("inf.yaml", "nu_min: .inf\n"),
+    for name, text in (("good.yaml", "findpeaks:\n  nu_min: 5\n"),
+                       ("nan.yaml", "nu_min: .nan\n"), ("inf.yaml", "nu_min: .inf\n"),
                        ("huge.yaml", "nu_min: 1e300\n"),
                        ("list_nan.yaml", "psffit:\n  scales: [1, .nan, 3]\n"),
                        ("section_nan.yaml", "measure:\n  box_factor: .nan\n"),
@@ -317,3 +320,72 @@ def build(directory):
     _hostile(directory)
     os.makedirs(os.path.join(directory, "adir"), exist_ok=True)
     return directory
+
+
+# -- the cases ---------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Case:
+    """One hostile input: what it checks, the command, what must come out.
+
+    ``argv`` names files relative to the case's directory (the test runs
+    there).  ``source`` is what the one-line error must name (the file or
+    option at fault; None: any), ``problem`` a regular expression its
+    problem must match; ``status`` 0 marks a case that must succeed (then
+    ``check(directory, out, err)`` looks at the result).  ``setup(directory)``
+    makes what the case needs beyond the fixture files (a link, a device).
+    """
+
+    id: str
+    what: str
+    tool: str
+    argv: tuple
+    source: object = None
+    problem: str = ""
+    setup: object = None
+    check: object = None
+    status: int = 2
+
+    def __post_init__(self):
+        self.argv = tuple(self.argv)
+
+
+def _diff(before, after):
+    keys = sorted(set(before) | set(after))
+    return [f"{k}: {before.get(k)} -> {after.get(k)}" for k in keys
+            if before.get(k) != after.get(k)]
+
+
+def play(case, directory):
+    """Run ``case`` in ``directory`` (the current directory) and assert the contract:
+    a refusal is exit 2, one line ``TOOL: error: SOURCE: problem`` on stderr,
+    nothing on stdout, and the directory exactly as it was (no output, no
+    temporary file, every input untouched); a success is exit 0."""
+    if case.setup is not None:
+        case.setup(directory)
+    before = snapshot(directory)
+    status, out, err = run(case.tool, case.argv)
+    after = snapshot(directory)
+    name = case.tool if case.tool == "skytable" else f"ksb-{case.tool}"
+    where = f"[{case.id}] {case.what}"
+    if case.status != 0:
+        assert status == case.status, f"{where}: exit {status}, not {case.status}: {err}"
+        lines = err.splitlines()
+        assert len(lines) == 1, f"{where}: stderr is not one line: {err!r}"
+        head = f"{name}: error: "
+        assert lines[0].startswith(head), f"{where}: {lines[0]!r}"
+        if case.source is not None:
+            assert lines[0].startswith(f"{head}{case.source}: "), \
+                f"{where}: blames the wrong thing: {lines[0]!r} (want {case.source!r})"
+        assert re.search(case.problem, lines[0]), \
+            f"{where}: {lines[0]!r} does not say {case.problem!r}"
+        assert out == "", f"{where}: stdout not empty: {out!r}"
+        changed = _diff(before, after)
+        assert not changed, f"{where}: a refused run changed files: {changed}"
+    else:
+        assert status == 0, f"{where}: exit {status}: {err}"
+        if case.check is not None:
+            case.check(directory, out, err)
+        left = [k for k in after if os.path.basename(k).endswith(".tmp")]
+        assert not left, f"{where}: temporary files left: {left}"
+    return status, out, err
