@@ -36,8 +36,8 @@ from . import wcs as skywcs
 from .errors import InputError, KsbValueError
 from .fits import (
     check_mask,
-    check_science_image,
     check_numeric,
+    check_science_image,
     check_weight,
     flag_mask,
     header_dict,

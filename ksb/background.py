@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import KsbValueError
+from .errors import InputError, KsbValueError
 from .sky import clipped_stats
 
 
@@ -161,7 +161,7 @@ def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fra
     if mask is not None:
         good &= ~np.asarray(mask, dtype=bool)
     if not good.any():
-        raise KsbValueError("has no usable (finite, unmasked) pixel", "image")
+        raise InputError("image has no usable (finite, unmasked) pixel")
     ny, nx = img.shape
     step = max(1, int(step))
     ncy, hy = _cells(ny, mesh, step)

@@ -71,7 +71,6 @@ from .config import Config, param
 from .errors import ConfigError, InputError
 from .sky import robust_sigma
 
-
 #: the largest |pixel - background| / sigma_sky the float32 filters resolve
 DYNAMIC_RANGE = 1e8
 

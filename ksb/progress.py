@@ -94,9 +94,11 @@ class RunLog:
     ``TOOL: end 4.2 s: 1234 objects measured ...``.  With ``verbose`` the
     start line and each message are written as they come.
 
-    A run that fails writes only its one-line error (and the messages
-    before it): bad input is one line.  One that is interrupted (Ctrl-C,
-    SIGTERM from a batch system) also writes its start line, so that a
+    A run that fails on bad input writes only its one-line error: bad
+    input is one line (with ``verbose`` the messages came before it); a
+    run that fails otherwise (a bug) also writes the messages held.  One
+    that is interrupted (Ctrl-C, SIGTERM from a batch system) also writes
+    its start line, so that a
     cancelled task's log says what it was doing.
 
     Parameters

@@ -6,6 +6,7 @@ driver, the hostile files) are the importable :mod:`ksb.testing`.
 
 import os
 import shutil
+import subprocess
 import tempfile
 
 import pytest
@@ -28,3 +29,20 @@ def case_dir(hostile_fixture, tmp_path, monkeypatch):
     shutil.copytree(hostile_fixture, d, symlinks=True)
     monkeypatch.chdir(d)
     return str(d)
+
+
+#: the small grid of the Make-chain tests: 640^2 fields, PSF_1, two shears, one image
+CHAIN_ARGS = ["NPIX=640", "PSFS=1", "SHEARS=1 3", "N=1"]
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="session")
+def chain_reference(tmp_path_factory):
+    """make table on the small grid in one go: (its directory, make's output).  The
+    Make-chain tests (test_make_chain.py, test_hostile_chain.py) compare with it."""
+    ref = tmp_path_factory.mktemp("grid") / "ref"
+    cmd = ["make", "--no-print-directory", "-C", ROOT, "table", f"GRID={ref}", *CHAIN_ARGS]
+    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                       timeout=900, check=False)
+    assert p.returncode == 0, p.stdout[-3000:]
+    return ref, p.stdout

@@ -311,7 +311,7 @@ def test_read_only_output_directory(tool, argv, case_dir):
         code = f"import sys; from ksb.cli.{tool} import main; sys.exit(main(sys.argv[1:]))"
         p = subprocess.run([SETPRIV, "--bounding-set=-dac_override,-dac_read_search", "--",
                             sys.executable, "-c", code, *argv], cwd=case_dir,
-                           capture_output=True, text=True, timeout=120)
+                           capture_output=True, text=True, timeout=120, check=False)
         lines = p.stderr.splitlines()
         assert p.returncode == 2, p.stderr
         assert len(lines) == 1, lines

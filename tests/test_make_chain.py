@@ -32,13 +32,10 @@ def _make(grid, *extra, **kw):
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """The grid made in one go, and make's output."""
-    ref = tmp_path_factory.mktemp("grid") / "ref"
-    p = _make(ref)
-    out, _ = p.communicate(timeout=900)
-    assert p.returncode == 0, out[-3000:]
-    return ref, out
+def reference(chain_reference):
+    """The grid made in one go, and make's output (conftest.py: shared with the
+    hostile-input tests of the chain)."""
+    return chain_reference
 
 
 @pytest.mark.slow

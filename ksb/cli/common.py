@@ -394,7 +394,8 @@ class Tool:
                     f"{category.__name__}: {message}")
                 self.run(run)
         except BaseException as exc:
-            run.messages.flush(start=isinstance(exc, KeyboardInterrupt))
+            if not isinstance(exc, KsbError):  # bad input stays one line
+                run.messages.flush(start=isinstance(exc, KeyboardInterrupt))
             raise
         for text in dict.fromkeys(caught):  # each once, in order
             run.detail(f"warning: {' '.join(text.split())}")

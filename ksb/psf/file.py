@@ -161,7 +161,7 @@ def _key(header, key, path, cast=float, hdu="STARS"):
                          "ksb-psffit?)", path)
     value = header[key]
     try:
-        if isinstance(value, bool) or isinstance(value, str):
+        if isinstance(value, (bool, str)):
             raise TypeError
         out = cast(value)
     except (TypeError, ValueError, OverflowError):

@@ -94,7 +94,6 @@ def fit_q(u, v, q, order=2, clip_nsigma=1.0, clip_iter=1, source="stars"):
         Fewer stars than the polynomial needs (before or after clipping).
     """
     terms = poly_terms(order)
-    nterm = len(terms)
     finite = np.isfinite(u) & np.isfinite(v) & np.isfinite(q).all(axis=1)
     used = finite.copy()
     need = min_stars(order)

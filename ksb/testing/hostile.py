@@ -75,7 +75,7 @@ def _field(d):
     gf.write_field(os.path.join(d, "image.fits"), image, header)
     fitsio.write(os.path.join(d, "peaks.fits"), gf.peaks_from_truth(image, truth, spec.sky),
                  clobber=True)
-    j = lambda n: os.path.join(d, n)  # noqa: E731
+    j = lambda n: os.path.join(d, n)
     for tool, argv in (
             ("measure", [j("image.fits"), j("peaks.fits"), "-o", j("shapes.fits")]),
             ("psffit", [j("shapes.fits"), j("image.fits"), "-o", j("psf.fits")]),
@@ -120,8 +120,8 @@ def _hostile(d):
     """The hostile variants, each named for what is wrong with it."""
     import fitsio
 
-    j = lambda n: os.path.join(d, n)  # noqa: E731
-    image, ihdr = fitsio.read(j("image.fits"), header=True)
+    j = lambda n: os.path.join(d, n)
+    image = fitsio.read(j("image.fits"))
     peaks = fitsio.read(j("peaks.fits"))
     shapes = fitsio.read(j("shapes.fits"))
     cat = fitsio.read(j("cat.fits"))
@@ -257,9 +257,12 @@ def _hostile(d):
     cat_with("cat_mag_minus100.fits", "mag", 0, -100.0)
     cat_with("cat_x_nan.fits", "x", 0, np.nan)
     cat_with("cat_x_1e300.fits", "x", 0, 1e300)
-    cat_with("cat_bulge_re_1e30.fits", "bulge_re", 0, 1e30)
-    cat_with("cat_disk_h_huge.fits", "disk_h", 0, 1e4)
-    cat_with("cat_disk_q_zero.fits", "disk_q", 0, 0.0)
+    disk = int(np.argmax(cat["bt"] < 1))   # a galaxy with a disk
+    c = cat.copy()
+    c["bt"][0], c["bulge_re"][0], c["bulge_q"][0] = 0.5, 1e30, 0.8  # ... and with a bulge
+    _write_table(j("cat_bulge_re_1e30.fits"), c)
+    cat_with("cat_disk_h_huge.fits", "disk_h", disk, 1e4)
+    cat_with("cat_disk_q_zero.fits", "disk_q", disk, 0.0)
     cat_with("cat_bt_2.fits", "bt", 0, 2.0)
     ct = np.zeros(len(cat), dtype=[(c, "S4") if c == "bt" else (c, cat.dtype[c])
                                    for c in cat.dtype.names])
@@ -386,6 +389,6 @@ def play(case, directory):
         assert status == 0, f"{where}: exit {status}: {err}"
         if case.check is not None:
             case.check(directory, out, err)
-        left = [k for k in after if os.path.basename(k).endswith(".tmp")]
+        left = [k for k in after if os.path.basename(k).endswith(".tmp") and k not in before]
         assert not left, f"{where}: temporary files left: {left}"
     return status, out, err
