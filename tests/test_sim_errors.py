@@ -90,11 +90,12 @@ def test_library_errors_are_value_errors_naming_the_parameter(call, kind, messag
 CLI = [
     (cli_stuff, ["--g1", "0.8", "--g2", "0.7"], "g1, g2: |g| = 1.06 must be below 1"),
     (cli_stuff, ["--bt", "1,0.5"], "bt: 2 entries for 6 galaxy types (hubble_t)"),
-    (cli_stuff, ["--sed-bulge", "E,E"], "sed_bulge: 2 entries for 6"),
-    (cli_stuff, ["--mag-limits", "28,16"], "mag_limits: must be two increasing"),
+    # the configs' own checks run before the work and name the flag
+    (cli_stuff, ["--sed-bulge", "E,E"], "--sed-bulge: 2 entries for 6"),
+    (cli_stuff, ["--mag-limits", "28,16"], "--mag-limits: must be two increasing"),
     (cli_stuff, ["--mag-limits", "16,20,28"], "mag_limits: needs 2 values, not 3"),
-    (cli_stuff, ["--lf-mag-limits", "-13,-27"], "lf.mag_limits: must be two increasing"),
-    (cli_skymaker, ["--stars-faint", "14"], "stars.faint: must be fainter than stars.bright"),
+    (cli_stuff, ["--lf-mag-limits", "-13,-27"], "--lf-mag-limits: must be two increasing"),
+    (cli_skymaker, ["--stars-faint", "14"], "--stars-faint: must be fainter than stars.bright"),
     (cli_skymaker, ["--psf-defocus", "0.1,0.2"], "psf.defocus: needs 1 or 3 values"),
     (cli_skymaker, ["--psf-arms", "-1"], "psf.arms: -1 is below the minimum 0"),
 ]

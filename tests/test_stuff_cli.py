@@ -63,7 +63,7 @@ def test_the_paper_config_runs(tmp_path):
     (["--band", "Johnson_Q"], "no GalSim bandpass"),
     (["--bt", "1,0.5"], "entries for 6"),
     (["--sed-disk", "E,E,Sbc,Sbc,Scd,Sxx"], "no GalSim SED"),
-    (["--mag-limits", "28,16"], "mag_limits"),
+    (["--mag-limits", "28,16"], "--mag-limits"),
     (["--inclination", "random"], "random"),
     (["--list", "/no/such/dir/x.list"], "output directory does not exist"),
 ])
