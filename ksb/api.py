@@ -218,12 +218,16 @@ def peaks_input(peaks, columns=None, rg=None):
     if rg is None and "rg" not in have:
         raise InputError("table has no column 'rg'; give --rg PIX (or map one with "
                          "--columns rg=...)", name)
-    check_numeric(table, ("x", "y") + (("rg",) if rg is None else ()), name)
-    if "flags" in have:
-        check_numeric(table, ("flags",), name)
-        if table.dtype["flags"].kind == "f":
-            raise InputError("column 'flags' holds floating-point values; flags are integer "
-                             "bit masks", name)
+    # the columns ksb-measure reads (id and nu replace its own, flags are ORed in)
+    check_numeric(table, ("x", "y", "id", "nu", "flags") + (("rg",) if rg is None else ()),
+                  name)
+    if "flags" in have and table.dtype["flags"].kind == "f":
+        raise InputError("column 'flags' holds floating-point values; flags are integer "
+                         "bit masks", name)
+    if "id" in have and table.dtype["id"].kind == "f":
+        ids = np.asarray(table["id"], float)
+        if not (np.isfinite(ids).all() and (ids == np.round(ids)).all()):
+            raise InputError("column 'id' holds numbers that are not integers", name)
     return table, hdr, name
 
 

@@ -456,6 +456,9 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
             progress(1)
     del space
 
+    if not cols["level"]:  # no level could be filtered: every filter outgrew the image
+        raise InputError(f"every filter radius ({rf[0]:.3g} ... {rf[-1]:.3g} px) is too "
+                         f"large for a {nx} x {ny} image: lower --rf-min and --rf-max")
     peaks = _objects({k: np.concatenate(v) for k, v in cols.items()}, rf, cfg)
     _set_flags(peaks, bad, saturated, cfg)
     return Detection(peaks, sky, float(sigma_sky), rf, sigma_d, int(bad.sum()),

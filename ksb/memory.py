@@ -82,8 +82,9 @@ MEASURE_PER_PIXEL = 24
 MEASURE_PER_STAMP_PIXEL = 200
 #: ksb-skymaker: per pixel of the image and its aureole margin; measured 45-66
 SKYMAKER_PER_PIXEL = 80
-#: ksb-skymaker: per pixel of the optical PSF computation (psf.optics_size^2)
-OPTICS_PER_PIXEL = 2600
+#: ksb-skymaker: per cell of the pupil grid of the optical PSF (complex arrays);
+#: measured 73 at psf.optics_size 1024
+OPTICS_PER_CELL = 100
 #: ksb-skymaker: per object drawn (catalogue rows and internal stars)
 SKYMAKER_PER_OBJECT = 400
 #: ksb-stuff: per galaxy drawn (before the magnitude cut); measured ~670

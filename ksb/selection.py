@@ -154,7 +154,10 @@ def select(table, image_shape, cfg=None, mask=None):
             fails["border"] = ~(border_distance(x, y, image_shape) >= cfg.border * rg)
             reasons[fails["border"]] |= F.SEL_BORDER
         b2 = _col(table, "b2", default=1.0)
-        fails["negeig"] = ((flags & F.NEGEIG) != 0) | ~(b2 > 0)
+        # |chi| >= 1 is a Q that is not positive definite, whatever the flags say
+        # (a SHAPES table edited by hand: e1 = 1e30 gave a field mean of 1e30)
+        chi = np.hypot(_col(table, "e1"), _col(table, "e2"))
+        fails["negeig"] = ((flags & F.NEGEIG) != 0) | ~(b2 > 0) | (chi >= 1)
         reasons[fails["negeig"]] |= F.NEGEIG
         fails["negflux"] = ((flags & F.NEGFLUX) != 0) | ~(_col(table, "flux") > 0)
         reasons[fails["negflux"]] |= F.NEGFLUX

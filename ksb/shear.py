@@ -385,7 +385,7 @@ def estimate(shapes, model, selection_cfg=None, cfg=None):
             bad |= ~(gal.pg_s > cfg.pg_min)
         snr = np.asarray(rows["snr"], dtype=float)
         # the weights need a place in (rg, S/N)
-        nosnr = ~bad & ~((snr > 0) if cfg.snr_axis == "log" else np.isfinite(snr))
+        nosnr = ~bad & ~(np.isfinite(snr) & ((snr > 0) if cfg.snr_axis == "log" else True))
     counts["pg"] = int(bad.sum())
     counts["nosnr"] = int(nosnr.sum())
     good = ~(bad | nosnr)

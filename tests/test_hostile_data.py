@@ -61,6 +61,14 @@ def finite_shear(d, out, err):
     assert s["ngal"] > 10 and np.isfinite(s["g1"]) and np.isfinite(s["g2"])
 
 
+def _cut(name, out):
+    """The JSON summary says every object was cut by ``name`` (or an earlier cut)."""
+    import json
+    s = json.loads(out)
+    assert s["ngal"] == 0 and s["cuts"][name] > 0, s
+    return True
+
+
 def sparse_image(name, n):
     """A FITS file claiming an n x n float32 image, the data a hole in the file
     (sparse: no disk used): what a reader would try to allocate."""
@@ -98,6 +106,13 @@ CASES = [
          measure("peaks_no_rg.fits"), "peaks_no_rg.fits", "no column 'rg'; give --rg"),
     Case("col-peaks-no-x", "PEAKS without x", "measure", measure("peaks_no_x.fits"),
          "peaks_no_x.fits", "no column 'x'"),
+    Case("col-peaks-id-text", "PEAKS id a text column (id replaces ksb-measure's)",
+         "measure", measure("peaks_text_id.fits"), "peaks_text_id.fits",
+         "column 'id' holds text"),
+    Case("col-peaks-nu-text", "PEAKS nu a text column", "measure",
+         measure("peaks_text_nu.fits"), "peaks_text_nu.fits", "column 'nu' holds text"),
+    Case("col-peaks-id-fraction", "PEAKS id of 0.5, 1.5, ...: not integers", "measure",
+         measure("peaks_fraction_id.fits"), "peaks_fraction_id.fits", "not integers"),
     Case("col-peaks-columns-text", "--columns mapping x to a text column", "measure",
          measure("peaks_text_x.fits", "--columns", "x=x"), "peaks_text_x.fits",
          "column 'x' is not numeric"),
@@ -184,6 +199,21 @@ CASES = [
     Case("col-shapes-mag-minus100-shear", "mag -100 in five SHAPES rows: a finite shear",
          "shear", ["shapes_mag_minus100.fits", "psf.fits", "-o", "out.fits"], status=0,
          check=finite_shear),
+    Case("col-shapes-snr-inf", "snr = inf in every SHAPES row: cut (no place in the weight "
+         "space), not a crash of the k-d tree", "shear",
+         ["shapes_snr_inf.fits", "psf.fits", "-o", "out.fits"], status=0,
+         check=lambda d, out, err: _cut("nosnr", out)),
+    Case("col-shapes-e1-1e30", "e1 = 1e30 in every SHAPES row: |chi| >= 1 is no "
+         "positive-definite Q, cut (gave a field mean of 1e30)", "shear",
+         ["shapes_e1_1e30.fits", "psf.fits", "-o", "out.fits"], status=0,
+         check=lambda d, out, err: _cut("negeig", out)),
+    Case("col-shapes-e1-1e30-psffit", "e1 = 1e30 for ksb-psffit: no star left", "psffit",
+         ["shapes_e1_1e30.fits", "image.fits", "-o", "out.fits"], "shapes_e1_1e30.fits",
+         "clean objects"),
+    Case("col-shapes-flags-all", "flags = -1 (every bit): every object cut, NaN means and "
+         "NGAL 0 said in a warning", "shear",
+         ["shapes_flags_all.fits", "psf.fits", "-o", "out.fits"], status=0,
+         check=lambda d, out, err: _cut("negeig", out) and "warning" in err),
     Case("col-shapes-not-shapes", "PEAKS given as SHAPES", "shear",
          ["peaks.fits", "psf.fits", "-o", "out.fits"], "peaks.fits", "no column 'e1'"),
     Case("col-cat-mag-minus100", "mag -100 in a catalogue: 1e54 e- (lam value too large "
@@ -286,7 +316,11 @@ CASES += [
           "10"], "--nx, --ny", LIMIT),
     Case("size-skymaker-optics", "an optics grid of 16384^2 (700 GB)", "skymaker",
          ["cat.fits", "-o", "out.fits", "--nx", "64", "--ny", "64", "--psf-optics-size",
-          "16384"], "--psf-optics-size", "the optical PSF on 16384\\^2 pixels " + LIMIT),
+          "16384"], "--psf-optics-size", "the optical PSF \\(a pupil grid of .*\\) " + LIMIT),
+    Case("size-skymaker-short-wavelength", "--psf-wavelength 0.001: a pupil grid of 9e5^2 "
+         "cells (5.8 TiB before)", "skymaker",
+         ["cat.fits", "-o", "out.fits", "--nx", "64", "--ny", "64", "--psf-wavelength",
+          "0.001"], "--psf-optics-size", "a pupil grid of 8\\.9\\d*e\\+05\\^2 cells.*" + LIMIT),
     Case("size-skymaker-stars", "1e8 stars per deg^2 over 1.3e4 deg^2", "skymaker",
          ["cat.fits", "-o", "out.fits", "--nx", "4000", "--ny", "4000", "--pixscale", "100",
           "--stars-density", "1e8", "--aureole-radius", "0"], "--stars-density",

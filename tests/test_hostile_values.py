@@ -200,6 +200,19 @@ CASES = [
     C("jitter-huge", "--psf-jitter 1e300", "skymaker", ["--psf-jitter", "1e300"], CL,
       "psf.jitter: 1e\\+300 is above"),
     C("gain-huge", "--gain 1e300", "skymaker", ["--gain", "1e300"], CL, "gain: 1e\\+300"),
+    C("no-universe", "--omega-m 10 --omega-l 10: H(z)^2 < 0 before zmax (arange crashed)",
+      "stuff", ["--omega-m", "10", "--omega-l", "10"], "--omega-l", "give no universe"),
+    C("obstruction-larger", "--psf-m2 100 with m1 3.5: no light (lam value too large)",
+      "skymaker", ["--psf-m2", "100"], "--psf-m2", "must be smaller than the primary"),
+    C("obstruction-equal", "--psf-m2 3.5 = m1", "skymaker", ["--psf-m2", "3.5"], "--psf-m2",
+      "must be smaller"),
+    C("arms-cover-pupil", "100 spider arms of 10 m", "skymaker",
+      ["--psf-arms", "100", "--psf-arm-width", "10000"], "--psf-arm-width",
+      "cover the whole pupil"),
+    C("filters-larger-than-image", "--rf-min 9000 --rf-max 10000 on a 384^2 image: no "
+      "level can be filtered (a crash before)", "findpeaks",
+      ["--rf-min", "9000", "--rf-max", "10000"], "image.fits",
+      "every filter radius .* is too large for a 384 x 384 image"),
 ]
 
 

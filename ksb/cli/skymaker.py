@@ -109,9 +109,14 @@ def estimate(r):
               f"a {cfg.nx} x {cfg.ny} image" + (f" (with its {m}-pixel aureole margin)"
                                                 if m else ""), "--nx, --ny")]
     if cfg.psf.model == "optical":
-        parts.append((memory.OPTICS_PER_PIXEL * cfg.psf.optics_size ** 2,
-                      f"the optical PSF on {cfg.psf.optics_size}^2 pixels",
-                      "--psf-optics-size"))
+        # the pupil grid (ksb.sim.optics.PupilGrid): m1 / du cells across the mirror,
+        # du = lambda / (optics_size * pixscale), and the baselines beyond it
+        c = cfg.psf
+        m = (c.pupil.m1 * c.optics_size * cfg.pixscale / 206264.806 / (c.wavelength * 1e-6)
+             + c.optics_size + 8)
+        parts.append((memory.OPTICS_PER_CELL * m * m,
+                      f"the optical PSF (a pupil grid of {m:.3g}^2 cells: psf.m1, "
+                      "psf.optics_size, pixscale, psf.wavelength)", "--psf-optics-size"))
     area = h * w * (cfg.pixscale / 3600.0) ** 2
     parts.append((memory.SKYMAKER_PER_OBJECT * cfg.star_density * area,
                   f"{cfg.star_density * area:.3g} internal stars", "--stars-density"))

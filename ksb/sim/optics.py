@@ -58,6 +58,7 @@ import numpy as np
 
 from .. import threads
 from ..config import Config, param
+from ..errors import ConfigError
 
 ARCSEC = np.pi / (180.0 * 3600.0)
 
@@ -142,6 +143,16 @@ class Pupil(Config):
     arm_width: float = param(20.0, "mm", "spider arm thickness", ge=0.0, le=10000.0)
     arm_angle: float = param(30.0, "deg", "position angle of the first arm (CCW from +x)",
                              ge=-360.0, le=360.0)
+
+    def check(self):
+        """A pupil that passes light: the obstruction smaller than the primary, the
+        spider arms narrower together than the rim is long."""
+        if self.m2 >= self.m1:
+            raise ConfigError(f"the obstruction ({self.m2:g} m) must be smaller than the "
+                              f"primary mirror (m1 = {self.m1:g} m)", "psf.m2")
+        if self.arms * self.arm_width / 1000.0 >= np.pi * self.m1:
+            raise ConfigError(f"{self.arms} arms of {self.arm_width:g} mm cover the whole "
+                              f"pupil of {self.m1:g} m", "psf.arm_width")
 
     def transmission(self, u, v, du):
         """Grey-level transmission of pupil cells of side ``du`` centred at (u, v).

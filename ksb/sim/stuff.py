@@ -181,6 +181,15 @@ class StuffConfig(Config):
             if bright >= faint:
                 raise ConfigError(f"must be two increasing magnitudes (bright, faint), not "
                                   f"{bright:g}, {faint:g}", names[f])
+        # a universe with light from every redshift up to zmax: E(z)^2 > 0 there
+        # (omega_m = omega_l = 10 has none beyond z ~ 0.4)
+        a = 1.0 + np.linspace(0.0, self.zmax, 2001)
+        e2 = self.omega_m * a**3 + (1.0 - self.omega_m - self.omega_l) * a**2 + self.omega_l
+        if not (e2 > 0).all():
+            z = float(a[np.argmax(e2 <= 0)] - 1.0)
+            raise ConfigError(f"omega_m = {self.omega_m:g} and omega_l = {self.omega_l:g} give "
+                              f"no universe out to zmax = {self.zmax:g} (H(z)^2 <= 0 at z = "
+                              f"{z:.3g})", "omega_l")
 
     def with_(self, **kw):
         """A copy with some values changed (validated)."""

@@ -162,6 +162,10 @@ def _hostile(d):
     peaks_with("peaks_float_flags.fits", x=peaks["x"], y=peaks["y"], rg=peaks["rg"],
                flags=np.full(n, 0.5))
     peaks_with("peaks_no_rg.fits", x=peaks["x"], y=peaks["y"])
+    peaks_with("peaks_text_id.fits", id=text, x=peaks["x"], y=peaks["y"], rg=peaks["rg"])
+    peaks_with("peaks_text_nu.fits", x=peaks["x"], y=peaks["y"], rg=peaks["rg"], nu=text)
+    peaks_with("peaks_fraction_id.fits", id=np.arange(n) + 0.5, x=peaks["x"], y=peaks["y"],
+               rg=peaks["rg"])
     peaks_with("peaks_no_x.fits", y=peaks["y"], rg=peaks["rg"])
     big = peaks.copy()
     big["rg"][0] = 1e6
@@ -185,6 +189,12 @@ def _hostile(d):
         st[c] = b"x" if c == "e1" else shapes[c]
     _write_table(j("shapes_text_e1.fits"), st)
     _write_table(j("shapes_empty.fits"), shapes[:0])
+    for name, col, value in (("shapes_snr_inf.fits", "snr", np.inf),
+                             ("shapes_e1_1e30.fits", "e1", 1e30),
+                             ("shapes_flags_all.fits", "flags", -1)):
+        t = shapes.copy()
+        t[col][:] = value
+        _write_table(j(name), t)
     nan = shapes.copy()
     for c in ("e1", "e2", "rg", "x"):
         nan[c][:] = np.nan
