@@ -98,6 +98,50 @@ CASES = [
 ]
 
 
+#: each tool's command, writing out.fits into the case directory
+COMMANDS = {
+    "stuff": ["-o", "out.fits", "--nx", "64", "--ny", "64"],
+    "skymaker": ["cat.fits", "-o", "out.fits", "--nx", "64", "--ny", "64"],
+    "findpeaks": ["image.fits", "-o", "out.fits"],
+    "measure": ["image.fits", "peaks.fits", "-o", "out.fits"],
+    "psffit": ["shapes.fits", "image.fits", "-o", "out.fits"],
+    "shear": ["shapes.fits", "psf.fits", "-o", "out.fits"],
+}
+NESTED = temp_name(temp_name("out.fits", pid=DEAD), pid=DEAD, rand="nest1234")
+for tool, argv in COMMANDS.items():
+    CASES += [
+        Case(f"fault-stale-cleaned-by-{tool}", f"ksb-{tool} removes the stale temporary "
+             "files of killed runs in its output directory (any output's, a nested one "
+             "too)", tool, argv, status=0, setup=touch(STALE, STALE_OTHER, NESTED),
+             check=gone(STALE, STALE_OTHER, NESTED)),
+        Case(f"fault-live-kept-by-{tool}", f"ksb-{tool} leaves a live process's temporary "
+             "file and another host's", tool, argv, status=0, setup=touch(LIVE, FOREIGN),
+             check=gone(kept=(LIVE, FOREIGN))),
+    ]
+CASES += [
+    Case("fault-stale-cleaned-in-other-output-dir", "ksb-skymaker --truth into another "
+         "directory cleans the stale temporary files there too", "skymaker",
+         COMMANDS["skymaker"] + ["--truth", "adir/truth.fits"], status=0,
+         setup=touch(os.path.join("adir", STALE)),
+         check=gone(os.path.join("adir", STALE))),
+    Case("fault-stale-cleaned-by-skytable", "skytable cleans its directory too", "skytable",
+         ["grid", "-o", "grid/table.md", "--psfs", "1", "--shears", "2", "--reals", "1 2"],
+         status=0, setup=lambda d: (_skytable_grid(os.path.join(d, "grid")),
+                                    touch(os.path.join("grid", STALE))(d)),
+         check=gone(os.path.join("grid", STALE))),
+]
+
+
+def _skytable_grid(grid):
+    sys.path.insert(0, os.path.dirname(__file__))
+    try:
+        from test_skytable import MEAS, make_field
+    finally:
+        sys.path.pop(0)
+    for i in ("1", "2"):
+        make_field(grid, 1, 2, i, (0.03, 0.05), MEAS, seed=int(i))
+
+
 def _same_json(d, out):
     with open(os.path.join(d, "sh.json")) as fh:
         text = fh.read()
@@ -191,14 +235,8 @@ def test_the_makefile_has_no_fixed_temporary_name():
 def test_skytable_writes_nothing_when_interrupted(tmp_path, monkeypatch):
     """fault-skytable-atomic: interrupted while drawing the figures, skytable leaves no
     table.md (make's target) and no temporary file."""
-    sys.path.insert(0, os.path.dirname(__file__))
-    try:
-        from test_skytable import MEAS, make_field
-    finally:
-        sys.path.pop(0)
     grid = str(tmp_path / "grid")
-    for i in ("1", "2"):
-        make_field(grid, 1, 2, i, (0.03, 0.05), MEAS, seed=int(i))
+    _skytable_grid(grid)
     from ksb.experiments import skytable as st
 
     def interrupted(*a, **k):
@@ -209,6 +247,26 @@ def test_skytable_writes_nothing_when_interrupted(tmp_path, monkeypatch):
     assert status == 130
     left = [f for f in os.listdir(grid) if f.endswith(".tmp") or f == "table.md"]
     assert not left, left
+
+
+TWICE = [("findpeaks", ["image.fits", "-o", "same.fits"]),
+         ("measure", ["image.fits", "peaks.fits", "-o", "same.fits"]),
+         ("shear", ["shapes.fits", "psf.fits", "-o", "same.fits", "--json", "same.json"])]
+
+
+@pytest.mark.parametrize("tool,argv", TWICE, ids=[f"fault-two-at-once-{t}" for t, _ in TWICE])
+def test_one_tool_twice_at_once(tool, argv, case_dir):
+    """fault-two-at-once-TOOL: the same command twice at the same time, writing the same
+    outputs (two makes of one grid do this): both succeed, the output is one of them
+    whole, no temporary file is left."""
+    code = f"import sys; from ksb.cli.{tool} import main; sys.exit(main(sys.argv[1:]))"
+    procs = [subprocess.Popen([sys.executable, "-c", code, *argv, "-q"], cwd=case_dir,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    errs = [p.communicate(timeout=300)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errs
+    assert len(read_table(os.path.join(case_dir, "same.fits"))[0]) > 0
+    assert not [f for f in os.listdir(case_dir) if f.endswith(".tmp")]
 
 
 def _tool(*argv):
