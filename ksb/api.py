@@ -295,17 +295,21 @@ class PSFFit:
 
 
 def psffit(shapes, image, *, header=None, hdu=None, mask=None, weight=None, flag_map=None,
-           flag_bits=None, measure_config=None, config=None, source="SHAPES", **options):
+           flag_bits=None, measure_config=None, config=None, source="SHAPES", seed=0, log=None,
+           **options):
     """Fit the PSF model as ksb-psffit does (:class:`PSFFit`).
 
     ``shapes`` is ksb-measure's table (or file); the stars are remeasured on
     ``image`` with ``measure_config`` (a MeasureConfig, or a mapping of
     ksb-measure option values; default: ksb-measure's defaults; SATURATE
     from the header), masked by ``mask``, ``flag_map`` and zero ``weight``;
-    ``options`` are ksb-psffit's (selection, star selection, fit).
+    ``options`` are ksb-psffit's (selection, star selection, fit, pixel
+    model, ``gain``); ``seed`` chooses the stars reserved to validate the
+    pixel PSF model, ``log`` is told when that model cannot be fitted.
     """
     from .measure import MeasureConfig
     from .psf import FitConfig, StarSelectConfig, build
+    from .psf.pixel import PixelConfig
     from .selection import REQUIRED, SelectionConfig
 
     if _is_path(shapes):
@@ -317,8 +321,12 @@ def psffit(shapes, image, *, header=None, hdu=None, mask=None, weight=None, flag
     bad, w = pixel_maps(data.shape, mask, weight, flag_map, flag_bits, hdu)
     if w is not None:
         bad = ~(w > 0) if bad is None else bad | ~(w > 0)
-    values = _values([SelectionConfig, StarSelectConfig, FitConfig], config, options)
-    saturate = image_meta(hdr, {"saturate": values.get("saturate")})["saturate"]
+    gain = options.pop("gain", None)
+    if gain is None and isinstance(config, dict):
+        gain = config.get("gain")
+    values = _values([SelectionConfig, StarSelectConfig, FitConfig, PixelConfig], config, options)
+    meta = image_meta(hdr, {"saturate": values.get("saturate"), "gain": gain})
+    saturate = meta["saturate"]
     if isinstance(measure_config, MeasureConfig):
         mcfg = measure_config
     else:
@@ -329,7 +337,8 @@ def psffit(shapes, image, *, header=None, hdu=None, mask=None, weight=None, flag
     model, stars, locus, info = build(
         shapes, data, SelectionConfig.from_values(values),
         StarSelectConfig.from_values(values, saturate=saturate), FitConfig.from_values(values),
-        mcfg, mask=bad, source=source)
+        mcfg, mask=bad, source=source, pixel_cfg=PixelConfig.from_values(values),
+        gain=meta["gain"], rng=np.random.default_rng(seed), log=log)
     return PSFFit(model, skywcs.add_radec(stars, sky), locus, info, hdr, mcfg, sky)
 
 

@@ -388,7 +388,7 @@ def header_dict(hdr):
 
 # -- tables -----------------------------------------------------------------------------
 
-def read_table(path, required=(), ext=None, nonempty=False):
+def read_table(path, required=(), ext=None, nonempty=False, vectors=()):
     """Read a FITS binary table.
 
     Parameters
@@ -403,6 +403,9 @@ def read_table(path, required=(), ext=None, nonempty=False):
         table HDU.
     nonempty : bool
         Raise InputError on a table with no rows.
+    vectors : sequence of str
+        Required columns that may hold a vector (an image) per row; the
+        others must hold one number per row (:func:`check_numeric`).
 
     Returns
     -------
@@ -436,23 +439,25 @@ def read_table(path, required=(), ext=None, nonempty=False):
     missing = [c for c in required if c not in data.dtype.names]
     if missing:
         raise InputError(f"table has no column {', '.join(repr(m) for m in missing)}", spec)
-    check_numeric(data, required, spec)
+    check_numeric(data, [c for c in required if c not in vectors], spec)
+    check_numeric(data, [c for c in required if c in vectors], spec, vectors=True)
     if nonempty and len(data) == 0:
         raise InputError("table is empty", spec)
     return data, header_dict(hdr)
 
 
-def check_numeric(table, names, source):
+def check_numeric(table, names, source, vectors=False):
     """Raise InputError naming ``source`` unless each column of ``names`` present in
-    ``table`` holds one number per row (not text, not a vector)."""
+    ``table`` holds numbers: one per row (not text, not a vector), or with
+    ``vectors`` an array of them per row."""
     for name in names:
         if name not in table.dtype.names:
             continue
         dt = table.dtype[name]
-        if dt.shape:
+        if dt.shape and not vectors:
             raise InputError(f"column {name!r} holds {int(np.prod(dt.shape))} values per row "
                              "(a vector); one number per row is needed", source)
-        if dt.kind not in "iufb":
+        if dt.base.kind not in "iufb":
             what = "text" if dt.kind in "SUa" else f"values of type {dt}"
             raise InputError(f"column {name!r} holds {what}, not numbers", source)
 

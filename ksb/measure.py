@@ -5,14 +5,24 @@ For every input position (the paper's step 2, IMCAT getshapes):
 1. local sky from an annulus around the object (:mod:`ksb.sky`), subtracted;
    the sky noise sigma is the median of the annuli's robust sigmas unless
    given;
-2. the weighted centroid theta_0 of the paper's eq. (16), iterated
-   from the input position (a Newton step on the centroid condition, which
-   converges in a few iterations even where the plain fixed-point iteration
-   is slow), capped at ``max_iter``; flags NOCONVERGE and WANDER;
+2. the centre of the moments (``centroid``): with ``"imcat"`` (the
+   default), as IMCAT getshapes, the input position itself; with
+   ``"iterate"`` the weighted centroid theta_0 of the paper's eq. (16),
+   iterated from the input position (a Newton step on the centroid
+   condition, which converges in a few iterations even where the plain
+   fixed-point iteration is slow), capped at ``max_iter``; flags
+   NOCONVERGE and WANDER;
 3. the moments with a Gaussian weight of scale rg in the box
    ``|dx|, |dy| <= box_factor * rg`` (:mod:`ksb.moments`): chi, P^sm, P^sh;
 4. S/N with the weight function (eq. (17)), aperture flux and magnitude,
-   half-light radius, eigenvalues of Q (eq. (21)), dpos, flags.
+   half-light radius, eigenvalues of Q (eq. (21)), flags, and dpos, the
+   peak-to-centroid offset that the paper's step 3 (4) cuts at 0.1 px:
+   IMCAT's |d| = |sum W I (x - x0)| / flux about the input position x0
+   (``"imcat"``) or the distance from x0 to the iterated centroid.  IMCAT's
+   d is about sum(W I) / flux times one plain centroid step; on the
+   paper's SkyMaker images it is a third of the iterated shift at
+   magnitude 25, and the cut then keeps the paper's galaxy density
+   (``make posdiff``).
 
 Objects are grouped by stamp size and processed in chunks of stacked
 stamps: there is no Python loop over objects or pixels.
@@ -49,6 +59,12 @@ class MeasureConfig(Config):
     box_factor: float = param(3.0, "rg", "integration box |dx|, |dy| <= box_factor * rg "
                               "(Erben et al. 2001, sect. 5: 3); also the aperture radius for "
                               "flux and rh", ge=0.5, le=20.0)
+    centroid: str = param("imcat", "", "'iterate' = the weighted centroid of eq. (16), "
+                          "iterated from the PEAKS position, is the centre of the moments and "
+                          "dpos its distance from that position; 'imcat' = IMCAT getshapes: "
+                          "no iteration, the moments about the PEAKS position and dpos = "
+                          "|sum W I (x - x0)| / flux with the aperture flux",
+                          choices=("iterate", "imcat"))
     max_iter: int = param(30, "", "centroid iterations cap (flag NOCONVERGE)", ge=1,
                          le=1000)
     tol: float = param(1e-4, "pix", "centroid converged when a step is below this", ge=0.0,
@@ -353,7 +369,8 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
 
     out["x"] = xc_all + 1.0
     out["y"] = yc_all + 1.0
-    out["dpos"] = np.hypot(xc_all - x0, yc_all - y0)
+    if cfg.centroid != "imcat":  # imcat: IMCAT's d, set per chunk
+        out["dpos"] = np.hypot(xc_all - x0, yc_all - y0)
     with np.errstate(divide="ignore", invalid="ignore"):
         magzp = DEFAULT_MAGZP if cfg.magzp is None else cfg.magzp
         out["mag"] = np.where(out["flux"] > 0, magzp - 2.5 * np.log10(out["flux"]), np.nan)
@@ -388,7 +405,12 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     oy = (iy0[idx] - h).astype(float)
     r = rg[idx]
     hb = cfg.box_factor * r
-    xc, yc, niter, flag = _centroid(stamps, ox, oy, x0[idx], y0[idx], r, hb, cfg)
+    if cfg.centroid == "imcat":
+        xc, yc = x0[idx].astype(float), y0[idx].astype(float)
+        niter = np.zeros(len(idx), dtype=np.int32)
+        flag = np.zeros(len(idx), dtype=np.int32)
+    else:
+        xc, yc, niter, flag = _centroid(stamps, ox, oy, x0[idx], y0[idx], r, hb, cfg)
 
     # Everything else needs only the box around the final centroid: crop to
     # it (the centroid search needed the margin), which saves ~half the work.
@@ -441,7 +463,17 @@ def _measure_chunk(padded, idx, ix0, iy0, x0, y0, rg, sky, sigma_sky, h, cfg):
     flag |= np.where(~(flux > 0) | ~(m00 > 0), F.NEGFLUX, 0)
 
     e, psm, psh = k["e"], k["psm"], k["psh"]
-    return {
+    if cfg.centroid == "imcat":
+        # IMCAT getshape's d: the first moments about the PEAKS position over
+        # the (unweighted) aperture flux -- not the centroid offset, which
+        # divides by sum W I instead.  The reported position is x0 + d, the
+        # centroid estimate d points to, so that dpos is its distance from
+        # the PEAKS position (the moments stay about x0, as IMCAT's)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = np.where(flux > 0, 1.0 / flux, np.nan)[:, None] * m[:, [1, 0], [0, 1]]
+        extra["dpos"] = np.hypot(d[:, 0], d[:, 1])
+        xc, yc = xc + np.nan_to_num(d[:, 0]), yc + np.nan_to_num(d[:, 1])
+    return extra | {
         "xc": xc, "yc": yc, "niter": niter, "flags": flag,
         "snr": snr, "flux": flux, "rh": rh,
         "e1": e[:, 0], "e2": e[:, 1],

@@ -1,8 +1,10 @@
-"""How much memory a run may take, and refusing one that would take more.
+"""Memory: how much a run may take (refusing one that would take more), and giving
+the allocator's free pages back between stages.
 
-A run that needs more memory than the machine has does not fail at once: it
-works for seconds or minutes, then dies with ``MemoryError`` (exit 1) or is
-killed by the kernel, leaving the user to guess why.  Each tool instead
+**Limits.**  A run that needs more memory than the machine has does not
+fail at once: it works for seconds or minutes, then dies with
+``MemoryError`` (exit 1) or is killed by the kernel, leaving the user to
+guess why.  Each tool instead
 estimates what it will need from its inputs *before* allocating (the image
 size from its header, the rows of a table, the options) and refuses, with
 exit status 2, a run whose estimate exceeds the limit:
@@ -19,6 +21,15 @@ impossible, not against a run that merely fills the machine.
 The library functions call :func:`require` at the same points, so the
 Python API refuses the impossible too (under the default limit, or the one
 :func:`limit` sets).
+
+**Housekeeping.**  numpy takes arrays of up to 32 MB from the C heap once a large array has
+been freed (glibc raises its mmap threshold, and its trim threshold with
+it), so the temporaries of one stage -- the PSF tables, the stamp batches
+-- stay resident after they are freed, under the arrays of the next stage.
+:func:`release` hands those pages back (glibc's ``malloc_trim``); it frees
+nothing that is in use and is a no-op where the C library has no such call.
+The peak resident memory of a tool is then the largest stage's, not the
+sum of its stages' scratch (ksb-skymaker at 2048^2: 20-30 MB less).
 """
 
 import contextlib
@@ -109,3 +120,37 @@ def require(nbytes, what, source=None):
     if nbytes > lim:
         raise InputError(f"{what} needs about {text(nbytes)} of memory, more than the limit "
                          f"{text(lim)} (--max-memory GB)", source)
+
+
+# -- housekeeping -------------------------------------------------------------------
+
+_TRIM = None
+
+
+def _trim():
+    global _TRIM
+    if _TRIM is None:
+        import ctypes
+        try:
+            # the symbols already loaded into the process (the C library's)
+            _TRIM = ctypes.CDLL(None).malloc_trim
+            _TRIM.argtypes = [ctypes.c_size_t]
+            _TRIM.restype = ctypes.c_int
+        except (OSError, AttributeError):
+            _TRIM = False
+    return _TRIM
+
+
+def release():
+    """Return free heap memory to the operating system (best effort).
+
+    Returns
+    -------
+    bool
+        Whether the C library could do it.
+    """
+    trim = _trim()
+    if not trim:
+        return False
+    trim(0)
+    return True

@@ -46,9 +46,9 @@ class SelectionConfig(Config):
     border: float = param(3.0, "rg", "cut objects closer than this to the image border "
                           "(Erben et al. 2001, sect. 5, step 3; 0 = off)", ge=0.0,
                           le=100.0)
-    max_dpos: float = param(0.1, "pix", "cut objects whose weighted centroid is further than "
-                            "this from the PEAKS position (step 3; blends; 0 = off)", ge=0.0,
-                            le=1000.0)
+    max_dpos: float = param(0.1, "pix", "cut objects whose peak-to-centroid offset dpos "
+                            "(ksb-measure --centroid) is above this (step 3; blends; 0 = off)",
+                            ge=0.0, le=1000.0)
     neighbour: float = param(3.0, "rg", "cut objects with another object closer than this "
                              "(step 4; 0 = off)", ge=0.0, le=100.0)
     reject_flags: int = param(DEFAULT_REJECT, "", "cut objects with any of these flag bits "

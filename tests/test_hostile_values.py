@@ -27,6 +27,7 @@ BASE = {
     "psffit": ["shapes.fits", "image.fits", "-o", "out.fits"],
     "shear": ["shapes.fits", "psf.fits", "-o", "out.fits"],
     "skytable": [".", "-o", "out.md"],
+    "metacal": ["image.fits", "shapes.fits", "psf.fits", "-o", "out.fits"],
 }
 SECTION = {"skytable": None}  # skytable reads flat keys only
 
@@ -292,7 +293,19 @@ def test_hostile_values(case, in_links):
     play(case, in_links)
 
 
-TOOLS_OPTIONS = [(tool, o) for tool in BASE for o in numeric(tool)]
+def _every_tool():
+    """Every console tool of ksb.cli (a module with a Tool named TOOL)."""
+    import importlib
+    import pkgutil
+
+    import ksb.cli
+    from ksb.cli.common import Tool
+    names = [m.name for m in pkgutil.iter_modules(ksb.cli.__path__)]
+    return [n for n in names
+            if isinstance(getattr(importlib.import_module(f"ksb.cli.{n}"), "TOOL", None), Tool)]
+
+
+TOOLS_OPTIONS = [(tool, o) for tool in _every_tool() for o in numeric(tool)]
 
 
 @pytest.mark.parametrize("tool,option", TOOLS_OPTIONS,

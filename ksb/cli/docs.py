@@ -44,9 +44,12 @@ TOOLS = {
     "ksb-measure": "measure",
     "ksb-psffit": "psffit",
     "ksb-shear": "shear",
+    "ksb-metacal": "metacal",
     "skytable": "skytable",
     "report": "report",
     "slurmgrid": "slurmgrid",
+    "posdiff": "posdiff",
+    "validation": "validation",
 }
 
 #: the repository (README.md, docs/) of this checkout

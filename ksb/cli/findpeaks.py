@@ -9,7 +9,7 @@ from .. import flags as F
 from .. import scalespace as ss
 from .. import wcs as skywcs
 from ..config import Option
-from ..detect import FindConfig
+from ..detect import FindConfig, rg_per_rf
 from ..fits import atomic_output, image_shape, write_table
 from ..progress import Progress
 from ..provenance import merge
@@ -33,11 +33,11 @@ DESCRIPTION = (
     "levels and each trajectory gives one object at its maximum of nu in scale "
     "(not at either end of the trajectory). "
     "Output columns: " + schema.help_columns("peaks") + ". x, y: the peak refined by the "
-    "Newton-Raphson step -I'/I'' on the smoothed image; xpeak, ypeak: the "
-    "integer peak pixel; rg: the Gaussian weight sigma for ksb-measure, "
-    f"rg = {ss.rg_per_rf():.4f} rf, chosen so that a circular Gaussian "
-    "exp(-r^2/a^2) gets rg = 1.107 a = 1.566 sigma, the KSB r_g of the paper "
-    "(sect. 4); IMCAT's own 'rg' column would be 0.66 rf; rf: the "
+    "Newton-Raphson step -I'/I'' on the smoothed image (--newton); xpeak, ypeak: the "
+    "integer peak pixel; rg: the Gaussian weight sigma for ksb-measure (--rg-scale): "
+    f"IMCAT's {ss.IMCAT_RG_PER_RF:g} rf, or {ss.rg_per_rf():.4f} rf, which gives a circular "
+    "Gaussian exp(-r^2/a^2) rg = 1.107 a = 1.566 sigma, the KSB r_g of the paper "
+    "(sect. 4); rf: the "
     "filter radius at the nu maximum, interpolated between levels; flux: "
     f"{ss.flux_per_fs():.2f} * smoothed peak * rf^2, exact for a Gaussian, rough "
     "otherwise; flags: " + ", ".join(f"{f.name}={f.bit} ({f.doc})" for f in F.FLAGS
@@ -73,7 +73,7 @@ def run(r):
               ("NLEVELS", len(det.rf), "filter levels"),
               ("RFMIN", float(det.rf[0]), "smallest filter radius [pix]"),
               ("RFMAXLEV", float(det.rf[-1]), "largest filter radius [pix]"),
-              ("RGPERRF", float(ss.rg_per_rf(cfg.ratio)), "rg / rf (1.107 a for a Gaussian)"),
+              ("RGPERRF", float(rg_per_rf(cfg)), f"rg / rf (rg_scale {cfg.rg_scale})"),
               ("SATURATE", found.saturate if found.saturate is not None else "none",
                "saturation level used [ADU]"),
               ("NBADPIX", det.nbad, "NaN or masked pixels")]

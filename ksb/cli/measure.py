@@ -46,7 +46,7 @@ DESCRIPTION = (
 def estimate(r, image="IMAGE", table="PEAKS"):
     """The memory of the measurement: the image and its padded copy (its size
     from the header), one chunk of stamps, the table's rows."""
-    ny, nx = image_shape(r.inputs[image], r.config["hdu"])
+    ny, nx = image_shape(r.inputs[image], r.config.get("hdu"))
     npix = ny * nx
     stamps = min(MeasureConfig.chunk_pixels, npix)
     return [(memory.MEASURE_PER_PIXEL * npix + memory.MEASURE_PER_STAMP_PIXEL * stamps,

@@ -4,9 +4,15 @@ import contextlib
 import json
 import math
 
+import numpy as np
+
 from .. import api, memory, schema
 from .. import wcs as skywcs
+from ..calibration import EXTNAMES, CalibrationConfig, metacal_shear
+from ..calibration import SHEARS as MCAL_SHEARS
+from ..calibration import shear_table as mcal_table
 from ..config import Option
+from ..errors import InputError
 from ..fits import atomic_output, read_table, table_rows, write_table
 from ..provenance import merge
 from ..psf.file import read as read_psfmodel
@@ -18,7 +24,8 @@ from .common import Tool
 JSON = Option("json", str, None, "", "also write the JSON summary line (as on stdout) to this "
               "file; it and SHEAR land together or not at all")
 
-OPTIONS = SelectionConfig.options() + ShearConfig.options() + (JSON,)
+OPTIONS = (SelectionConfig.options() + ShearConfig.options() + CalibrationConfig.options()
+           + (JSON,))
 
 #: header keyword -> (FieldShear attribute, component)
 SUMMARY = (("G1", "g", 0), ("G2", "g", 1), ("G1ERR", "g_err", 0), ("G2ERR", "g_err", 1),
@@ -33,8 +40,9 @@ DESCRIPTION = (
     "the ratio linearly interpolated in PSFMODEL's PSHPSM table at the galaxy's rg "
     "(the end values outside it); tensor estimate g = (P^g)^-1 chi^aniso and scalar "
     "g = chi^aniso / P^g_s, P^g_s = tr(P^g)/2; weights U = 1/sigma_g^2, sigma_g^2 = mean "
-    "|g|^2 of the knn nearest neighbours in (rg/s_rg, log10(S/N)/s_snr), s the robust "
-    "(3-sigma clipped) spread of each axis over the galaxies, separately for tensor "
+    "|g|^2 of the knn nearest neighbours (the galaxy itself included) in (rg, S/N), the "
+    "paper's distance on rg in pixels and S/N (--knn-scale spread: each axis over its "
+    "robust spread; --snr-axis log: log10(S/N)), separately for tensor "
     "and scalar; field means sum(g U)/sum(U), errors the standard deviation of "
     "nboot bootstrap resamplings of the galaxies (weights fixed; --seed). "
     "Output: one row per galaxy: " + schema.help_columns("shear") + ", then SHAPES' other "
@@ -50,7 +58,19 @@ DESCRIPTION = (
     "each galaxy's g is turned from the pixel axes by the local WCS rotation alpha "
     "(SKYROT at the centre: g_sky = g e^(2i alpha), after g2 -> -g2 for a mirrored "
     "WCS, SKYFLIP). For a frame with the first axis east (RA increasing) flip the "
-    "sign of g2."
+    "sign of g2. "
+    "With --calibration metacal (SHAPES from ksb-metacal: HDUs NOSHEAR SHEAR_1P .. SHEAR_2M): the "
+    "cuts above (border, eigenvalues, flux, dpos, neighbours, flags, S/N) and the galaxy "
+    "cuts (r_h above the target PSF's stellar locus, RHCUT of SHAPES unless --rh-min; "
+    "fainter than MAGSAT unless --mag-min) are applied to each catalogue with its own "
+    "measurements; R_ij = (<chi_i>_{j+} - <chi_i>_{j-}) / (2 dg) from the weighted means of "
+    "each catalogue's own selection (shear and selection response together), g = R^-1 "
+    "<chi>_noshear, errors from nboot resamplings of spatial cells of mcal_cell pixels "
+    "(--seed). Output: one row per galaxy of the noshear selection: "
+    + schema.help_columns("shear_mcal") + ", then SHAPES' other columns; header G1 G2 "
+    "G1ERR G2ERR, R11 R12 R21 R22 (total response), RG11 .. RG22 (shear response of the "
+    "noshear selection; the selection response is R - RG), NGAL and NGAL1P .. NGAL2M; the "
+    "same on stdout as one JSON line, with calibration = metacal."
 )
 
 
@@ -77,8 +97,23 @@ def estimate(r):
              f"a table of {n} rows", path), (64 * c["nboot"], "the bootstrap", "--nboot")]
 
 
+def write_outputs(r, table, cards, summary, **table_args):
+    """SHEAR, the JSON file of --json (together or not at all) and the JSON line on
+    stdout."""
+    line = json.dumps(summary)
+    with contextlib.ExitStack() as stack:
+        if r.config["json"]:
+            tmp = stack.enter_context(atomic_output(r.config["json"]))
+            with open(tmp, "w") as fh:
+                fh.write(line + "\n")
+        write_table(r.output, table, header=cards, **table_args)
+    print(line, flush=True)
+
+
 def run(r):
     c = r.config
+    if c["calibration"] == "metacal":
+        return run_metacal(r)
     shapes_path, model_path = r.inputs["SHAPES"], r.inputs["PSFMODEL"]
     shapes, shead = read_table(shapes_path, required=REQUIRED + ("rh", "mag", "snr", "id"))
     model, _, mhead = read_psfmodel(model_path)
@@ -113,18 +148,93 @@ def run(r):
         cards += skywcs.cards(shead)
     for name, count in counts.items():
         cards.append((f"NCUT{name[:4].upper()}", int(count), f"objects removed by '{name}'"))
-    line = json.dumps(summary)
-    # SHEAR and the JSON file land together or not at all
-    with contextlib.ExitStack() as stack:
-        if c["json"]:
-            tmp = stack.enter_context(atomic_output(c["json"]))
-            with open(tmp, "w") as fh:
-                fh.write(line + "\n")
-        write_table(r.output, table, header=cards, table_name="shear", extname="SHEAR")
-    print(line, flush=True)
+    write_outputs(r, table, cards, summary, table_name="shear", extname="SHEAR")
     r.log(f"{fs.ngal} galaxies; tensor g = ({fs.g[0]:+.4f} +- {fs.g_err[0]:.4f}, "
           f"{fs.g[1]:+.4f} +- {fs.g_err[1]:.4f}), scalar g = ({fs.g_s[0]:+.4f} +- "
           f"{fs.g_s_err[0]:.4f}, {fs.g_s[1]:+.4f} +- {fs.g_s_err[1]:.4f}) -> {r.output}")
+
+
+def read_metacal(path):
+    """The five catalogues of a ksb-metacal file and the NOSHEAR header."""
+    tables, head = {}, None
+    for name in MCAL_SHEARS:
+        try:
+            tables[name], h = read_table(path, ext=EXTNAMES[name],
+                                         required=REQUIRED + ("rh", "mag", "snr", "id"))
+        except InputError as exc:
+            raise InputError(f"{exc.problem} (--calibration metacal needs ksb-metacal's "
+                             "output: HDUs NOSHEAR SHEAR_1P .. SHEAR_2M)", path) from None
+        head = h if head is None else head
+    for key in ("MCALDG", "IMNAXIS1", "IMNAXIS2"):
+        if key not in head:
+            raise InputError(f"NOSHEAR header has no {key} (not written by ksb-metacal?)", path)
+    return tables, head
+
+
+def _card(head, key):
+    try:
+        return float(head.get(key, "nan"))
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def run_metacal(r):
+    """ksb-shear --calibration metacal: the calibrated estimate g = <chi> / <R>."""
+    c = r.config
+    shapes_path, model_path = r.inputs["SHAPES"], r.inputs["PSFMODEL"]
+    tables, head = read_metacal(shapes_path)
+    _, _, mhead = read_psfmodel(model_path)
+    selcfg = r.make(SelectionConfig)
+    cfg = r.make(ShearConfig, seed=c["seed"])
+    ccfg = r.make(CalibrationConfig)
+    rh_min = cfg.rh_min if cfg.rh_min is not None else _card(head, "RHCUT")
+    mag_min = cfg.mag_min if cfg.mag_min is not None else _card(head, "MAGSAT")
+    shape = (int(head["IMNAXIS2"]), int(head["IMNAXIS1"]))
+    dg = float(head["MCALDG"])
+    cs = metacal_shear(tables, shape, dg, selcfg, ccfg, rh_min, mag_min, cfg.nboot,
+                       np.random.default_rng(cfg.seed))
+    table = schema.carry(mcal_table(tables, cs, dg), tables["noshear"][cs.keep["noshear"]])
+    ngal = cs.ngal["noshear"]
+    if ngal == 0:
+        r.log("warning: no galaxy survived the cuts; the field means are NaN")
+    summary = {"calibration": "metacal", "g1": _num(cs.g[0]), "g2": _num(cs.g[1]),
+               "g1err": _num(cs.g_err[0]), "g2err": _num(cs.g_err[1])}
+    for i in range(2):
+        for j in range(2):
+            summary[f"r{i + 1}{j + 1}"] = _num(cs.r[i, j])
+            summary[f"rg{i + 1}{j + 1}"] = _num(cs.r_gamma[i, j])
+            summary[f"r{i + 1}{j + 1}err"] = _num(cs.r_err[i, j])
+    summary["ngal"] = ngal
+    summary.update({f"ngal_{k}": v for k, v in cs.ngal.items() if k != "noshear"})
+    summary["nobj"] = len(tables["noshear"])
+    summary["nboot"] = int(cfg.nboot)
+    summary["rh_min"] = _num(rh_min)
+    summary["cuts"] = cs.counts
+    cards = r.cards(previous=merge(mhead, head))
+    cards += [("CALIB", "metacal", "g = R^-1 <chi>, response measured on the data"),
+              ("G1", float(cs.g[0]), "calibrated mean shear g1"),
+              ("G2", float(cs.g[1]), "calibrated mean shear g2"),
+              ("G1ERR", float(cs.g_err[0]), "bootstrap error of G1 (spatial cells)"),
+              ("G2ERR", float(cs.g_err[1]), "bootstrap error of G2 (spatial cells)")]
+    for i in range(2):
+        for j in range(2):
+            cards += [(f"R{i + 1}{j + 1}", float(cs.r[i, j]), "total response R_ij"),
+                      (f"RG{i + 1}{j + 1}", float(cs.r_gamma[i, j]),
+                       "shear response of the noshear selection")]
+    cards += [("MCALDG", dg, "shear step of the metacal images"),
+              ("RHMIN", float(rh_min), "galaxies have r_h above this [pix]"),
+              ("NGAL", ngal, "galaxies on the noshear image")]
+    cards += [(f"NGAL{k.upper()}", v, f"galaxies on the {k} image")
+              for k, v in cs.ngal.items() if k != "noshear"]
+    cards += [("NOBJ", len(tables["noshear"]), "objects in SHAPES"),
+              ("NBOOT", int(cfg.nboot), "bootstrap resamplings")]
+    for name, count in cs.counts.items():
+        cards.append((f"NCUT{name[:4].upper()}", int(count),
+                      f"objects removed by '{name}' (noshear)"))
+    write_outputs(r, table, cards, summary, table_name="shear_mcal")
+    r.log(f"{ngal} galaxies; calibrated g = ({cs.g[0]:+.4f} +- {cs.g_err[0]:.4f}, "
+          f"{cs.g[1]:+.4f} +- {cs.g_err[1]:.4f}), R = [[{cs.r[0, 0]:.3f}, {cs.r[0, 1]:+.3f}], "
+          f"[{cs.r[1, 0]:+.3f}, {cs.r[1, 1]:.3f}]] -> {r.output}")
 
 
 TOOL = Tool(
@@ -135,7 +245,8 @@ TOOL = Tool(
     [("SHAPES", "FITS table from ksb-measure."),
      ("PSFMODEL", "PSF model from ksb-psffit for the same image.")],
     OPTIONS, run, DESCRIPTION, seed=True,
-    configs=(SelectionConfig, ShearConfig), estimate=estimate, outputs=("json",))
+    configs=(SelectionConfig, ShearConfig, CalibrationConfig), estimate=estimate,
+    outputs=("json",))
 
 
 def main(argv=None):

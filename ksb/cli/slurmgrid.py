@@ -20,10 +20,11 @@ OPTIONS = (
     Option("repo", str, "", "", "the repository whose Makefile, configs and venv the tasks "
            "use [default: the current directory]"),
     Option("cpus", int, 1, "", "CPUs per task (--cpus-per-task); the task's tools use as many "
-           "threads", ge=1),
+           "threads", ge=1, le=4096),
     Option("throttle", int, 0, "", "at most this many tasks at once (--array=...%K); 0: no "
-           "limit", ge=0),
-    Option("max_array", int, 0, "", "tasks per array; 0: the cluster's MaxArraySize", ge=0),
+           "limit", ge=0, le=10**6),
+    Option("max_array", int, 0, "", "tasks per array; 0: the cluster's MaxArraySize", ge=0,
+           le=10**7),
     Option("sbatch_args", str, "", "", "further options for every sbatch call (shell words: "
            "--partition=... --time=... --account=...)"),
     Option("all", bool, False, "", "run every field, not only those that have not finished "
