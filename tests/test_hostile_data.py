@@ -292,6 +292,12 @@ MODELS = [
     ("psf_stars_imnaxis_zero.fits", "IMNAXIS1 0", "IMNAXIS1 = 0 is not a positive"),
     ("psf_stars_order_7.fits", "ORDER 7", "ORDER = 7 is not 0 ... 6"),
     ("psf_stars_order_text.fits", "ORDER a text card", "ORDER = 'two' is not a number"),
+    ("psf_psfpix_nan.fits", "a NaN in the pixel PSF model's images",
+     "PSFPIX: its coefficient images are not finite"),
+    ("psf_psfpix_missing_term.fits", "a term of the pixel model missing",
+     "PSFPIX: its rows \\(xpow, ypow\\) are not the terms"),
+    ("psf_psfpix_side.fits", "PIXSIDE not the images' side", "PIXSIDE = 3 is not the images"),
+    ("psf_psfpix_no_xoff.fits", "PSFPIX without XOFF", "\\(PSFPIX\\) has no XOFF"),
     ("shapes.fits", "a SHAPES table as PSFMODEL", "has no extension 'STARS'"),
     ("image.fits", "an image as PSFMODEL", "has no extension 'STARS'"),
 ]

@@ -255,6 +255,13 @@ def _hostile(d):
     model("psf_stars_imnaxis_zero.fits", on("STARS", setkey("IMNAXIS1", 0)))
     model("psf_stars_order_7.fits", on("STARS", setkey("ORDER", 7)))
     model("psf_stars_order_text.fits", on("STARS", setkey("ORDER", "two")))
+    def image_nan(data, hdr):
+        data["image"][0, 3, 3] = np.nan
+        return data, hdr
+    model("psf_psfpix_nan.fits", on("PSFPIX", image_nan))
+    model("psf_psfpix_missing_term.fits", on("PSFPIX", lambda t, h: (t[:-1].copy(), h)))
+    model("psf_psfpix_side.fits", on("PSFPIX", setkey("PIXSIDE", 3)))
+    model("psf_psfpix_no_xoff.fits", on("PSFPIX", delkey("XOFF")))
     model("psf_no_pshpsm.fits", lambda ext, data, hdr: (
         (data[:0], hdr) if ext == "PSHPSM" else (data, hdr)))
 
