@@ -99,15 +99,15 @@ def test_the_minimum_star_count_is_one_number():
     """blame-min-stars-unit: before and after the clipping the q* fit asks for the same
     minimum, min_stars(order) = terms + 1, and says so."""
     rng = np.random.default_rng(1)
-    u, v = rng.uniform(-1, 1, (2, 6))
+    u, v = rng.uniform(-1, 1, (2, 5))
     with pytest.raises(InputError, match=f"order 2 needs at least {min_stars(2)}"):
-        fit_q(u, v, rng.normal(0, 1, (6, 2)), 2, 1.0, 1)
+        fit_q(u, v, rng.normal(0, 1, (5, 2)), 2, 1.0, 1)
     u, v = rng.uniform(-1, 1, (2, 9))
     q = np.zeros((9, 2))
-    q[:3] = 10.0   # three outliers: the clipping leaves 6 < 7
+    q[:4] = 10.0   # four outliers: the clipping leaves 5 < 6
     with pytest.raises(InputError, match=f"order 2 needs at least {min_stars(2)}"):
         fit_q(u, v, q + rng.normal(0, 1e-3, q.shape), 2, 1.0, 1)
-    assert min_stars(2) == 7 and min_stars(0) == 2
+    assert min_stars(2) == 6 and min_stars(0) == 1
 
 
 #: images and commands that used to print RuntimeWarnings before their error line

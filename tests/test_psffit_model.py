@@ -103,14 +103,14 @@ def test_clipping_rejects_on_either_component():
 
 def test_too_few_stars_is_an_input_error():
     _terms, _coef, u, v, q = _field()
-    with pytest.raises(InputError, match="order 2 needs at least 7"):
-        fit_q(u[:6], v[:6], q[:6], order=2, source="s.fits")
-    fit_q(u[:4], v[:4], q[:4], order=1, clip_nsigma=0)  # 3 terms + 1
-    with pytest.raises(InputError, match="order 1 needs at least 4"):
-        fit_q(u[:3], v[:3], q[:3], order=1)
+    with pytest.raises(InputError, match="order 2 needs at least 6"):
+        fit_q(u[:5], v[:5], q[:5], order=2, source="s.fits")
+    fit_q(u[:3], v[:3], q[:3], order=1, clip_nsigma=0)  # as many stars as terms
+    with pytest.raises(InputError, match="order 1 needs at least 3"):
+        fit_q(u[:2], v[:2], q[:2], order=1)
     q_nan = q.copy()
-    q_nan[6:] = np.nan  # NaN stars do not count
-    with pytest.raises(InputError, match="6 stars"):
+    q_nan[5:] = np.nan  # NaN stars do not count
+    with pytest.raises(InputError, match="5 stars"):
         fit_q(u, v, q_nan, order=2)
 
 

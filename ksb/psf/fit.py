@@ -55,10 +55,10 @@ def _lstsq(a, b):
 
 
 def min_stars(order):
-    """The fewest stars a q* polynomial of ``order`` is fitted to: one more than
-    its terms (so that the scatter sigma_q about it is defined), before and
-    after the clipping alike."""
-    return len(poly_terms(order)) + 1
+    """The fewest stars a q* polynomial of ``order`` is fitted to: as many as its
+    terms (the fewest that determine it), before and after the clipping alike
+    (one number in both messages; the clipping always allowed this many)."""
+    return len(poly_terms(order))
 
 
 def fit_q(u, v, q, order=2, clip_nsigma=1.0, clip_iter=1, source="stars"):
