@@ -16,7 +16,9 @@
   file.  Input files are opened read-only and never modified.
 * Writing goes to a temporary file in the output's directory, which is
   renamed onto the output only when complete: ``make`` never sees half a
-  file, and a crash or Ctrl-C leaves nothing behind.
+  file, and a crash or Ctrl-C leaves nothing behind (a ``kill -9`` leaves
+  the temporary file, which the next run in that directory removes:
+  :mod:`ksb.outputs`).
 * Tables: lower-case column names, TUNIT (units astropy parses) and the
   column descriptions as TCOMMn from :mod:`ksb.schema`, an EXTNAME on every
   table HDU, the provenance of :mod:`ksb.provenance` in the header.
