@@ -105,7 +105,7 @@ class MetacalConfig(Config):
     target_sigma: float = param(None, "pix", "sigma of the round Gaussian target PSF; "
                                 "default: the smallest whose transform stays below the PSF "
                                 "model's wherever that is below p_max, over the field and "
-                                "the sheared frequencies", gt=0.0)
+                                "the sheared frequencies", gt=0.0, le=1000.0)
     p_max: float = param(0.5, "", "the target's transform stays below |P(k)| wherever "
                          "|P(k)| < p_max (noise not amplified there)", gt=0.0, le=1.0)
     fixnoise: bool = param(True, "", "add a noise image through the same operations, rotated "
@@ -113,13 +113,13 @@ class MetacalConfig(Config):
                            "doubles the noise variance)")
     margin: int = param(8, "pix", "stamp margin around the measurement box (the reach of "
                         "the deconvolution kernel; with --mode image also the taper of the "
-                        "tiles)", ge=2)
+                        "tiles)", ge=2, le=1000)
     mode: str = param("stamp", "", "'stamp': one stamp per SHAPES object, its detection "
                       "(position, rg) kept from SHAPES and its peak re-found on each image; "
                       "'image': the whole image sheared in tiles and the objects detected and "
                       "measured on each sheared image (metadetect)", choices=("stamp", "image"))
     tile: int = param(256, "pix", "--mode image: side of the tiles over which the PSF is "
-                      "taken as constant", ge=32)
+                      "taken as constant", ge=32, le=65536)
     band: float = 1e-4    # frequencies where T(S^-1 k) < band are dropped
     p_floor: float = 1e-6  # the target stays below |P| down to this level
 

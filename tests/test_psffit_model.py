@@ -103,14 +103,14 @@ def test_clipping_rejects_on_either_component():
 
 def test_too_few_stars_is_an_input_error():
     _terms, _coef, u, v, q = _field()
-    with pytest.raises(InputError, match="order 2 needs at least 7"):
-        fit_q(u[:6], v[:6], q[:6], order=2, source="s.fits")
-    fit_q(u[:4], v[:4], q[:4], order=1, clip_nsigma=0)  # 3 terms + 1
-    with pytest.raises(InputError, match="order 1 needs at least 4"):
-        fit_q(u[:3], v[:3], q[:3], order=1)
+    with pytest.raises(InputError, match="order 2 needs at least 6"):
+        fit_q(u[:5], v[:5], q[:5], order=2, source="s.fits")
+    fit_q(u[:3], v[:3], q[:3], order=1, clip_nsigma=0)  # as many stars as terms
+    with pytest.raises(InputError, match="order 1 needs at least 3"):
+        fit_q(u[:2], v[:2], q[:2], order=1)
     q_nan = q.copy()
-    q_nan[6:] = np.nan  # NaN stars do not count
-    with pytest.raises(InputError, match="6 stars"):
+    q_nan[5:] = np.nan  # NaN stars do not count
+    with pytest.raises(InputError, match="5 stars"):
         fit_q(u, v, q_nan, order=2)
 
 
@@ -205,9 +205,9 @@ def test_psf_model_file_round_trip(tmp_path):
     m = _model()
     m.q_scales = np.array([2.0, 4.0])
     m.q_coef = np.stack([m.coef, -m.coef])
-    stars = np.zeros(3, dtype=[("id", "i8"), ("x", "f8"), ("used", "i2")])
+    stars = np.zeros(3, dtype=[("id", "i8"), ("x", "f8"), ("y", "f8"), ("used", "i2")])
     path = str(tmp_path / "psf.fits")
-    psffile.write(path, m, stars, cards=[("KSBTOOL", "test", "")])
+    psffile.write(path, m, stars)  # KSBTOOL = ksb-psffit: the mark read() wants
     back, st, head = psffile.read(path)
     assert head["ORDER"] == 2 and head["NSTARS"] == 20
     assert back.image_shape == m.image_shape and back.terms == m.terms

@@ -17,7 +17,8 @@ OPTIONS = StuffConfig.options() + (
     Option("g2", float, 0.0, "", "reduced shear g2 (g2 > 0 stretches along x = y)",
            ge=-1.0, le=1.0),
     Option("rotate", float, 0.0, "deg", "add this angle to every intrinsic position angle "
-           "(90 with the same seed: the ring partner, intrinsic ellipticities flipped)"),
+           "(90 with the same seed: the ring partner, intrinsic ellipticities flipped)",
+           ge=-360.0, le=360.0),
     Option("list", str, None, "", "also write SkyMaker's ASCII list (code 200 lines) to "
            "this file"),
 )
@@ -78,7 +79,7 @@ TOOL = Tool(
     "ksb-stuff", "stuff",
     "Make a galaxy catalogue with E. Bertin's Stuff model (Erben et al. 2001, "
     "sect. 3), optionally sheared by a constant reduced shear.",
-    [], OPTIONS, run, DESCRIPTION, seed=True, outputs=("list",))
+    [], OPTIONS, run, DESCRIPTION, seed=True, outputs=("list",), configs=(StuffConfig,))
 
 
 def main(argv=None):

@@ -16,8 +16,8 @@ OPTIONS = (
     Option("reals", str, "1 2 3 4 5 6 7 8 9 10", "", "the images I of each cell, pasted "
            "together"),
     Option("nboot", int, 200, "", "bootstrap resamplings of each cell's pasted catalogue",
-           ge=2),
-    Option("seed", int, 1, "", "seed of the bootstrap", ge=0),
+           ge=2, le=100000),
+    Option("seed", int, 1, "", "seed of the bootstrap", ge=0, le=2**63 - 1),
     Option("commit", str, "?", "", "the commit the grid was made at (shown on the page)"),
     Option("command", str, "make validation", "", "the command that made the grid (shown)"),
 )
