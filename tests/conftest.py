@@ -4,6 +4,7 @@ The shared test objects (GalSim fields, Gaussian mixtures, the chain
 driver, the hostile files) are the importable :mod:`ksb.testing`.
 """
 
+import atexit
 import os
 import shutil
 import subprocess
@@ -12,7 +13,9 @@ import tempfile
 import pytest
 
 # the on-disk table cache (ksb.cache) of a test run is its own, and starts empty
+# and is removed when the run ends (each worker process has its own)
 os.environ["KSB_CACHE"] = tempfile.mkdtemp(prefix="ksb-test-cache-")
+atexit.register(shutil.rmtree, os.environ["KSB_CACHE"], ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
