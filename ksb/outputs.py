@@ -120,6 +120,21 @@ def _reason(exc):
     return os.strerror(exc.errno) if exc.errno else str(exc)
 
 
+def _free_temp_name(full, path):
+    """A temporary name of our pattern beside ``full`` that no file has: made
+    and removed again, which also proves the directory writable (fitsio wants
+    to create the file itself)."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(full), suffix=".tmp",
+                                   dir=os.path.dirname(full))
+    except OSError as exc:
+        raise InputError(f"cannot write in the output directory ({_reason(exc)})",
+                         path) from None
+    os.close(fd)
+    os.unlink(tmp)
+    return tmp
+
+
 def check(path):
     """Raise :class:`~ksb.errors.InputError` naming ``path`` unless a file can be
     written there: see the module docstring.  Checks only; writes nothing but a
@@ -142,13 +157,7 @@ def check(path):
     if len(os.fsencode(name)) > limit:
         raise InputError(f"file name too long ({len(os.fsencode(name))} bytes; the file "
                          f"system allows {limit})", path)
-    try:
-        fd, probe = tempfile.mkstemp(prefix=temp_prefix(full), suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise InputError(f"cannot write in the output directory ({_reason(exc)})",
-                         path) from None
-    os.close(fd)
-    os.unlink(probe)
+    _free_temp_name(full, path)
 
 
 @contextlib.contextmanager
@@ -167,13 +176,7 @@ def atomic_output(path):
     if not os.path.isdir(directory):
         raise InputError("output directory does not exist", path)
     clean_stale(directory)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(full), suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise InputError(f"cannot write in the output directory ({_reason(exc)})",
-                         path) from None
-    os.close(fd)
-    os.unlink(tmp)  # fitsio wants to create the file itself
+    tmp = _free_temp_name(full, path)
     try:
         yield tmp
         try:

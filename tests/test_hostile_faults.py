@@ -26,7 +26,7 @@ import pytest
 
 from ksb import outputs
 from ksb.fits import read_table, write_table
-from ksb.testing.hostile import Case, play, run
+from ksb.testing.hostile import COMMANDS, TOOLS, Case, play, run
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -98,17 +98,9 @@ CASES = [
 ]
 
 
-#: each tool's command, writing out.fits into the case directory
-COMMANDS = {
-    "stuff": ["-o", "out.fits", "--nx", "64", "--ny", "64"],
-    "skymaker": ["cat.fits", "-o", "out.fits", "--nx", "64", "--ny", "64"],
-    "findpeaks": ["image.fits", "-o", "out.fits"],
-    "measure": ["image.fits", "peaks.fits", "-o", "out.fits"],
-    "psffit": ["shapes.fits", "image.fits", "-o", "out.fits"],
-    "shear": ["shapes.fits", "psf.fits", "-o", "out.fits"],
-}
 NESTED = temp_name(temp_name("out.fits", pid=DEAD), pid=DEAD, rand="nest1234")
-for tool, argv in COMMANDS.items():
+for tool in TOOLS:
+    argv = COMMANDS[tool]
     CASES += [
         Case(f"fault-stale-cleaned-by-{tool}", f"ksb-{tool} removes the stale temporary "
              "files of killed runs in its output directory (any output's, a nested one "

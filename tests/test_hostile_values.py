@@ -16,19 +16,10 @@ import os
 
 import pytest
 
-from ksb.testing.hostile import Case, play
+from ksb.testing.hostile import COMMANDS, Case, play
 
 #: each tool's shortest valid command (files of the hostile fixture)
-BASE = {
-    "stuff": ["-o", "out.fits", "--nx", "64", "--ny", "64"],
-    "skymaker": ["cat.fits", "-o", "out.fits", "--nx", "64", "--ny", "64"],
-    "findpeaks": ["image.fits", "-o", "out.fits"],
-    "measure": ["image.fits", "peaks.fits", "-o", "out.fits"],
-    "psffit": ["shapes.fits", "image.fits", "-o", "out.fits"],
-    "shear": ["shapes.fits", "psf.fits", "-o", "out.fits"],
-    "skytable": [".", "-o", "out.md"],
-    "metacal": ["image.fits", "shapes.fits", "psf.fits", "-o", "out.fits"],
-}
+BASE = COMMANDS
 SECTION = {"skytable": None}  # skytable reads flat keys only
 
 

@@ -28,6 +28,19 @@ import numpy as np
 #: the tools by their short names (``ksb-<name>``)
 TOOLS = ("stuff", "skymaker", "findpeaks", "measure", "psffit", "shear")
 
+#: each tool's shortest valid command on the fixture's files, writing out.fits
+#: (out.md for skytable) into the case directory
+COMMANDS = {
+    "stuff": ["-o", "out.fits", "--nx", "64", "--ny", "64"],
+    "skymaker": ["cat.fits", "-o", "out.fits", "--nx", "64", "--ny", "64"],
+    "findpeaks": ["image.fits", "-o", "out.fits"],
+    "measure": ["image.fits", "peaks.fits", "-o", "out.fits"],
+    "psffit": ["shapes.fits", "image.fits", "-o", "out.fits"],
+    "shear": ["shapes.fits", "psf.fits", "-o", "out.fits"],
+    "skytable": [".", "-o", "out.md"],
+    "metacal": ["image.fits", "shapes.fits", "psf.fits", "-o", "out.fits"],
+}
+
 
 def run(tool, argv):
     """Run ``ksb-<tool>`` (or ``skytable``) in-process: (status, stdout, stderr)."""
