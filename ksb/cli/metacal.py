@@ -5,12 +5,12 @@ from dataclasses import replace
 import numpy as np
 
 from .. import flags as F
-from .. import schema
+from .. import memory, schema
 from ..calibration import EXTNAMES
 from ..config import Option, from_values
 from ..detect import FindConfig
 from ..errors import InputError
-from ..fits import image_meta, read_mask, read_science_image, read_table, write_table
+from ..fits import image_meta, image_shape, read_mask, read_science_image, read_table, write_table
 from ..measure import MeasureConfig
 from ..metacal import SHEARS, MetacalConfig, metacal_objects, shear_steps, target_sigma
 from ..progress import Progress
@@ -18,10 +18,11 @@ from ..provenance import config_from_history
 from ..psf.file import read as read_psfmodel
 from ..sky import robust_sigma
 from .common import Tool
+from .measure import estimate as measure_estimate
 
 MASK = Option("mask", str, None, "", "FITS image of the same shape, non-zero = bad pixel")
 SATURATE = Option("saturate", float, None, "ADU", "saturation level; default: header "
-                  "SATURATE")
+                  "SATURATE", ge=-1e30, le=1e30)
 
 #: ksb-findpeaks' options for the detection on each sheared image (--mode image);
 #: their noise is correlated, so sigma_d is measured by default
@@ -94,6 +95,16 @@ def _near(table, stars, radius):
         np.column_stack([table["x"][ok], table["y"][ok]]))
     out[np.flatnonzero(ok)] = d < radius
     return out
+
+
+def estimate(r):
+    """The memory of the image (and its noise image), the stamps and SHAPES; with
+    --mode image also the detection on each sheared image."""
+    parts = measure_estimate(r, "IMAGE", "SHAPES")
+    ny, nx = image_shape(r.inputs["IMAGE"])
+    per = 8 + (memory.FINDPEAKS_PER_PIXEL if r.config["mode"] == "image" else 0)
+    parts.append((per * ny * nx, f"a {nx} x {ny} image", r.inputs["IMAGE"]))
+    return parts
 
 
 def run(r):
@@ -187,7 +198,7 @@ TOOL = Tool(
     [("IMAGE", "The FITS image SHAPES was measured on."),
      ("SHAPES", "FITS table from ksb-measure."),
      ("PSFMODEL", "PSF model from ksb-psffit, with the pixel PSF (HDU PSFPIX).")],
-    OPTIONS, run, DESCRIPTION, seed=True, configs=(MetacalConfig,))
+    OPTIONS, run, DESCRIPTION, seed=True, configs=(MetacalConfig,), estimate=estimate)
 
 
 def main(argv=None):

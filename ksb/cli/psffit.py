@@ -18,6 +18,7 @@ from ..psf.pixel import PixelConfig
 from ..selection import REQUIRED, SelectionConfig
 from .common import Tool
 from .inputs import MAPS
+from .measure import estimate as measure_estimate
 
 #: ksb-measure options that matter when the stars are remeasured: all of the
 #: measurement's but the header overrides (ksb-psffit has its own --saturate), and
@@ -34,7 +35,8 @@ _FILES = ("mask", "weight", "flag_map")
 PLOT = Option("plot", str, None, "", "write PREFIX_rhmag.png, PREFIX_whiskers.png and "
               "PREFIX_psfpix.png (needs matplotlib: pip install 'ksb[plot]')")
 GAIN = Option("gain", float, None, "e-/ADU", "gain for the stars' Poisson noise in the pixel "
-              "PSF fit; default: header GAIN (none: sky noise only)", gt=0.0)
+              "PSF fit; default: header GAIN (none: sky noise only)", gt=0.0,
+              le=1e6)
 
 OPTIONS = (SelectionConfig.options(exclude=("snr_min",)) + StarSelectConfig.options()
            + FitConfig.options() + PixelConfig.options() + (GAIN, PLOT) + REMEASURE_OPTIONS)
@@ -144,7 +146,9 @@ TOOL = Tool(
                 "every filter scale; FILE[EXT] or --hdu for one extension; the weight and "
                 "flag maps mask pixels there)."))],
     OPTIONS, run, DESCRIPTION, seed=True,
-    configs=(SelectionConfig, StarSelectConfig, FitConfig, PixelConfig))
+    configs=(SelectionConfig, StarSelectConfig, FitConfig, PixelConfig),
+    outputs=(("plot", ("_rhmag.png", "_whiskers.png")),),
+    estimate=lambda r: measure_estimate(r, "IMAGE", "SHAPES"))
 
 
 def main(argv=None):

@@ -1,24 +1,31 @@
 """ksb-shear SHAPES PSFMODEL -o SHEAR: PSF correction, shear estimators, field means."""
 
+import contextlib
 import json
 import math
 
 import numpy as np
 
-from .. import api, schema
+from .. import api, memory, schema
 from .. import wcs as skywcs
 from ..calibration import EXTNAMES, CalibrationConfig, metacal_shear
 from ..calibration import SHEARS as MCAL_SHEARS
 from ..calibration import shear_table as mcal_table
+from ..config import Option
 from ..errors import InputError
-from ..fits import read_table, write_table
+from ..fits import atomic_output, read_table, table_rows, write_table
 from ..provenance import merge
 from ..psf.file import read as read_psfmodel
 from ..selection import REQUIRED, SelectionConfig
 from ..shear import ShearConfig
 from .common import Tool
 
-OPTIONS = SelectionConfig.options() + ShearConfig.options() + CalibrationConfig.options()
+#: ksb-shear's own option (a file); the estimation's are ShearConfig's
+JSON = Option("json", str, None, "", "also write the JSON summary line (as on stdout) to this "
+              "file; it and SHEAR land together or not at all")
+
+OPTIONS = (SelectionConfig.options() + ShearConfig.options() + CalibrationConfig.options()
+           + (JSON,))
 
 #: header keyword -> (FieldShear attribute, component)
 SUMMARY = (("G1", "g", 0), ("G2", "g", 1), ("G1ERR", "g_err", 0), ("G2ERR", "g_err", 1),
@@ -82,6 +89,28 @@ def _num(v):
     return v if math.isfinite(v) else None
 
 
+def estimate(r):
+    """The memory of the k-nearest-neighbour weights and the table, from its rows."""
+    c, path = r.config, r.inputs["SHAPES"]
+    n = table_rows(path)
+    k = min(c["knn"], n) + min(c["pg_knn"], n)
+    return [(memory.PER_ROW * n + memory.SHEAR_PER_NEIGHBOUR * n * k,
+             f"a table of {n} rows", path), (64 * c["nboot"], "the bootstrap", "--nboot")]
+
+
+def write_outputs(r, table, cards, summary, **table_args):
+    """SHEAR, the JSON file of --json (together or not at all) and the JSON line on
+    stdout."""
+    line = json.dumps(summary)
+    with contextlib.ExitStack() as stack:
+        if r.config["json"]:
+            tmp = stack.enter_context(atomic_output(r.config["json"]))
+            with open(tmp, "w") as fh:
+                fh.write(line + "\n")
+        write_table(r.output, table, header=cards, **table_args)
+    print(line, flush=True)
+
+
 def run(r):
     c = r.config
     if c["calibration"] == "metacal":
@@ -120,8 +149,7 @@ def run(r):
         cards += skywcs.cards(shead)
     for name, count in counts.items():
         cards.append((f"NCUT{name[:4].upper()}", int(count), f"objects removed by '{name}'"))
-    write_table(r.output, table, header=cards, table_name="shear", extname="SHEAR")
-    print(json.dumps(summary), flush=True)
+    write_outputs(r, table, cards, summary, table_name="shear", extname="SHEAR")
     r.log(f"{fs.ngal} galaxies; tensor g = ({fs.g[0]:+.4f} +- {fs.g_err[0]:.4f}, "
           f"{fs.g[1]:+.4f} +- {fs.g_err[1]:.4f}), scalar g = ({fs.g_s[0]:+.4f} +- "
           f"{fs.g_s_err[0]:.4f}, {fs.g_s[1]:+.4f} +- {fs.g_s_err[1]:.4f}) -> {r.output}")
@@ -205,8 +233,7 @@ def run_metacal(r):
     for name, count in cs.counts.items():
         cards.append((f"NCUT{name[:4].upper()}", int(count),
                       f"objects removed by '{name}' (noshear)"))
-    write_table(r.output, table, header=cards, table_name="shear_mcal")
-    print(json.dumps(summary), flush=True)
+    write_outputs(r, table, cards, summary, table_name="shear_mcal")
     r.log(f"{ngal} galaxies; calibrated g = ({cs.g[0]:+.4f} +- {cs.g_err[0]:.4f}, "
           f"{cs.g[1]:+.4f} +- {cs.g_err[1]:.4f}), R = [[{cs.r[0, 0]:.3f}, {cs.r[0, 1]:+.3f}], "
           f"[{cs.r[1, 0]:+.3f}, {cs.r[1, 1]:.3f}]] -> {r.output}")
@@ -220,7 +247,8 @@ TOOL = Tool(
     [("SHAPES", "FITS table from ksb-measure."),
      ("PSFMODEL", "PSF model from ksb-psffit for the same image.")],
     OPTIONS, run, DESCRIPTION, seed=True,
-    configs=(SelectionConfig, ShearConfig, CalibrationConfig))
+    configs=(SelectionConfig, ShearConfig, CalibrationConfig), estimate=estimate,
+    outputs=("json",))
 
 
 def main(argv=None):

@@ -63,10 +63,10 @@ class PixelConfig(Config):
                            "fitted)", ge=0.0, lt=0.9, name="pix_reserve")
     clip: float = param(4.0, "sigma", "reject stars whose reduced chi^2 lies more than this "
                         "many robust sigma above the median (0 = none)", ge=0.0,
-                        name="pix_clip")
+                        le=100.0, name="pix_clip")
     sky_width: float = param(12.0, "pix", "width of the sky annulus of the stars, which starts "
                              "outside the star's stamp (the PSF's wings bias a closer one)",
-                             ge=2.0, name="pix_sky_width")
+                             ge=2.0, le=1000.0, name="pix_sky_width")
     sky_inner: float = 0.0
     pixel_clip: float = 5.0    # pixels deviating by more than this many sigma get no weight
     niter: int = 3             # register / fit / re-centre rounds
