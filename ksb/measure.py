@@ -201,7 +201,8 @@ def _photometry(stamps, ox, oy, xc, yc, r_ap, step=0.05):
     n, ny, nx = stamps.shape
     dx = ox[:, None] + np.arange(nx)[None, :] - xc[:, None]
     dy = oy[:, None] + np.arange(ny)[None, :] - yc[:, None]
-    r = np.sqrt((dy**2)[:, :, None] + (dx**2)[:, None, :])
+    r = (dy**2)[:, :, None] + (dx**2)[:, None, :]
+    np.sqrt(r, out=r)  # in place: no second stamp-sized temporary
     light = np.where(r <= r_ap[:, None, None], stamps, 0.0)
     flux = light.sum(axis=(1, 2))
     half_w = int(round(0.5 / step))            # bins in half a pixel

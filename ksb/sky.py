@@ -14,6 +14,8 @@ of the window (robust, and exact for a Gaussian), corrected for the
 truncation of the clipping.
 """
 
+import math
+
 import numpy as np
 
 from .errors import KsbValueError
@@ -23,22 +25,25 @@ _P_LO, _P_HI = 0.15865525393145707, 0.8413447460685429
 
 
 def _clip_correction(nsig):
-    """sigma of a Gaussian over the std of the same Gaussian clipped at +-nsig."""
-    from scipy.special import erf
+    """sigma of a Gaussian over the std of the same Gaussian clipped at +-nsig.
+
+    The standard library's erf (the same values as scipy.special.erf's, and
+    no 0.3-0.5 s import of scipy.special in every ksb-measure run).
+    """
     phi = np.exp(-0.5 * nsig**2) / np.sqrt(2 * np.pi)
-    inside = erf(nsig / np.sqrt(2))
+    inside = math.erf(nsig / np.sqrt(2))
     return 1.0 / np.sqrt(1.0 - 2.0 * nsig * phi / inside)
 
 
 def _quantile(s, lo, n, q):
     """Linear-interpolated quantile q of the window s[lo:lo+n] of each row."""
+    m = s.shape[1]
     pos = lo + q * np.maximum(n - 1, 0)
-    i0 = np.floor(pos).astype(int)
-    i1 = np.minimum(i0 + 1, s.shape[1] - 1)
-    i0 = np.minimum(i0, s.shape[1] - 1)
-    frac = pos - np.floor(pos)
-    v0 = np.take_along_axis(s, i0[:, None], 1)[:, 0]
-    v1 = np.take_along_axis(s, i1[:, None], 1)[:, 0]
+    i0 = np.floor(pos).astype(np.int64)
+    frac = pos - i0
+    base = np.arange(len(s)) * m  # flat indices: one gather, no 2-D fancy index
+    v0 = s.ravel()[base + np.minimum(i0, m - 1)]
+    v1 = s.ravel()[base + np.minimum(i0 + 1, m - 1)]
     return v0 + frac * (v1 - v0)
 
 
@@ -50,18 +55,21 @@ def _row_searchsorted(s, v, side):
     n_obj, m = s.shape
     lo = np.zeros(n_obj, dtype=np.int64)
     hi = np.full(n_obj, m, dtype=np.int64)
-    rows = np.arange(n_obj)
-    while True:
+    flat = s.ravel()
+    base = np.arange(n_obj) * m
+    less = np.less if side == "left" else np.less_equal
+    for _ in range(int(m).bit_length() + 1):  # ceil(log2(m + 1)) steps close every row
         active = lo < hi
         if not active.any():
-            return lo
+            break
         mid = (lo + hi) // 2
-        val = s[rows, np.minimum(mid, m - 1)]
         with np.errstate(invalid="ignore"):
-            go_right = (val < v) if side == "left" else (val <= v)
+            go_right = less(flat[base + np.minimum(mid, m - 1)], v)
         go_right &= active
-        lo = np.where(go_right, mid + 1, lo)
-        hi = np.where(active & ~go_right, mid, hi)
+        np.copyto(lo, mid + 1, where=go_right)
+        go_right ^= active  # active and not going right
+        np.copyto(hi, mid, where=go_right)
+    return lo
 
 
 def clipped_stats(values, nsig=3.0, iters=5, min_pixels=8):
@@ -85,14 +93,20 @@ def clipped_stats(values, nsig=3.0, iters=5, min_pixels=8):
     npix : ndarray (N,) of int
         Pixels kept after clipping.
     """
-    a = np.asarray(values, dtype=float)
+    a = np.asarray(values)
+    if a.dtype != np.float32:  # float32 pixels are sorted as they are (below)
+        a = a.astype(float, copy=False)
     if a.ndim != 2:
         raise KsbValueError(f"must be 2-D (objects, pixels), not {a.ndim}-D", "values")
     n_obj, m = a.shape
     if m == 0 or n_obj == 0:
         nan = np.full(n_obj, np.nan)
         return nan, nan.copy(), np.zeros(n_obj, dtype=int)
-    s = np.sort(np.where(np.isfinite(a), a, np.inf), axis=1)  # bad values last
+    # bad values last; float32 rows are sorted in float32 (several times
+    # faster) and then widened: the same sorted float64 values
+    s = np.where(np.isfinite(a), a, np.inf)
+    s.sort(axis=1)
+    s = s.astype(float, copy=False)
     finite = np.isfinite(s)
     lo = np.zeros(n_obj, dtype=int)
     nfin = finite.sum(axis=1)
@@ -114,14 +128,19 @@ def clipped_stats(values, nsig=3.0, iters=5, min_pixels=8):
             break
         lo, hi = new_lo, new_hi
     n = hi - lo
+    med = _quantile(s0, lo, n, 0.5)
     idx = np.arange(m)[None, :]
-    window = (idx >= lo[:, None]) & (idx < hi[:, None])
+    outside = (idx < lo[:, None]) | (idx >= hi[:, None])
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(window, s0, 0.0).sum(axis=1) / n
-        var = (np.where(window, (s0 - mean[:, None]) ** 2, 0.0).sum(axis=1)
-               / np.maximum(n - 1, 1))
+        # sums over the whole row with zeros outside the window, in place
+        # (s0 is not needed any more)
+        s0[outside] = 0.0
+        mean = s0.sum(axis=1) / n
+        s0 -= mean[:, None]
+        np.square(s0, out=s0)
+        s0[outside] = 0.0
+        var = s0.sum(axis=1) / np.maximum(n - 1, 1)
         std = np.sqrt(np.maximum(var, 0.0)) * corr
-        med = _quantile(s0, lo, n, 0.5)
         mode = 2.5 * med - 1.5 * mean
         skewed = (mean - med) > 0.3 * std
         level = np.where(skewed | (std == 0), med, mode)

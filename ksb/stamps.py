@@ -41,26 +41,30 @@ class PaddedImage:
         self.shape = image.shape
         self.pad = int(pad)
         p = self.pad
-        status = np.zeros(image.shape, dtype=np.uint8)
         bad = ~np.isfinite(image)
         if mask is not None:
             bad |= np.asarray(mask, dtype=bool)
-        status[bad] |= BAD
-        if saturate is not None:
-            with np.errstate(invalid="ignore"):
-                status[image >= saturate] |= SATURATED
         # A float32 image stays float32 (half the memory traffic of the
         # gathers); anything else is float64.  Stamps are float64 for the
         # arithmetic.  Off-image and bad pixels are NaN here, 0 in the stamps.
         dt = np.float32 if image.dtype == np.float32 else np.float64
-        # the padded arrays made directly (no image-sized temporaries)
+        # the padded arrays made directly, each pixel written once (no
+        # image-sized temporaries, no boolean-indexed writes)
         ny, nx = image.shape
-        self.data = np.full((ny + 2 * p, nx + 2 * p), np.nan, dt)
+        self.data = np.empty((ny + 2 * p, nx + 2 * p), dt)
+        _fill_border(self.data, p, np.nan)
         inner = self.data[p:p + ny, p:p + nx]
         inner[...] = image
-        inner[bad] = np.nan
-        self.status = np.full(self.data.shape, OFF_IMAGE, np.uint8)
-        self.status[p:p + ny, p:p + nx] = status
+        any_bad = bool(bad.any())
+        if any_bad:
+            np.copyto(inner, np.nan, where=bad)
+        self.status = np.empty(self.data.shape, np.uint8)
+        _fill_border(self.status, p, OFF_IMAGE)
+        status = self.status[p:p + ny, p:p + nx]
+        np.multiply(bad, BAD, out=status)  # BAD where bad, 0 elsewhere
+        if saturate is not None:
+            with np.errstate(invalid="ignore"):
+                status |= (image >= saturate).view(np.uint8) * SATURATED
         self.variance = None
         if variance is not None:
             self.variance = np.zeros(self.data.shape)
@@ -121,6 +125,14 @@ class PaddedImage:
         """Index into the padded frame, kept inside it (for a window of ``size``)."""
         idx = idx + self.pad
         return np.clip(idx, 0, self.shape[axis] + 2 * self.pad - size)
+
+
+def _fill_border(arr, p, value):
+    """Set the outer ``p`` rows and columns of ``arr`` to ``value``."""
+    arr[:p] = value
+    arr[arr.shape[0] - p:] = value
+    arr[:, :p] = value
+    arr[:, arr.shape[1] - p:] = value
 
 
 def annulus_offsets(r_in, r_out, max_pixels=None):
