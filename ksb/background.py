@@ -90,27 +90,125 @@ def _fill_and_filter(mesh, size):
     of its neighbourhood); filtering the residual from the plane leaves
     gradients intact and still removes cells dented by a big object.
     """
-    from scipy import ndimage
     plane = _plane(mesh)
     resid = mesh - plane
     bad = ~np.isfinite(resid)
     if bad.any() and not bad.all():
+        from scipy import ndimage  # only here: its import costs a tenth of a second
         idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
         resid = resid[tuple(idx)]
     if size > 1 and min(mesh.shape) > 1:
-        resid = ndimage.median_filter(resid, size=size, mode="nearest")
+        resid = median_filter(resid, size)
     return plane + resid
+
+
+def median_filter(a, size):
+    """Median of each ``size`` x ``size`` window of the 2-D ``a``, edges repeated.
+
+    ``scipy.ndimage.median_filter(a, size=size, mode="nearest")`` exactly
+    (the element of rank n // 2 of the n = size^2 values, the window's
+    origin at size // 2), on the small background mesh, without importing
+    scipy.ndimage.  ``a`` must be finite.
+    """
+    before = size // 2
+    pad = np.pad(a, ((before, size - 1 - before),) * 2, mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, (size, size))
+    win = win.reshape(a.shape + (size * size,))
+    k = (size * size) // 2
+    return np.partition(win, k, axis=-1)[..., k]
+
+
+def _tridiagonal_solve(dl, d, du, b):
+    """Solve the tridiagonal system (sub-, main, super-diagonal) for the columns of b.
+
+    Gaussian elimination with partial pivoting, row by row over all
+    right-hand sides at once: LAPACK's ``gtsv`` step for step (the same
+    operations in the same order, so the same numbers as
+    ``scipy.linalg.solve_banded``; a spline's system is small, the loop is
+    over its rows).
+    """
+    dl, d, du, b = (np.array(a, dtype=float) for a in (dl, d, du, b))
+    n = len(d)
+    du2 = np.zeros(max(n - 2, 0))  # fill-in of the second super-diagonal by row swaps
+    for i in range(n - 1):
+        if abs(d[i]) >= abs(dl[i]):
+            if d[i] == 0:
+                raise KsbValueError("singular spline system", "centres")
+            fact = dl[i] / d[i]
+            d[i + 1] = d[i + 1] - fact * du[i]
+            b[i + 1] = b[i + 1] - fact * b[i]
+        else:  # swap rows i and i + 1
+            fact = d[i] / dl[i]
+            d[i] = dl[i]
+            temp = d[i + 1]
+            d[i + 1] = du[i] - fact * temp
+            if i < n - 2:
+                du2[i] = du[i + 1]
+                du[i + 1] = -fact * du2[i]
+            du[i] = temp
+            row = b[i].copy()
+            b[i] = b[i + 1]
+            b[i + 1] = row - fact * b[i + 1]
+    if d[n - 1] == 0:
+        raise KsbValueError("singular spline system", "centres")
+    b[n - 1] = b[n - 1] / d[n - 1]
+    if n > 1:
+        b[n - 2] = (b[n - 2] - du[n - 2] * b[n - 1]) / d[n - 2]
+    for i in range(n - 3, -1, -1):
+        b[i] = (b[i] - du[i] * b[i + 1] - du2[i] * b[i + 2]) / d[i]
+    return b
+
+
+def natural_spline_matrix(x, pix):
+    """Matrix A (len(pix), len(x)): A @ v is the natural cubic spline through (x, v) at pix.
+
+    The spline's first derivatives s at the knots solve the tridiagonal
+    system of C^2 continuity with zero second derivative at both ends; each
+    interval is the cubic Hermite polynomial of its end values and
+    slopes, and points outside [x_0, x_-1] follow the end polynomials.
+    The arithmetic is scipy's ``CubicSpline(x, eye, bc_type="natural")``
+    (its system, its solver's steps, its power-basis evaluation), so the
+    matrix is the same to the last bit, without importing scipy.interpolate
+    (a quarter of a second per ksb-findpeaks run).  Needs len(x) >= 3.
+    """
+    x = np.asarray(x, dtype=float)
+    m = len(x)
+    y = np.eye(m)
+    dx = np.diff(x)
+    dxr = dx[:, None]
+    slope = np.diff(y, axis=0) / dxr
+    d = np.empty(m)
+    d[1:-1] = 2 * (dx[:-1] + dx[1:])
+    du = np.empty(m - 1)
+    du[1:] = dx[:-1]
+    dl = np.empty(m - 1)
+    dl[:-1] = dx[1:]
+    b = np.empty((m, m))
+    b[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
+    zero = np.zeros(m)  # the natural ends: second derivative 0
+    d[0], du[0] = 2 * dx[0], dx[0]
+    b[0] = -0.5 * zero * dx[0] ** 2 + 3 * (y[1] - y[0])
+    d[-1], dl[-1] = 2 * dx[-1], dx[-1]
+    b[-1] = 0.5 * zero * dx[-1] ** 2 + 3 * (y[-1] - y[-2])
+    s = _tridiagonal_solve(dl, d, du, b)
+    # cubic Hermite coefficients per interval, highest power first
+    t = (s[:-1] + s[1:] - 2 * slope) / dxr
+    c0, c1, c2, c3 = t / dxr, (slope - s[:-1]) / dxr - t, s[:-1], y[:-1]
+    pix = np.asarray(pix, dtype=float)
+    k = np.clip(np.searchsorted(x, pix, side="right") - 1, 0, m - 2)  # end intervals extend
+    u = (pix - x[k])[:, None]
+    u2 = u * u
+    return (((0.0 + c3[k]) + c2[k] * u) + c1[k] * u2) + c0[k] * (u2 * u)
 
 
 def spline_matrix(centres, n):
     """Matrix A (n, len(centres)): A @ v interpolates v to pixels 0..n-1.
 
     A natural cubic spline through the points (centres, v), extrapolated
-    with its end polynomials; degree drops for fewer than 4 points (one
-    point: constant).  Interpolation is linear in v, so the spline of the
-    identity gives the matrix.
+    with its end polynomials (:func:`natural_spline_matrix`); degree drops
+    for fewer than 4 points (one point: constant).  Interpolation is linear
+    in v, so the spline of the identity gives the matrix.
     """
-    from scipy.interpolate import CubicSpline
     m = len(centres)
     pix = np.arange(n, dtype=float)
     if m == 1:
@@ -120,7 +218,7 @@ def spline_matrix(centres, n):
         deg = m - 1
         coef = np.linalg.solve(np.vander(centres, deg + 1), np.eye(m))  # (deg+1, m)
         return np.vander(pix, deg + 1) @ coef
-    return CubicSpline(centres, np.eye(m), bc_type="natural", extrapolate=True)(pix)
+    return natural_spline_matrix(centres, pix)
 
 
 def estimate(image, mesh=64, filter_size=3, mask=None, nsig=3.0, step=2, min_fraction=0.3):

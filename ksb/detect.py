@@ -43,6 +43,22 @@ Nick Kaiser's hfindpeaks (IMCAT), on images as they come from a telescope:
    false-detection rate it found fewer objects in the tests that chose it.)
    Objects with nu < nu_min are rejected.  Position and integer peak come
    from the chosen level.
+   **Deblending** (``deblend="merge"``, the default): two objects closer
+   than about twice their filter radius become one peak at the larger
+   scales, so one trajectory (the one linked to the merged peak) goes on
+   and the other ends; IMCAT's rule then loses the fainter one (its nu is
+   still rising when it ends) and puts the other at the pair's merged
+   peak, between the two.  A trajectory that splits across levels (it
+   ends within ``merge_radius * rf`` of the next level's peak of a
+   trajectory that also has a peak where it ends) is two objects when
+   both branches reach nu >= nu_min below the merge: each at its nu
+   maximum below the merge, even at the branch's top (:func:`_merges`).
+   Branches that end below rf = 1 px (pixel noise on a neighbour) and
+   branches near masked or saturated pixels (the ridge of a bleed trail)
+   are not split off.  On the paper's SkyMaker fields this raises the
+   completeness of galaxies with I < 24 from 0.93 to 0.98 at the same
+   false-detection rate on pure noise (``make bench-findpeaks``).
+   ``deblend="none"`` is IMCAT's rule.
 7. **Scale rg.**  ksb-measure's weight sigma, rg = rg_per_rf * rf with
    rg_per_rf = 1.107 sqrt(2 / u*) = 1.2032 (ratio 2): for a circular
    Gaussian I ~ exp(-r^2 / a^2) the interpolated nu peak lies at
@@ -56,7 +72,8 @@ Nick Kaiser's hfindpeaks (IMCAT), on images as they come from a telescope:
    positive core of the filter.
 
 Everything is array operations: one loop over levels, no loop over
-pixels or peaks; linking uses a k-d tree.
+pixels or peaks; linking finds the nearest peak of the level before in a
+grid of cells (:func:`nearest`).
 """
 
 from dataclasses import dataclass
@@ -64,11 +81,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import background as bkg
+from . import fft as sfft
 from . import flags as F
 from . import scalespace as ss
 from . import schema
 from .config import Config, param
-from .errors import ConfigError, InputError
+from .errors import ConfigError, InputError, KsbValueError
 from .sky import robust_sigma
 
 #: pixels per block when the image is turned into the scale space's input (memory)
@@ -81,7 +99,8 @@ class FindConfig(Config):
 
     Each field is declared once, here (:func:`ksb.config.param`); the
     command line, YAML, --help and docs derive from it.  ``ratio`` (the
-    paper's r_f = 2 of W_d), ``footprint`` (radius of the flags, in rf) and
+    paper's r_f = 2 of W_d), ``footprint`` (radius of the flags, in rf),
+    ``merge_radius`` and ``merge_rf_min`` (deblending, :func:`_merges`) and
     ``zmax`` (the Fourier cut of the coarse grids, :mod:`ksb.scalespace`)
     are internal.
     """
@@ -124,8 +143,17 @@ class FindConfig(Config):
                         "image (IMCAT getpeaks), 'hessian' = the full 2-D step on ln I "
                         "(unbiased for tilted elongated peaks and on coarse grids)",
                         choices=("imcat", "hessian"))
+    deblend: str = param("merge", "", "'merge' = a trajectory that splits across levels "
+                         "(two peaks that merge into one at a larger rf) is two objects when "
+                         "both branches reach nu >= nu_min below the merge, each at its "
+                         "highest nu there; 'none' = one object per trajectory, at an "
+                         "interior nu maximum (IMCAT hfindpeaks)", choices=("merge", "none"))
     ratio: float = ss.RATIO
     footprint: float = 2.0
+    #: deblending (:func:`_merges`): the merged peak within this many rf of
+    #: the branch that ends; branches ending below this rf (px) are not split off
+    merge_radius: float = 4.0
+    merge_rf_min: float = 1.0
     zmax: float = ss.ZMAX
 
     def check(self):
@@ -151,6 +179,11 @@ class Detection:
         Filter radii of the levels and sigma_d at each (ADU).
     nbad, nsaturated : int
         NaN/masked and saturated pixels.
+    trajectories : dict or None
+        With ``detect(..., keep=True)``: every level's peaks (level, line
+        = trajectory, nu, ..., 0-based positions) and what the flags need,
+        from which :func:`reselect` makes the objects again under another
+        ``nu_min`` or ``deblend`` without filtering the image again.
     """
 
     peaks: np.ndarray
@@ -160,6 +193,7 @@ class Detection:
     sigma_d: np.ndarray
     nbad: int
     nsaturated: int
+    trajectories: dict = None
 
 
 def local_maxima(s, threshold, ny_valid=None, nx_valid=None):
@@ -280,16 +314,81 @@ def _axis_step(m, c, p):
         return np.where(np.abs(fpp) > 1e-20, -0.5 * (p - m) / fpp, 0.0)
 
 
+def nearest(points, queries, dmax):
+    """The nearest of ``points`` (m, 2) to each of ``queries`` (n, 2), if closer than dmax.
+
+    Returns (dist, idx) as ``scipy.spatial.cKDTree(points).query(queries,
+    k=1, distance_upper_bound=dmax)`` does: dist = inf and idx = m where no
+    point lies strictly within dmax; of equidistant points the first.  The
+    points are counted into square cells of side >= dmax (about one point
+    per cell), and each query looks at its own and the 8 neighbouring
+    cells: array operations over all (query, candidate) pairs, no tree (and
+    no scipy.spatial import, a tenth of a second per run).
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    queries = np.asarray(queries, dtype=float).reshape(-1, 2)
+    m, n = len(points), len(queries)
+    dist = np.full(n, np.inf)
+    idx = np.full(n, m, dtype=np.int64)
+    dmax = float(dmax)
+    if m == 0 or n == 0 or not dmax > 0:
+        return dist, idx
+    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    qx, qy = np.ascontiguousarray(queries[:, 0]), np.ascontiguousarray(queries[:, 1])
+    x0, y0 = px.min(), py.min()
+    wx, wy = px.max() - x0, py.max() - y0
+    # cells of side >= dmax, about four per point (few candidates, a small table)
+    cell = min(max(dmax, 0.5 * np.sqrt((wx + 1.0) * (wy + 1.0) / m)), max(wx, wy) + 1.0)
+    # points in cells 2 .. g + 1 of a table with two cells of margin: a
+    # query is put at most one cell outside the points' cells, its
+    # neighbours then stay in the table
+    gx, gy = int(wx // cell) + 1, int(wy // cell) + 1
+    width = gx + 4
+    key = (np.floor((py - y0) / cell).astype(np.int64) + 2) * width
+    key += np.floor((px - x0) / cell).astype(np.int64) + 2
+    order = np.argsort(key)  # within a cell any order: ties are settled by index below
+    count = np.bincount(key, minlength=width * (gy + 4))
+    start = np.cumsum(count) - count
+    with np.errstate(invalid="ignore"):
+        cx = np.nan_to_num(np.clip(np.floor((qx - x0) / cell) + 2, 1, gx + 2), nan=1.0)
+        cy = np.nan_to_num(np.clip(np.floor((qy - y0) / cell) + 2, 1, gy + 2), nan=1.0)
+    home = cy.astype(np.int64) * width + cx.astype(np.int64)
+    # a non-finite query looks in the corner; its distances are not < dmax
+    offsets = np.array([dy * width + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    cells = (home[:, None] + offsets[None, :]).ravel()
+    ct = count[cells]
+    nz = np.flatnonzero(ct)  # (query, cell) pairs with points, query-major
+    if len(nz) == 0:
+        return dist, idx
+    c = ct[nz]
+    if c.max() == 1:  # the usual case: at most one point per cell
+        pj, qi = order[start[cells[nz]]], nz // 9
+    else:
+        total = int(c.sum())
+        pj = order[np.repeat(start[cells[nz]] - (np.cumsum(c) - c), c) + np.arange(total)]
+        qi = np.repeat(nz // 9, c)
+    dx, dy = px[pj] - qx[qi], py[pj] - qy[qi]
+    d = np.sqrt(dx * dx + dy * dy)
+    d[~(d < dmax)] = np.inf
+    seg = np.flatnonzero(np.r_[True, qi[1:] != qi[:-1]])  # each query's candidates
+    best = np.minimum.reduceat(d, seg)
+    tie = d == np.repeat(best, np.diff(np.r_[seg, len(d)]))
+    pick = np.minimum.reduceat(np.where(tie, pj, m), seg)  # the first of equidistant points
+    found = np.isfinite(best)
+    dist[qi[seg[found]]] = best[found]
+    idx[qi[seg[found]]] = pick[found]
+    return dist, idx
+
+
 def link_peaks(prev_xy, new_xy, dmax):
     """Index into prev of the trajectory each new peak joins (-1: none).
 
     Each previous peak is taken by at most one new peak, the nearest.
     """
-    from scipy.spatial import cKDTree
     out = np.full(len(new_xy), -1, dtype=np.int64)
     if len(prev_xy) == 0 or len(new_xy) == 0:
         return out
-    dist, idx = cKDTree(prev_xy).query(new_xy, k=1, distance_upper_bound=dmax)
+    dist, idx = nearest(prev_xy, new_xy, dmax)
     ok = np.flatnonzero(np.isfinite(dist))
     if len(ok) == 0:
         return out
@@ -300,35 +399,53 @@ def link_peaks(prev_xy, new_xy, dmax):
     return out
 
 
-def _distance_to(pixels, x, y, radius):
-    """Distance from (x, y) to the nearest True pixel, if within ``radius``.
+class _Near:
+    """Which points lie within a radius of a True pixel of ``pixels``.
 
-    Returns a bool array: True where some pixel is within radius.  Only the
-    boundary pixels of the True regions are put in the k-d tree (the
-    nearest pixel of a region seen from outside is on its boundary); a
-    point inside a region is caught by its own pixel.
+    Only the boundary pixels of the True regions are kept (the nearest
+    pixel of a region seen from outside is on its boundary); a point inside
+    a region is caught by its own pixel.  Built once per image, asked for
+    any points (:meth:`__call__`).
     """
-    from scipy import ndimage
-    from scipy.spatial import cKDTree
-    hit = np.zeros(len(x), dtype=bool)
-    if len(x) == 0 or not pixels.any():
+
+    def __init__(self, pixels):
+        self.pixels = pixels
+        self.edge = None
+        if pixels.any():
+            py, px = np.nonzero(pixels & ~_erode(pixels))  # outside the image: False
+            self.edge = np.column_stack([px, py])
+
+    def __call__(self, x, y, radius):
+        """Bool array: True where a True pixel is within ``radius`` of (x, y) (0-based)."""
+        hit = np.zeros(len(x), dtype=bool)
+        if len(x) == 0 or self.edge is None:
+            return hit
+        dist, _ = nearest(self.edge, np.column_stack([x, y]), float(np.max(radius)))
+        hit = dist <= radius
+        ix = np.clip(np.rint(x).astype(int), 0, self.pixels.shape[1] - 1)
+        iy = np.clip(np.rint(y).astype(int), 0, self.pixels.shape[0] - 1)
+        hit |= self.pixels[iy, ix]
         return hit
-    edge = pixels & ~ndimage.binary_erosion(pixels)  # border_value=0: image edges count
-    py, px = np.nonzero(edge)
-    tree = cKDTree(np.column_stack([px, py]).astype(float))
-    dist, _ = tree.query(np.column_stack([x, y]), k=1, distance_upper_bound=float(radius.max()))
-    hit = dist <= radius
-    ix = np.clip(np.rint(x).astype(int), 0, pixels.shape[1] - 1)
-    iy = np.clip(np.rint(y).astype(int), 0, pixels.shape[0] - 1)
-    hit |= pixels[iy, ix]
-    return hit
+
+
+def _erode(pixels):
+    """Binary erosion by the 3x3 cross, False beyond the border
+    (``scipy.ndimage.binary_erosion(pixels)``)."""
+    out = pixels.copy()
+    out[1:] &= pixels[:-1]
+    out[:-1] &= pixels[1:]
+    out[:, 1:] &= pixels[:, :-1]
+    out[:, :-1] &= pixels[:, 1:]
+    out[0] = out[-1] = False
+    out[:, 0] = out[:, -1] = False
+    return out
 
 
 def _empty():
     return schema.empty("peaks", 0)
 
 
-def detect(image, cfg=None, mask=None, progress=None, weight=None):
+def detect(image, cfg=None, mask=None, progress=None, weight=None, keep=False):
     """Find the objects in ``image`` (the paper's step 1, hfindpeaks).
 
     Parameters
@@ -347,6 +464,9 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
         (:class:`ksb.scalespace.NoiseSpace`): sigma_d varies across the
         image, nu = smoothed value / sigma_d(x), and ``sigma_sky`` is not
         used (the returned one is the median of 1 / sqrt(weight)).
+    keep : bool
+        Keep the trajectories (``Detection.trajectories``, for
+        :func:`reselect`).
 
     Returns
     -------
@@ -358,7 +478,6 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
         The image is not 2-D, has no good pixel, or its noise is zero where
         it is not constant (give ``sigma_sky``).
     """
-    import scipy.fft as sfft
     cfg = cfg or FindConfig()
     # float32 images stay float32 (no float64 copy); the arithmetic below is
     # float64 all the same, block by block
@@ -484,10 +603,37 @@ def detect(image, cfg=None, mask=None, progress=None, weight=None):
             progress(1)
     del space
 
-    peaks = _objects({k: np.concatenate(v) for k, v in cols.items()}, rf, cfg)
-    _set_flags(peaks, bad, saturated, cfg)
+    tr = {k: np.concatenate(v) for k, v in cols.items()}
+    tr["near"] = (_Near(bad), _Near(saturated))
+    tr["shape"] = bad.shape
+    peaks = _select(tr, rf, cfg)
     return Detection(peaks, sky, float(sigma_sky), rf, sigma_d, int(bad.sum()),
-                     int(saturated.sum()))
+                     int(saturated.sum()), tr if keep else None)
+
+
+def _select(tr, rf, cfg):
+    """The flagged, 1-based objects of the trajectories ``tr`` under ``cfg``."""
+    near_bad, near_saturated = tr["near"]
+
+    def flagged(x, y, r):
+        return near_bad(x, y, r) | near_saturated(x, y, r)
+
+    peaks = _objects(tr, rf, cfg, flagged)
+    _set_flags(peaks, near_bad, near_saturated, tr["shape"], cfg)
+    return peaks
+
+
+def reselect(det, cfg):
+    """The peaks table of a :func:`detect` result (``keep=True``) under another config.
+
+    Only what acts after the filtering may differ from the config the
+    image was detected with: ``nu_min`` (not below that run's ``nu_floor``),
+    ``deblend``, ``rg_scale``; the table is what :func:`detect` with ``cfg``
+    would give.  (Benchmarks: the objects at many thresholds from one run.)
+    """
+    if det.trajectories is None:
+        raise KsbValueError("detect(..., keep=True) keeps the trajectories", "det")
+    return _select(det.trajectories, det.rf, cfg)
 
 
 def _noise_on_grid(noise, rf, s, step, shape, bad, cfg, sigma_d_white):
@@ -520,40 +666,56 @@ def _noise_on_grid(noise, rf, s, step, shape, bad, cfg, sigma_d_white):
     return out
 
 
-def _objects(p, rf, cfg):
-    """One object per trajectory at its interior nu maximum (table, 0-based)."""
+def _objects(p, rf, cfg, flagged=None):
+    """One object per trajectory at its nu maximum in scale (table, 0-based).
+
+    With ``cfg.deblend == "merge"`` trajectories that merge are split
+    first (:func:`_merges`): both branches are objects at their maxima
+    below the merge, also when that is a branch's last point.
+    ``flagged(x, y, radius)``: which points lie within radius of a masked
+    or saturated pixel (no split there).
+    """
     n = len(p["nu"])
     if n == 0:
         return _empty()
     nlev = len(rf)
-    key = p["line"] * nlev + p["level"]
-    order = np.argsort(key, kind="stable")
-    key_sorted = key[order]
-    # the best peak of each line: sort by (line, -nu_s), first of each line
-    by_nu = np.lexsort((-p["nus"], p["line"]))
-    first = np.r_[True, p["line"][by_nu][1:] != p["line"][by_nu][:-1]]
-    best = by_nu[first]
-
-    def find(k):
-        pos = np.searchsorted(key_sorted, k)
-        pos = np.minimum(pos, n - 1)
-        found = key_sorted[pos] == k
-        return np.where(found, order[pos], -1)
-
-    lo = find(key[best] - 1)
-    hi = find(key[best] + 1)
-    # key - 1 at level 0 would be another line's last level: excluded here
-    interior = (lo >= 0) & (hi >= 0) & (p["level"][best] > 0) & (p["level"][best] < nlev - 1)
-    best, lo, hi = best[interior], lo[interior], hi[interior]
+    nline = int(p["line"].max()) + 1
+    # table[line, level]: the index of the line's peak at that level (-1: none);
+    # a line's levels are contiguous, first[line] .. last[line]
+    table = np.full((nline, nlev), -1, dtype=np.int64)
+    table[p["line"], p["level"]] = np.arange(n)
+    has = table >= 0
+    first = np.argmax(has, axis=1)
+    last = nlev - 1 - np.argmax(has[:, ::-1], axis=1)
+    top = last.copy()         # the highest level of each line's object window
+    end_ok = np.zeros(nline, dtype=bool)  # may the maximum sit at the window's top?
+    if cfg.deblend == "merge":
+        _merges(p, rf, cfg, table, first, last, top, end_ok, flagged)
+    # the best level in each window: the first maximum of the sub-pixel nu
+    levels = np.arange(nlev)
+    inside = has & (levels[None, :] <= top[:, None])
+    nus = np.where(inside, p["nus"][np.maximum(table, 0)], -np.inf)
+    lev_best = np.argmax(nus, axis=1)
+    lines = np.arange(nline)
+    best = table[lines, lev_best]
+    lo = np.where(lev_best > first, table[lines, np.maximum(lev_best - 1, 0)], -1)
+    hi = np.where(lev_best < top, table[lines, np.minimum(lev_best + 1, nlev - 1)], -1)
+    # not at the first point (single-pixel spikes peak at rf_min), nor at the
+    # last unless the window was cut by a merge or the line merged
+    # (otherwise: bigger than rf_max, or no object); never at the first or last level
+    ok = (lo >= 0) & ((hi >= 0) | end_ok) & (lev_best > 0) & (lev_best < nlev - 1)
+    best, lo, hi = best[ok], lo[ok], hi[ok]
+    two = hi >= 0  # the parabola needs both neighbours; else the level itself
+    hi_ = np.where(two, hi, best)
     # the scale of maximum significance: parabola in ln rf through the
     # sub-pixel peak values (smooth in rf, unlike the grid values)
-    n0, nm, np_ = p["nus"][best], p["nus"][lo], p["nus"][hi]
+    n0, nm, np_ = p["nus"][best], p["nus"][lo], p["nus"][hi_]
     curv = 2 * n0 - nm - np_
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.where(curv > 0, 0.5 * (np_ - nm) / curv, 0.0)
-    d = np.clip(d, -0.5, 0.5)
+    d = np.where(two, np.clip(d, -0.5, 0.5), 0.0)
     nu = p["nu"][best]
-    f0, fm, fp = p["fs"][best], p["fs"][lo], p["fs"][hi]
+    f0, fm, fp = p["fs"][best], p["fs"][lo], p["fs"][hi_]
     fs = f0 + 0.5 * d * (fp - fm) + 0.5 * d * d * (fp - 2 * f0 + fm)
     rf_best = rf[p["level"][best]] * np.exp(d * cfg.dlnr)
     keep = nu >= cfg.nu_min
@@ -574,22 +736,80 @@ def _objects(p, rf, cfg):
     return out
 
 
+def _merges(p, rf, cfg, table, first, last, top, end_ok, flagged=None):
+    """Split the trajectories where two significant ones merge (deblending).
+
+    Going up in scale, two peaks that the filter can no longer separate
+    become one: the trajectory linked to the merged peak goes on (A), the
+    other (B) ends.  B merged into A at level L + 1 when B's last peak is
+    at level L (below the last level, and at rf >= ``merge_rf_min``: finer
+    branches are pixel noise on a neighbour), the nearest peak of level
+    L + 1 lies within ``merge_radius * rf`` of it and belongs to a
+    trajectory A that has a peak at level L too.  When both branches are
+    significant (the highest nu of each up to level L >= nu_min), the
+    trajectory splits into two objects: each branch is an object at its
+    maximum up to level L, also when that is the branch's top (its nu was
+    still rising when the merge came); the merged part above is neither
+    (it is the pair).  Merges are taken level by level upwards, so that a
+    branch cut by an earlier merge is judged on its part below it.  No
+    trajectory is split where a masked or saturated pixel lies within the
+    ``footprint`` of either branch (``flagged``): the ridge of a bleed
+    trail or of a saturated core has many peaks of high nu, all one object.
+    Modifies ``top`` (the highest level of each trajectory's object window)
+    and ``end_ok`` (the maximum may sit at that top) in place.
+    """
+    nlev = len(rf)
+    # running maximum of nu along each line's levels (-inf where no peak)
+    nu = np.where(table >= 0, p["nu"][np.maximum(table, 0)], -np.inf)
+    runmax = np.maximum.accumulate(nu, axis=1)
+    for lev in range(nlev - 1):
+        if rf[lev] < cfg.merge_rf_min:  # finer branches: pixel noise on a neighbour
+            continue
+        ending = np.flatnonzero(last == lev)
+        ending = ending[runmax[ending, np.minimum(top[ending], lev)] >= cfg.nu_min]
+        nxt = table[:, lev + 1]
+        nxt_lines = np.flatnonzero(nxt >= 0)
+        if len(ending) == 0 or len(nxt_lines) == 0:
+            continue
+        pb = table[ending, lev]
+        pk = nxt[nxt_lines]
+        dist, j = nearest(np.column_stack([p["x"][pk], p["y"][pk]]),
+                          np.column_stack([p["x"][pb], p["y"][pb]]),
+                          cfg.merge_radius * rf[lev + 1])
+        hit = np.isfinite(dist)
+        b, a = ending[hit], nxt_lines[j[hit]]
+        pb = pb[hit]
+        pa = table[a, lev]
+        ok = pa >= 0  # A was a separate peak at level L
+        b, a, pb, pa = b[ok], a[ok], pb[ok], pa[ok]
+        if flagged is not None and len(b):
+            r = np.full(len(b), cfg.footprint * rf[lev])
+            clean = ~(flagged(p["x"][pb], p["y"][pb], r) | flagged(p["x"][pa], p["y"][pa], r))
+            b, a = b[clean], a[clean]
+        sig_a = runmax[a, np.minimum(top[a], lev)] >= cfg.nu_min  # B's was checked above
+        b, a = b[sig_a], a[sig_a]
+        end_ok[b] = True
+        cut = a[top[a] > lev]  # A's window ends below the merge
+        top[cut] = lev
+        end_ok[cut] = True
+
+
 def rg_per_rf(cfg):
     """rg / rf of the ``rg_scale`` of ``cfg`` (a :class:`FindConfig`)."""
     return ss.IMCAT_RG_PER_RF if cfg.rg_scale == "imcat" else ss.rg_per_rf(cfg.ratio)
 
 
-def _set_flags(peaks, bad, saturated, cfg):
+def _set_flags(peaks, near_bad, near_saturated, shape, cfg):
     """DET_EDGE, DET_MASKED, DET_SATURATED; then 0-based -> 1-based."""
     if len(peaks) == 0:
         return
-    ny, nx = bad.shape
+    ny, nx = shape
     x, y = peaks["x"], peaks["y"]
     rad = cfg.footprint * peaks["rf"]
     edge = (x < rad) | (y < rad) | (x > nx - 1 - rad) | (y > ny - 1 - rad)
     flags = np.where(edge, F.DET_EDGE, 0)
-    flags |= np.where(_distance_to(bad, x, y, rad), F.DET_MASKED, 0)
-    flags |= np.where(_distance_to(saturated, x, y, rad), F.DET_SATURATED, 0)
+    flags |= np.where(near_bad(x, y, rad), F.DET_MASKED, 0)
+    flags |= np.where(near_saturated(x, y, rad), F.DET_SATURATED, 0)
     peaks["flags"] = flags.astype(np.int32)
     for c in ("x", "y", "xpeak", "ypeak"):
         peaks[c] += 1

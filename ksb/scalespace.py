@@ -44,6 +44,7 @@ the same band-limited smoothed image sampled every N/M pixels, at a cost
 
 import numpy as np
 
+from . import fft as sfft
 from . import threads
 from .errors import KsbValueError
 
@@ -111,7 +112,6 @@ def sampled_gaussian(k, sigma):
 
 
 def _gauss_1d(n, rf):
-    import scipy.fft as sfft
     return sampled_gaussian(2 * np.pi * sfft.fftfreq(n), rf)
 
 
@@ -167,7 +167,6 @@ def flux_per_fs(ratio=RATIO):
 
 def _crop_size(n, rf, zmax):
     """Length of the coarse grid for filter radius rf along an axis of n."""
-    import scipy.fft as sfft
     k_c = np.sqrt(2 * zmax) / rf  # positive Gaussian below exp(-zmax) beyond
     if k_c >= np.pi:
         return n
@@ -194,7 +193,6 @@ class ScaleSpace:
     """
 
     def __init__(self, image, ratio=RATIO, zmax=ZMAX, dtype=np.float32):
-        import scipy.fft as sfft
         img = np.asarray(image, dtype=dtype)
         self.shape = img.shape
         self.ratio = float(ratio)
@@ -220,7 +218,6 @@ class ScaleSpace:
         step : (float, float)
             The grid spacing (ny / my, nx / mx) in pixels.
         """
-        import scipy.fft as sfft
         ny, nx = self.shape
         my, mx = self.grid(rf)
         # rows of the cropped full-complex axis: frequencies -my//2 .. (my-1)//2
@@ -288,7 +285,6 @@ class NoiseSpace:
     """
 
     def __init__(self, variance, ratio=RATIO, zmax=ZMAX):
-        import scipy.fft as sfft
         # float32 as the image's scale space: the variance needs no more
         v = np.asarray(variance, dtype=np.float32)
         self.shape = v.shape
@@ -309,7 +305,6 @@ class NoiseSpace:
         step : (float, float)
             (ny / my, nx / mx).
         """
-        import scipy.fft as sfft
         ny, nx = self.shape
         my, mx = _crop_size(ny, rf / np.sqrt(2), self.zmax), _crop_size(nx, rf / np.sqrt(2),
                                                                          self.zmax)
