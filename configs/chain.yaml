@@ -11,6 +11,7 @@ findpeaks:
   dlnr: 0.2
   rg_scale: ksb        # rg = 1.107 a of a Gaussian (sect. 4), 1.2032 rf
   newton: hessian      # sub-pixel peak: 2-D step on ln I
+  deblend: merge       # a trajectory that splits across levels: two objects
 measure:
   box_factor: 3.0      # step 2: integration box |dx|, |dy| <= 3 rg
   centroid: imcat      # moments about the peak; dpos = IMCAT getshapes' |d|

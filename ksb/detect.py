@@ -52,7 +52,9 @@ Nick Kaiser's hfindpeaks (IMCAT), on images as they come from a telescope:
    ends within ``merge_radius * rf`` of the next level's peak of a
    trajectory that also has a peak where it ends) is two objects when
    both branches reach nu >= nu_min below the merge: each at its nu
-   maximum below the merge, even at the branch's top (:func:`_merges`).
+   maximum below the merge, even at the branch's top (:func:`_merges`;
+   the position then from the level below, before the two peaks pull
+   together).
    Branches that end below rf = 1 px (pixel noise on a neighbour) and
    branches near masked or saturated pixels (the ridge of a bleed trail)
    are not split off.  On the paper's SkyMaker fields this raises the
@@ -73,7 +75,7 @@ Nick Kaiser's hfindpeaks (IMCAT), on images as they come from a telescope:
 
 Everything is array operations: one loop over levels, no loop over
 pixels or peaks; linking finds the nearest peak of the level before in a
-grid of cells (:func:`nearest`).
+grid of cells (:func:`ksb.neighbours.nearest`).
 """
 
 from dataclasses import dataclass
@@ -87,6 +89,7 @@ from . import scalespace as ss
 from . import schema
 from .config import Config, param
 from .errors import ConfigError, InputError, KsbValueError
+from .neighbours import nearest
 from .sky import robust_sigma
 
 #: pixels per block when the image is turned into the scale space's input (memory)
@@ -312,72 +315,6 @@ def _axis_step(m, c, p):
     fpp = p - 2 * c + m
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(np.abs(fpp) > 1e-20, -0.5 * (p - m) / fpp, 0.0)
-
-
-def nearest(points, queries, dmax):
-    """The nearest of ``points`` (m, 2) to each of ``queries`` (n, 2), if closer than dmax.
-
-    Returns (dist, idx) as ``scipy.spatial.cKDTree(points).query(queries,
-    k=1, distance_upper_bound=dmax)`` does: dist = inf and idx = m where no
-    point lies strictly within dmax; of equidistant points the first.  The
-    points are counted into square cells of side >= dmax (about one point
-    per cell), and each query looks at its own and the 8 neighbouring
-    cells: array operations over all (query, candidate) pairs, no tree (and
-    no scipy.spatial import, a tenth of a second per run).
-    """
-    points = np.asarray(points, dtype=float).reshape(-1, 2)
-    queries = np.asarray(queries, dtype=float).reshape(-1, 2)
-    m, n = len(points), len(queries)
-    dist = np.full(n, np.inf)
-    idx = np.full(n, m, dtype=np.int64)
-    dmax = float(dmax)
-    if m == 0 or n == 0 or not dmax > 0:
-        return dist, idx
-    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
-    qx, qy = np.ascontiguousarray(queries[:, 0]), np.ascontiguousarray(queries[:, 1])
-    x0, y0 = px.min(), py.min()
-    wx, wy = px.max() - x0, py.max() - y0
-    # cells of side >= dmax, about four per point (few candidates, a small table)
-    cell = min(max(dmax, 0.5 * np.sqrt((wx + 1.0) * (wy + 1.0) / m)), max(wx, wy) + 1.0)
-    # points in cells 2 .. g + 1 of a table with two cells of margin: a
-    # query is put at most one cell outside the points' cells, its
-    # neighbours then stay in the table
-    gx, gy = int(wx // cell) + 1, int(wy // cell) + 1
-    width = gx + 4
-    key = (np.floor((py - y0) / cell).astype(np.int64) + 2) * width
-    key += np.floor((px - x0) / cell).astype(np.int64) + 2
-    order = np.argsort(key)  # within a cell any order: ties are settled by index below
-    count = np.bincount(key, minlength=width * (gy + 4))
-    start = np.cumsum(count) - count
-    with np.errstate(invalid="ignore"):
-        cx = np.nan_to_num(np.clip(np.floor((qx - x0) / cell) + 2, 1, gx + 2), nan=1.0)
-        cy = np.nan_to_num(np.clip(np.floor((qy - y0) / cell) + 2, 1, gy + 2), nan=1.0)
-    home = cy.astype(np.int64) * width + cx.astype(np.int64)
-    # a non-finite query looks in the corner; its distances are not < dmax
-    offsets = np.array([dy * width + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
-    cells = (home[:, None] + offsets[None, :]).ravel()
-    ct = count[cells]
-    nz = np.flatnonzero(ct)  # (query, cell) pairs with points, query-major
-    if len(nz) == 0:
-        return dist, idx
-    c = ct[nz]
-    if c.max() == 1:  # the usual case: at most one point per cell
-        pj, qi = order[start[cells[nz]]], nz // 9
-    else:
-        total = int(c.sum())
-        pj = order[np.repeat(start[cells[nz]] - (np.cumsum(c) - c), c) + np.arange(total)]
-        qi = np.repeat(nz // 9, c)
-    dx, dy = px[pj] - qx[qi], py[pj] - qy[qi]
-    d = np.sqrt(dx * dx + dy * dy)
-    d[~(d < dmax)] = np.inf
-    seg = np.flatnonzero(np.r_[True, qi[1:] != qi[:-1]])  # each query's candidates
-    best = np.minimum.reduceat(d, seg)
-    tie = d == np.repeat(best, np.diff(np.r_[seg, len(d)]))
-    pick = np.minimum.reduceat(np.where(tie, pj, m), seg)  # the first of equidistant points
-    found = np.isfinite(best)
-    dist[qi[seg[found]]] = best[found]
-    idx[qi[seg[found]]] = pick[found]
-    return dist, idx
 
 
 def link_peaks(prev_xy, new_xy, dmax):
@@ -673,7 +610,8 @@ def _objects(p, rf, cfg, flagged=None):
     first (:func:`_merges`): both branches are objects at their maxima
     below the merge, also when that is a branch's last point.
     ``flagged(x, y, radius)``: which points lie within radius of a masked
-    or saturated pixel (no split there).
+    or saturated pixel (no split there).  A branch whose maximum is at its
+    top takes its position from the level below.
     """
     n = len(p["nu"])
     if n == 0:
@@ -704,6 +642,10 @@ def _objects(p, rf, cfg, flagged=None):
     # last unless the window was cut by a merge or the line merged
     # (otherwise: bigger than rf_max, or no object); never at the first or last level
     ok = (lo >= 0) & ((hi >= 0) | end_ok) & (lev_best > 0) & (lev_best < nlev - 1)
+    # position: of the chosen level, but of the level below for a branch
+    # whose maximum is at its top, where a merge cut it (there the two
+    # peaks have begun to pull together: half the offset from the truth)
+    pos = np.where((hi < 0) & end_ok, lo, best)[ok]
     best, lo, hi = best[ok], lo[ok], hi[ok]
     two = hi >= 0  # the parabola needs both neighbours; else the level itself
     hi_ = np.where(two, hi, best)
@@ -719,15 +661,15 @@ def _objects(p, rf, cfg, flagged=None):
     fs = f0 + 0.5 * d * (fp - fm) + 0.5 * d * d * (fp - 2 * f0 + fm)
     rf_best = rf[p["level"][best]] * np.exp(d * cfg.dlnr)
     keep = nu >= cfg.nu_min
-    best, nu, fs, rf_best = best[keep], nu[keep], fs[keep], rf_best[keep]
+    best, nu, fs, rf_best, pos = best[keep], nu[keep], fs[keep], rf_best[keep], pos[keep]
     srt = np.argsort(-nu, kind="stable")
-    best, nu, fs, rf_best = best[srt], nu[srt], fs[srt], rf_best[srt]
+    best, nu, fs, rf_best, pos = best[srt], nu[srt], fs[srt], rf_best[srt], pos[srt]
     out = schema.empty("peaks", len(best))
     out["id"] = np.arange(1, len(best) + 1)
-    out["x"] = p["x"][best]
-    out["y"] = p["y"][best]
-    out["xpeak"] = p["xpk"][best]
-    out["ypeak"] = p["ypk"][best]
+    out["x"] = p["x"][pos]
+    out["y"] = p["y"][pos]
+    out["xpeak"] = p["xpk"][pos]
+    out["ypeak"] = p["ypk"][pos]
     out["nu"] = nu
     out["rf"] = rf_best
     out["rg"] = rg_per_rf(cfg) * rf_best

@@ -106,15 +106,13 @@ def nearest_neighbour(x, y):
 
     Objects without a finite position are neither neighbours nor measured.
     """
-    from scipy.spatial import cKDTree
+    from .neighbours import nearest
     n = len(x)
     d = np.full(n, np.inf)
     ok = np.isfinite(x) & np.isfinite(y)
     if ok.sum() < 2:
         return d
-    pts = np.column_stack([x[ok], y[ok]])
-    dist, _ = cKDTree(pts).query(pts, k=2)
-    d[ok] = dist[:, 1]
+    d[ok], _ = nearest(np.column_stack([x[ok], y[ok]]))  # the nearest other object
     return d
 
 

@@ -152,13 +152,12 @@ def knn_weights(points, g, k=20):
     -------
     ndarray (N,)
     """
-    from scipy.spatial import cKDTree
+    from .neighbours import knn
     n = len(points)
     if n == 0:
         return np.zeros(0)
     k = int(min(k, n))
-    _, idx = cKDTree(points).query(points, k=k)
-    idx = np.asarray(idx).reshape(n, k)
+    _, idx = knn(points, k)  # cKDTree's neighbours, without importing scipy.spatial
     g2 = (np.asarray(g, dtype=float) ** 2).sum(axis=1)
     sigma2 = g2[idx].mean(axis=1)
     with np.errstate(divide="ignore"):
