@@ -44,6 +44,7 @@ TOOLS = {
     "ksb-measure": "measure",
     "ksb-psffit": "psffit",
     "ksb-shear": "shear",
+    "ksb-metacal": "metacal",
     "skytable": "skytable",
     "report": "report",
     "slurmgrid": "slurmgrid",
