@@ -27,6 +27,7 @@ help:
 	@echo "make bench-measure - ksb-measure vs GalSim hsm: speed and agreement"
 	@echo "make bench-stuff - ksb-stuff counts and sizes vs Stuff and the paper, speed"
 	@echo "make bench-findpeaks - ksb-findpeaks vs sep: time and completeness, 2048^2 field"
+	@echo "make bench-chain - per-field cost of every grid step, the chain per field, 560-field projection"
 	@echo "make bench-shear - m and c of ksb-shear on 2048^2 GalSim fields, 4 PSFs (not in CI)"
 	@echo "make bench-skymaker - ksb-skymaker speed (2048^2 field), GalSim peer, the paper's table 2"
 	@echo "make bench-scaling - wall time and peak memory of skymaker/findpeaks/measure, 1k^2-8k^2"
@@ -64,7 +65,14 @@ demo: $(STAMP)
 	@$(PY) bin/report.py $(DEMO)/psf1/s2/1 $(DEMO)/cat/s2/1/cat.fits
 
 # each tool adds its bench-<tool> target here
-bench: bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-scaling bench-metacal
+bench: bench-measure bench-stuff bench-findpeaks bench-chain bench-shear bench-skymaker bench-scaling \
+	bench-metacal
+
+# the per-field cost of every step of the grid (one core each), the analysis
+# chain's seconds per field and the projected wall time of make -j2 table N=10
+bench-chain: $(STAMP)
+	@mkdir -p $(WORK)/bench_chain
+	$(PY) bin/bench_chain.py --workdir $(WORK)/bench_chain
 
 # ksb-metacal: objects per second on one core, the GalSim peer (ngmix's recipe)
 bench-metacal: $(STAMP)
@@ -326,4 +334,4 @@ gauss-quick: $(STAMP)
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-shear bench-skymaker bench-metacal bias clean
+.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-chain bench-shear bench-skymaker bench-metacal bias clean

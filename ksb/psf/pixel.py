@@ -147,7 +147,7 @@ def shift_stamps(stamps, dx, dy):
     An exact shift of band-limited images (a Fourier phase); the stamps are
     periodic in the transform, so cut them larger than needed and crop.
     """
-    import scipy.fft as sfft  # here: ksb-psffit's start-up loads no scipy
+    from .. import fft as sfft  # scipy's pocketfft without importing scipy.fft (0.3-0.7 s)
 
     n = stamps.shape[-1]
     ky = 2.0 * np.pi * np.fft.fftfreq(n)[:, None]
@@ -168,7 +168,7 @@ def _crop(stamps, side):
 
 def _gradient(img):
     """d/dx and d/dy of band-limited images (N, n, n), by FFT."""
-    import scipy.fft as sfft
+    from .. import fft as sfft
 
     n = img.shape[-1]
     ky = 2.0 * np.pi * np.fft.fftfreq(n)[:, None]

@@ -1,0 +1,134 @@
+"""The per-field cost of the paper's grid, step by step (make bench-chain).
+
+One field of ``make grid`` (PSF P, shear K, seed I) is made with the
+Makefile's own command lines, each tool a whole process with ``--threads 1``
+(at ``make -j2`` on two cores each field has one): ksb-stuff (the
+catalogue, shared by the 8 PSFs), ksb-skymaker, ksb-findpeaks, ksb-measure,
+ksb-psffit and ksb-shear.  Printed per step: the best wall and CPU seconds of
+``--repeat`` runs (taken in turn), the peak memory, and the load average
+before and after; then
+
+* the analysis chain (findpeaks + measure + psffit + shear) per 2048^2 field
+  on one core (issue 11: <= 3 s), with ``python -c "import numpy"`` as the
+  floor of a process's start-up, measured in the same run;
+* the projected wall time of ``make -j2 table N=10`` (8 PSFs x 7 shears x 10
+  seeds = 560 fields and 70 catalogues; issue 11: <= 60 min): (70 stuff +
+  560 x (skymaker + chain)) / 2 jobs, the table itself not counted (seconds),
+  and the share of each step in it; from the CPU seconds (a single-threaded
+  step on a free core takes its CPU time) and from the wall seconds of this
+  run (inflated by whatever else shares the machine).
+
+The fields of several PSFs (--psfs) show how the cost depends on the PSF
+(the detections per field).  Timings are noisy when other jobs share the
+machine: the projection assumes two free cores.  Usage:
+    bin/bench_chain.py [--psfs "1 5"] [--shear 2] [--seed 1] [--repeat 2] [--workdir DIR]
+"""
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+from ..paper import skymaker_shear
+from . import CONFIGS
+from .scaling import load, run, tool
+
+#: the grid of make table N=10: PSFs, shears, seeds per (PSF, shear)
+GRID_PSFS, GRID_SHEARS, GRID_N = 8, 7, 10
+#: the analysis chain's steps (issue 11's 3 s)
+CHAIN = ("ksb-findpeaks", "ksb-measure", "ksb-psffit", "ksb-shear")
+#: every step of a field, in order
+STEPS = ("ksb-stuff", "ksb-skymaker") + CHAIN
+
+
+def commands(d, psf, shear, seed, npix=2048):
+    """step -> command line of one grid field (the Makefile's, with --threads 1 -q)."""
+    g1, g2 = skymaker_shear(shear)
+    chain = os.path.join(CONFIGS, "chain.yaml")
+    cat, image = os.path.join(d, "cat.fits"), os.path.join(d, "image.fits")
+    peaks, shapes = os.path.join(d, "peaks.fits"), os.path.join(d, "shapes.fits")
+    psfp = os.path.join(d, "psf.fits")
+    opts = ["-q", "--threads", "1"]
+    size = ["--nx", str(npix), "--ny", str(npix)]
+    return {
+        "ksb-stuff": [tool("ksb-stuff"), "-c", os.path.join(CONFIGS, "stuff.yaml"), "-o", cat,
+                      *opts, "--seed", str(seed), "--g1", repr(g1), "--g2", repr(g2),
+                      "--rotate", "0", *size],
+        "ksb-skymaker": [tool("ksb-skymaker"), cat, "-c", os.path.join(CONFIGS, "skymaker.yaml"),
+                         "-c", os.path.join(CONFIGS, "psf", f"psf{psf}.yaml"), "-o", image,
+                         *opts, *size, "--seed", str(100000 * psf + 1000 * shear + seed)],
+        "ksb-findpeaks": [tool("ksb-findpeaks"), image, "-o", peaks, "-c", chain, *opts],
+        "ksb-measure": [tool("ksb-measure"), image, peaks, "-o", shapes, "-c", chain, *opts],
+        "ksb-psffit": [tool("ksb-psffit"), shapes, image, "-o", psfp, "-c", chain, *opts],
+        "ksb-shear": [tool("ksb-shear"), shapes, psfp, "-o", os.path.join(d, "shear.fits"),
+                      "-c", chain, *opts, "--seed", "1"],
+    }
+
+
+def rows(path):
+    from ..fits import read_table
+    return len(read_table(path)[0])
+
+
+def field_cost(d, psf, shear, seed, repeat):
+    """{step: (best wall, best CPU, peak bytes)} of one field, steps run in order."""
+    os.makedirs(d, exist_ok=True)
+    cmds = commands(d, psf, shear, seed)
+    best = {s: (np.inf, np.inf, 0) for s in STEPS}
+    for _ in range(repeat):
+        for s in STEPS:  # in order: each step reads what the one before wrote
+            wall, cpu, peak = run(cmds[s])
+            b = best[s]
+            best[s] = (min(b[0], wall), min(b[1], cpu), max(b[2], peak))
+    return best
+
+
+def projection(cost):
+    """Seconds of make -j2 table N=10 from one field's step walls (two jobs at once)."""
+    ncat = GRID_SHEARS * GRID_N
+    nfield = GRID_PSFS * ncat
+    total = {s: (ncat if s == "ksb-stuff" else nfield) * cost[s] for s in STEPS}
+    return total, sum(total.values()) / 2.0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="bench_chain", description=__doc__.split("\n")[0])
+    ap.add_argument("--psfs", default="1 5", help="PSFs of the fields timed (configs/psf)")
+    ap.add_argument("--shear", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--workdir", default=os.path.join("work", "bench_chain"))
+    args = ap.parse_args(argv)
+    psfs = [int(p) for p in args.psfs.split()]
+    floor = min(run([sys.executable, "-c", "import numpy"])[0] for _ in range(3))
+    per_psf = {}
+    for p in psfs:
+        d = os.path.join(args.workdir, f"psf{p}")
+        before = load()
+        cost = field_cost(d, p, args.shear, args.seed, args.repeat)
+        after = load()
+        per_psf[p] = cost
+        nobj = rows(os.path.join(d, "peaks.fits"))
+        print(f"PSF_{p}, shear {args.shear}, seed {args.seed} (2048^2, {nobj} peaks), one "
+              f"core, best of {args.repeat} (load {before:.2f} -> {after:.2f}):")
+        for s in STEPS:
+            wall, cpu, peak = cost[s]
+            print(f"  {s:14s} {wall:6.2f} s wall {cpu:6.2f} s CPU {peak / 2**20:6.0f} MB")
+        chain = sum(cost[s][0] for s in CHAIN)
+        chain_cpu = sum(cost[s][1] for s in CHAIN)
+        print(f"  analysis chain (findpeaks + measure + psffit + shear): {chain:.2f} s wall, "
+              f"{chain_cpu:.2f} s CPU (target <= 3 s; 4 x the start-up floor "
+              f"`python -c 'import numpy'` {floor:.2f} s wall = {4 * floor:.2f} s)")
+    for k, label in ((1, "CPU (what two free cores would take)"), (0, "wall (this run's load)")):
+        mean = {s: float(np.mean([per_psf[p][s][k] for p in psfs])) for s in STEPS}
+        total, wall = projection(mean)
+        print(f"\nmake -j2 table N=10 ({GRID_PSFS * GRID_SHEARS * GRID_N} fields, "
+              f"{GRID_SHEARS * GRID_N} catalogues), projected from the mean {label} of PSF "
+              f"{', '.join(map(str, psfs))}: {wall / 60:.1f} min (target <= 60 min); "
+              "analysis chain per field "
+              f"{sum(mean[s] for s in CHAIN):.2f} s; share of each step:")
+        for s in sorted(STEPS, key=lambda s: -total[s]):
+            print(f"  {s:14s} {total[s] / 2 / 60:6.1f} min  "
+                  f"{100 * total[s] / sum(total.values()):5.1f} %")
+    return 0
