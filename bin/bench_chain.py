@@ -9,6 +9,6 @@ from ksb.bench import one_core
 
 one_core()
 
-from ksb.bench.chain import main  # noqa: E402
+from ksb.bench.chain import main
 
 sys.exit(main())

@@ -142,8 +142,9 @@ def sep_pixstack(img, thresh):
         try:
             run_sep(img, thresh)
             return size
-        except Exception:  # sep: "internal pixel buffer full"
-            continue
+        except Exception as exc:  # noqa: BLE001 - sep raises a bare Exception
+            if "pixel buffer full" not in str(exc):
+                raise
     return size
 
 
