@@ -10,7 +10,9 @@ before and after; then
 
 * the analysis chain (findpeaks + measure + psffit + shear) per 2048^2 field
   on one core (issue 11: <= 3 s), with ``python -c "import numpy"`` as the
-  floor of a process's start-up, measured in the same run;
+  floor of a process's start-up, measured in the same run, and the same chain
+  on a copy of the image without its WCS cards (what importing astropy.wcs
+  for the RA/Dec columns costs);
 * the projected wall time of ``make -j2 table N=10`` (8 PSFs x 7 shears x 10
   seeds = 560 fields and 70 catalogues; issue 11: <= 60 min): (70 stuff +
   560 x (skymaker + chain)) / 2 jobs, the table itself not counted (seconds),
@@ -64,6 +66,36 @@ def commands(d, psf, shear, seed, npix=2048):
         "ksb-shear": [tool("ksb-shear"), shapes, psfp, "-o", os.path.join(d, "shear.fits"),
                       "-c", chain, *opts, "--seed", "1"],
     }
+
+
+#: the header cards of a celestial WCS (removed for the no-WCS timing)
+WCS_KEYS = ("CTYPE1", "CTYPE2", "CRPIX1", "CRPIX2", "CRVAL1", "CRVAL2", "CD1_1", "CD1_2",
+            "CD2_1", "CD2_2", "CUNIT1", "CUNIT2", "RADESYS", "EQUINOX", "LONPOLE", "LATPOLE")
+
+
+def without_wcs(image, out):
+    """A copy of ``image`` without its WCS cards (the tools then import no astropy)."""
+    import fitsio
+    data, hdr = fitsio.read(image, header=True)
+    for key in WCS_KEYS:
+        if key in hdr:
+            hdr.delete(key)
+    fitsio.write(out, data, header=hdr, clobber=True)
+    return out
+
+
+def chain_without_wcs(d, psf, shear, seed, repeat):
+    """Best wall and CPU of the analysis chain on a copy of the field's image without WCS."""
+    nd = os.path.join(d, "nowcs")
+    os.makedirs(nd, exist_ok=True)
+    without_wcs(os.path.join(d, "image.fits"), os.path.join(nd, "image.fits"))
+    cmds = commands(nd, psf, shear, seed)
+    best = {s: (np.inf, np.inf) for s in CHAIN}
+    for _ in range(repeat):
+        for s in CHAIN:
+            wall, cpu, _ = run(cmds[s])
+            best[s] = (min(best[s][0], wall), min(best[s][1], cpu))
+    return best
 
 
 def rows(path):
@@ -120,6 +152,11 @@ def main(argv=None):
         print(f"  analysis chain (findpeaks + measure + psffit + shear): {chain:.2f} s wall, "
               f"{chain_cpu:.2f} s CPU (target <= 3 s; 4 x the start-up floor "
               f"`python -c 'import numpy'` {floor:.2f} s wall = {4 * floor:.2f} s)")
+        nowcs = chain_without_wcs(d, p, args.shear, args.seed, args.repeat)
+        print("  the same chain on a copy of the image without WCS (no astropy import, no "
+              f"RA/Dec): {sum(v[0] for v in nowcs.values()):.2f} s wall, "
+              f"{sum(v[1] for v in nowcs.values()):.2f} s CPU ("
+              + ", ".join(f"{s[4:]} {nowcs[s][1]:.2f}" for s in CHAIN) + " s CPU)")
     for k, label in ((1, "CPU (what two free cores would take)"), (0, "wall (this run's load)")):
         mean = {s: float(np.mean([per_psf[p][s][k] for p in psfs])) for s in STEPS}
         total, wall = projection(mean)

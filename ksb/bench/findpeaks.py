@@ -9,7 +9,9 @@
    sep.Background, sep.extract, write the table) run as processes, start-up,
    reading and writing included, best of a few runs taken in turn; sep at
    1.5 sigma and at the threshold that gives, on the pure-noise image, as
-   many false detections as ksb-findpeaks at nu_min = 4.
+   many false detections as ksb-findpeaks at nu_min = 4; ksb-findpeaks also
+   on a copy of the image without its WCS cards (what importing astropy.wcs
+   for the RA/Dec columns costs).
 2. **Completeness on those fields**: of the galaxies with I < 24 (a
    detection within 2 px, each detection credited to its nearest true
    object of I < 25), for ksb-findpeaks with and without deblending and
@@ -44,6 +46,7 @@ from ..fits import read_image, read_table, write_image
 from ..selection import nearest_neighbour
 from ..testing.galsim_fields import match, random_field
 from . import CONFIGS
+from .chain import without_wcs
 from .measure import best_of
 from .scaling import load, tool
 
@@ -172,6 +175,9 @@ def paper_speed(image, noise, repeat, cache):
            "-q", "--threads", "1"]
     commands = {"ksb-findpeaks": ksb, "ksb-findpeaks --deblend none": ksb + ["--deblend",
                                                                           "none"]}
+    # the same image without its WCS cards: no astropy.wcs import for RA/Dec
+    bare = without_wcs(image, os.path.join(out, "image_nowcs.fits"))
+    commands["ksb-findpeaks, image without WCS"] = [ksb[0], bare, *ksb[2:]]
     for t in (1.5, t_match):
         commands[f"sep {t:g} sigma"] = [sys.executable, "-c", SEP_SCRIPT, image,
                                         os.path.join(out, "sep.fits"), str(t),
