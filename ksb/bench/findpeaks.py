@@ -145,7 +145,7 @@ def sep_pixstack(img, thresh):
         try:
             run_sep(img, thresh)
             return size
-        except Exception as exc:  # noqa: BLE001 - sep raises a bare Exception
+        except Exception as exc:  # sep raises a bare Exception
             if "pixel buffer full" not in str(exc):
                 raise
     return size
