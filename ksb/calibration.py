@@ -57,19 +57,19 @@ class CalibrationConfig(Config):
                              "(2 / snr)^2) with each catalogue's own S/N (the response "
                              "includes theirs), 'none' = equal", choices=("snr", "none"))
     mcal_shape_noise: float = param(0.35, "", "s_e of the 'snr' weights (scatter of chi per "
-                                    "component)", gt=0.0)
+                                    "component)", gt=0.0, le=10.0)
     mcal_cell: float = param(128.0, "pix", "cell size of the spatial bootstrap of the "
-                             "calibrated estimate", gt=0.0)
+                             "calibrated estimate", gt=0.0, le=1e5)
     mcal_soft: float = param(1.0, "", "softening of the cuts on measured values (dpos, "
                              "neighbour, border, S/N, r_h) in the calibrated estimate: the "
                              "weight rises smoothly across each threshold (see "
                              "galaxy_weights); 0 = hard cuts as the paper's", ge=0.0, le=1.0)
     mcal_emax: float = param(1.0, "", "galaxies with |chi| above this are cut (softened below "
-                             "it): failed measurements", gt=0.0)
+                             "it): failed measurements", gt=0.0, le=10.0)
     mcal_snr_min: float = param(10.0, "", "S/N cut of the calibrated estimate (softened; "
                                 "--snr-min overrides): objects near the detection threshold "
                                 "must carry no weight, since whether they are detected jumps "
-                                "between the sheared images", ge=0.0)
+                                "between the sheared images", ge=0.0, le=1e6)
 
 
 @dataclass

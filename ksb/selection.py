@@ -44,16 +44,19 @@ class SelectionConfig(Config):
     """Parameters of :func:`select` (the paper's cuts; 0 or None switches one off)."""
 
     border: float = param(3.0, "rg", "cut objects closer than this to the image border "
-                          "(Erben et al. 2001, sect. 5, step 3; 0 = off)", ge=0.0)
+                          "(Erben et al. 2001, sect. 5, step 3; 0 = off)", ge=0.0,
+                          le=100.0)
     max_dpos: float = param(0.1, "pix", "cut objects whose peak-to-centroid offset dpos "
                             "(ksb-measure --centroid) is above this (step 3; blends; 0 = off)",
-                            ge=0.0)
+                            ge=0.0, le=1000.0)
     neighbour: float = param(3.0, "rg", "cut objects with another object closer than this "
-                             "(step 4; 0 = off)", ge=0.0)
+                             "(step 4; 0 = off)", ge=0.0, le=100.0)
     reject_flags: int = param(DEFAULT_REJECT, "", "cut objects with any of these flag bits "
-                              "(see README; NEGEIG and NEGFLUX are always cut)", ge=0)
+                              "(see README; NEGEIG and NEGFLUX are always cut)", ge=0,
+                              le=2**31 - 1)
     snr_min: float = param(None, "", "cut galaxies below this S/N (off by default: the paper "
-                           "uses all objects, the weights take care of the noisy ones)", ge=0.0)
+                           "uses all objects, the weights take care of the noisy ones)", ge=0.0,
+                           le=1e6)
 
 
 @dataclass
@@ -149,7 +152,10 @@ def select(table, image_shape, cfg=None, mask=None):
             fails["border"] = ~(border_distance(x, y, image_shape) >= cfg.border * rg)
             reasons[fails["border"]] |= F.SEL_BORDER
         b2 = _col(table, "b2", default=1.0)
-        fails["negeig"] = ((flags & F.NEGEIG) != 0) | ~(b2 > 0)
+        # |chi| >= 1 is a Q that is not positive definite, whatever the flags say
+        # (a SHAPES table edited by hand: e1 = 1e30 gave a field mean of 1e30)
+        chi = np.hypot(_col(table, "e1"), _col(table, "e2"))
+        fails["negeig"] = ((flags & F.NEGEIG) != 0) | ~(b2 > 0) | (chi >= 1)
         reasons[fails["negeig"]] |= F.NEGEIG
         fails["negflux"] = ((flags & F.NEGFLUX) != 0) | ~(_col(table, "flux") > 0)
         reasons[fails["negflux"]] |= F.NEGFLUX

@@ -225,13 +225,16 @@ class ShearConfig(Config):
     is the tool's --seed."""
 
     rh_min: float = param(None, "pix", "galaxies have r_h above this; default: the upper "
-                          "edge of the stellar locus in PSFMODEL (RHMAX)", ge=0.0)
+                          "edge of the stellar locus in PSFMODEL (RHMAX)", ge=0.0,
+                          le=1000.0)
     mag_min: float = param(None, "mag", "galaxies are fainter than this; default: the "
-                           "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one")
+                           "saturation magnitude in PSFMODEL (MAGSAT) if ksb-psffit found one",
+                           ge=-100.0, le=100.0)
     pg_min: float = param(None, "", "cut galaxies with P^g_s = tr(P^g)/2 at or below this "
                           "(0: the P^g <= 0 objects, which carry no shear signal, Erben et al. "
                           "2001, sect. 4.1); default: no cut, the paper's SkyMaker analysis "
-                          "estimates the shear of every galaxy (sect. 5, step 7)")
+                          "estimates the shear of every galaxy (sect. 5, step 7)",
+                          ge=-10.0, le=10.0)
     q_scale: str = param("star", "", "q* for the anisotropy correction: 'star' = measured at "
                          "the stars' own scale (Erben et al. 2001), 'rg' = the stars "
                          "remeasured with the galaxy's weight scale (Hoekstra et al. 1998; "
@@ -240,16 +243,17 @@ class ShearConfig(Config):
                            "choice), 'rg' = its median over the pg_knn nearest galaxies in rg "
                            "(the paper's P^g_smooth, sect. 4.1), which removes the noise bias "
                            "of the tensor inverse", choices=("none", "rg"))
-    pg_knn: int = param(20, "", "neighbours in rg for --pg-smooth rg", ge=1)
+    pg_knn: int = param(20, "", "neighbours in rg for --pg-smooth rg", ge=1, le=10000)
     knn: int = param(20, "", "neighbours N in (rg, S/N) for the weights U = 1/sigma_g^2, "
-                     "the galaxy itself included (Erben et al. 2001, sect. 5: 20)", ge=1)
+                     "the galaxy itself included (Erben et al. 2001, sect. 5: 20)", ge=1,
+                     le=10000)
     knn_scale: str = param("none", "", "axes of the weight space: 'none' = rg (pix) and "
                            "S/N as they are, the paper's distance (sect. 2.1); 'spread' = "
                            "each divided by its robust spread", choices=("none", "spread"))
     snr_axis: str = param("linear", "", "S/N axis of the weight space: S/N (the paper's) "
                           "or log10(S/N)", choices=("log", "linear"))
     nboot: int = param(200, "", "bootstrap resamplings for the errors of the field means",
-                       ge=2)
+                       ge=2, le=100000)
     seed: int = 0
 
 
@@ -397,7 +401,7 @@ def estimate(shapes, model, selection_cfg=None, cfg=None):
             bad |= ~(gal.pg_s > cfg.pg_min)
         snr = np.asarray(rows["snr"], dtype=float)
         # the weights need a place in (rg, S/N)
-        nosnr = ~bad & ~((snr > 0) if cfg.snr_axis == "log" else np.isfinite(snr))
+        nosnr = ~bad & ~(np.isfinite(snr) & ((snr > 0) if cfg.snr_axis == "log" else True))
     counts["pg"] = int(bad.sum())
     counts["nosnr"] = int(nosnr.sum())
     good = ~(bad | nosnr)
