@@ -194,7 +194,8 @@ def run_metacal(r):
     dg = float(head["MCALDG"])
     cs = metacal_shear(tables, shape, dg, selcfg, ccfg, rh_min, mag_min, cfg.nboot,
                        np.random.default_rng(cfg.seed))
-    table = schema.carry(mcal_table(tables, cs, dg, ccfg.mcal_response), tables["noshear"][cs.keep["noshear"]])
+    table = schema.carry(mcal_table(tables, cs, dg, ccfg.mcal_response),
+                         tables["noshear"][cs.keep["noshear"]])
     ngal = cs.ngal["noshear"]
     if ngal == 0:
         r.log("warning: no galaxy survived the cuts; the field means are NaN")
