@@ -24,7 +24,12 @@
   sign.  :func:`sky_rotation`, :func:`to_sky`.
 
 astropy.wcs (and, for a non-ICRS frame, astropy.coordinates) is imported
-when an image has a WCS, never at tool start-up.
+when an image has a WCS, never at tool start-up; the plain TAN WCS that
+ksb-skymaker writes (ICRS, a linear CD or PC matrix, no distortion) is
+evaluated here instead (:class:`TanWCS`, the equations of Calabretta &
+Greisen 2002, which wcslib evaluates too; the same positions to ~1e-12
+deg), because importing astropy takes ~0.6 s, more than most tools' work
+on a 2048^2 field.
 """
 
 import re
@@ -87,10 +92,92 @@ def _has_celestial_ctype(header):
     return any(t[:4] in ("RA--", "DEC-", "GLON", "GLAT", "ELON", "ELAT") for t in types)
 
 
+class TanWCS:
+    """A plain gnomonic (TAN) WCS in ICRS, evaluated with numpy.
+
+    The linear part (CRPIX, then the CD matrix, or PC times CDELT) gives
+    the intermediate world coordinates (xi, eta) in degrees; the TAN
+    projection gives the native spherical coordinates (phi, theta) and the
+    rotation with the pole at (CRVAL1, CRVAL2) and LONPOLE = 180 the
+    celestial ones (Calabretta & Greisen 2002, eqs. 3, 54 and 2).
+    :meth:`from_header` returns None for anything else (distortions, other
+    projections or frames, CROTA2, ...): astropy.wcs then does the work.
+    """
+
+    def __init__(self, crpix, crval, cd):
+        self.crpix = np.asarray(crpix, dtype=float)
+        self.crval = np.asarray(crval, dtype=float)
+        self.cd = np.asarray(cd, dtype=float)
+
+    @classmethod
+    def from_header(cls, header):
+        """The TanWCS of a header dict, or None when it is not a plain ICRS TAN WCS."""
+        def get(key, default=None):
+            value = header.get(key, default)
+            return value if not isinstance(value, bool) else None
+
+        if [str(get(f"CTYPE{i}", "")).strip().upper() for i in (1, 2)] != ["RA---TAN",
+                                                                             "DEC--TAN"]:
+            return None
+        extra = re.compile(r"^(PV[12]_\d+|[AB]P?_ORDER|[AB]P?_\d+_\d+|[AB]_DMAX|CROTA2)$")
+        if any(extra.match(k) for k in header):
+            return None
+        if str(get("RADESYS", get("RADECSYS", ""))).strip().upper() not in ("ICRS", ""):
+            return None
+        if get("RADESYS") is None and get("RADECSYS") is None and (
+                get("EQUINOX") is not None or get("EPOCH") is not None):
+            return None  # FK4/FK5 by the equinox
+        if any(str(get(f"CUNIT{i}", "deg")).strip().lower() not in ("deg", "")
+               for i in (1, 2)):
+            return None
+        if float(get("LONPOLE", 180.0)) != 180.0:
+            return None
+        try:
+            crpix = [float(get(f"CRPIX{i}", 0.0)) for i in (1, 2)]
+            crval = [float(get(f"CRVAL{i}", 0.0)) for i in (1, 2)]
+            has_cd = any(f"CD{i}_{j}" in header for i in (1, 2) for j in (1, 2))
+            if has_cd and any(f"PC{i}_{j}" in header for i in (1, 2) for j in (1, 2)):
+                return None  # both: wcslib's precedence rules decide
+            if has_cd:
+                cd = [[float(get(f"CD{i}_{j}", 0.0)) for j in (1, 2)] for i in (1, 2)]
+            else:
+                cdelt = [float(get(f"CDELT{i}", 1.0)) for i in (1, 2)]
+                cd = [[float(get(f"PC{i}_{j}", float(i == j))) * cdelt[i - 1]
+                       for j in (1, 2)] for i in (1, 2)]
+        except (TypeError, ValueError):
+            return None
+        cd = np.array(cd)
+        if not (np.isfinite(crpix).all() and np.isfinite(crval).all()
+                and np.isfinite(cd).all() and np.linalg.det(cd) != 0
+                and abs(crval[1]) < 90.0):
+            return None  # astropy says what is wrong (or handles the pole)
+        return cls(crpix, crval, cd)
+
+    def all_pix2world(self, x, y, origin):
+        """RA, Dec (deg) of pixel positions (``origin`` 1: FITS), as astropy's method."""
+        p = np.asarray(x, dtype=float) - (self.crpix[0] - 1.0 + origin)
+        q = np.asarray(y, dtype=float) - (self.crpix[1] - 1.0 + origin)
+        xi = self.cd[0, 0] * p + self.cd[0, 1] * q
+        eta = self.cd[1, 0] * p + self.cd[1, 1] * q
+        # TAN: phi = arg(-eta, xi), theta = atan(180 / (pi r)) with r in degrees
+        r = np.hypot(xi, eta)
+        phi = np.arctan2(xi, -eta)
+        theta = np.arctan2(180.0 / np.pi, r)
+        # native -> celestial: the native pole at (CRVAL1, CRVAL2), phi_p = 180 deg
+        a0, d0 = np.radians(self.crval)
+        dphi = phi - np.pi
+        st, ct = np.sin(theta), np.cos(theta)
+        ra = a0 + np.arctan2(-ct * np.sin(dphi),
+                             st * np.cos(d0) - ct * np.sin(d0) * np.cos(dphi))
+        dec = np.arcsin(np.clip(st * np.sin(d0) + ct * np.cos(d0) * np.cos(dphi), -1.0, 1.0))
+        return np.degrees(ra), np.degrees(dec)
+
+
 class SkyWCS:
     """A celestial WCS of an image: pixel (1-based) <-> ICRS RA/Dec (deg).
 
-    Built by :func:`from_header`; wraps an ``astropy.wcs.WCS``.
+    Built by :func:`from_header`; wraps a :class:`TanWCS` or an
+    ``astropy.wcs.WCS``.
     """
 
     def __init__(self, wcs, frame):
@@ -131,6 +218,12 @@ def from_header(header, source=None):
     """
     if not _has_celestial_ctype(header):
         return None
+    tan = TanWCS.from_header(header)
+    if tan is not None:
+        with np.errstate(invalid="ignore"):
+            r, d = tan.all_pix2world([1.0], [1.0], 1)
+        if np.isfinite(r).all() and np.isfinite(d).all():
+            return SkyWCS(tan, None)
     from astropy.io import fits
     from astropy.wcs import WCS
 
