@@ -9,6 +9,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+BYTECODE := $(VENV)/.bytecode
 WORK ?= work
 
 help:
@@ -52,15 +53,21 @@ $(STAMP): pyproject.toml
 	@touch $@
 endif
 
-install: $(STAMP)
+install: $(STAMP) $(BYTECODE)
 
-test: $(STAMP)
+# the package's bytecode, compiled once after each change of its sources: every
+# tool of a grid is a new process, and where bytecode is not written
+# (PYTHONDONTWRITEBYTECODE, a read-only checkout) each would compile ksb again
+$(BYTECODE): $(wildcard ksb/*.py ksb/*/*.py) | $(STAMP)
+	@$(PY) -m compileall -q ksb && touch $@
+
+test: $(STAMP) $(BYTECODE)
 	$(PY) -m pytest -q tests
 
 # one field of the SkyMaker experiment (PSF_1, shear 2 = (0.03, 0.05) of
 # Erben et al. 2001, table 3) through the whole chain, then a short report
 DEMO := $(WORK)/demo
-demo: $(STAMP)
+demo: $(STAMP) $(BYTECODE)
 	$(MAKE) --no-print-directory grid GRID=$(DEMO) PSFS=1 SHEARS=2 N=1 RING=0
 	@$(PY) bin/report.py $(DEMO)/psf1/s2/1 $(DEMO)/cat/s2/1/cat.fits
 
@@ -70,45 +77,45 @@ bench: bench-measure bench-stuff bench-findpeaks bench-chain bench-shear bench-s
 
 # the per-field cost of every step of the grid (one core each), the analysis
 # chain's seconds per field and the projected wall time of make -j2 table N=10
-bench-chain: $(STAMP)
+bench-chain: $(STAMP) $(BYTECODE)
 	@mkdir -p $(WORK)/bench_chain
 	$(PY) bin/bench_chain.py --workdir $(WORK)/bench_chain
 
 # ksb-metacal: objects per second on one core, the GalSim peer (ngmix's recipe)
-bench-metacal: $(STAMP)
+bench-metacal: $(STAMP) $(BYTECODE)
 	$(PY) bin/bench_metacal.py
 
 # the shear-bias harness: +-g pairs of 2048^2 GalSim fields through the whole chain,
 # m c alpha with bootstrap errors (hours at the defaults; BIAS_ARGS=--help)
 BIAS_ARGS ?=
-bias: $(STAMP)
+bias: $(STAMP) $(BYTECODE)
 	@mkdir -p $(WORK)/bias
 	$(PY) bin/bias.py --workdir $(WORK)/bias --json $(WORK)/bias/bias.json $(BIAS_ARGS)
 
-bench-measure: $(STAMP)
+bench-measure: $(STAMP) $(BYTECODE)
 	$(PY) bin/bench_measure.py
 
 # ksb-stuff realism (counts, sizes vs Stuff and the paper) and speed
-bench-stuff: $(STAMP)
+bench-stuff: $(STAMP) $(BYTECODE)
 	$(PY) bin/bench_stuff.py
 
-bench-findpeaks: $(STAMP)
+bench-findpeaks: $(STAMP) $(BYTECODE)
 	@mkdir -p $(WORK)/bench_findpeaks
 	$(PY) bin/bench_findpeaks.py --cache $(WORK)/bench_findpeaks
 
 # ksb-skymaker: a 2048^2 field end to end (target <= 7 s), GalSim drawing the
 # same galaxies, and the eight paper PSFs against table 2 of Erben et al. 2001
-bench-skymaker: $(STAMP)
+bench-skymaker: $(STAMP) $(BYTECODE)
 	$(PY) bin/bench_skymaker.py
 
 # time and peak memory of ksb-skymaker, ksb-findpeaks and ksb-measure, whole
 # processes, on the paper's field at 1024^2 .. 8192^2 (a few minutes; not CI)
-bench-scaling: $(STAMP)
+bench-scaling: $(STAMP) $(BYTECODE)
 	@mkdir -p $(WORK)/bench_scaling
 	$(PY) bin/bench_scaling.py --workdir $(WORK)/bench_scaling
 
 # shear recovery (m, c) on 2048^2 GalSim fields, several PSFs (minutes; not CI)
-bench-shear: $(STAMP)
+bench-shear: $(STAMP) $(BYTECODE)
 	@mkdir -p $(WORK)/bench_shear
 	$(PY) bin/bench_shear.py --findpeaks --workdir $(WORK)/bench_shear --json $(WORK)/bench_shear/paper.json
 	$(PY) bin/bench_shear.py --findpeaks --shears small --workdir $(WORK)/bench_shear \
@@ -192,7 +199,7 @@ $(addprefix grid-,$(TAGS)): grid-%: $(addsuffix /shear_%.json,$(FIELDS))
 # recorded and skipped), then, in a second make that sees which fields
 # finished, the table from them.  make's own failure (status 2) lets the
 # table be written; an interrupt stops here.
-table $(addprefix table-,$(TAGS)): table%: | $(STAMP)
+table $(addprefix table-,$(TAGS)): table%: | $(STAMP) $(BYTECODE)
 	+@$(MAKE) --no-print-directory -k grid$(or $*,$(_calib)) || [ $$? -eq 2 ]
 	+@$(MAKE) --no-print-directory $(GRID)/table$(subst -,_,$(or $*,$(_calib))).md
 
@@ -273,7 +280,7 @@ SLURM_ARGS ?=
 SLURM_SUBMIT ?=
 _grid_vars = GRID='$(GRID)' PSFS='$(PSFS)' SHEARS='$(SHEARS)' N='$(N)' RING='$(RING)' \
 	NPIX='$(NPIX)' VENV='$(VENV)'
-slurm-grid: $(STAMP)
+slurm-grid: $(STAMP) $(BYTECODE)
 	@mkdir -p $(GRID)
 	$(PY) bin/slurmgrid.py $(GRID) --psfs "$(PSFS)" --shears "$(SHEARS)" --reals "$(_reals)" \
 	    --cpus $(SLURM_CPUS) --throttle $(SLURM_THROTTLE) --sbatch-args "$(SLURM_ARGS)" \
@@ -297,7 +304,7 @@ $(GRID)/posdiff.md: $(addsuffix /peaks.fits,$(POSDIFF_FIELDS)) bin/posdiff.py \
 # docs/validation/ (the lead's N = 10 run: make -j2 validation N=10 RING=1)
 # (from the fields that finished, as make table; the page lists the others)
 VALIDATION ?= docs/validation-table.md
-validation: | $(STAMP)
+validation: | $(STAMP) $(BYTECODE)
 	+@$(MAKE) --no-print-directory table
 	+@$(MAKE) --no-print-directory posdiff
 	@mkdir -p $(dir $(VALIDATION))
@@ -321,12 +328,12 @@ GAUSS_SEED ?= 1
 GAUSS_DIR ?= $(WORK)/gauss
 GAUSS_ARGS ?=
 
-gauss: $(STAMP)
+gauss: $(STAMP) $(BYTECODE)
 	@mkdir -p $(GAUSS_DIR)
 	$(PY) bin/gauss_experiment.py --n $(GAUSS_N) --nboot $(GAUSS_NBOOT) --seed $(GAUSS_SEED) \
 	    --stuff-config configs/stuff.yaml --outdir $(GAUSS_DIR) $(GAUSS_ARGS)
 
-gauss-quick: $(STAMP)
+gauss-quick: $(STAMP) $(BYTECODE)
 	$(MAKE) gauss GAUSS_N=5000 GAUSS_NBOOT=50 GAUSS_DIR=$(WORK)/gauss_quick
 
 .PHONY: gauss gauss-quick
