@@ -153,8 +153,8 @@ def main(argv=None):
               f"{chain_cpu:.2f} s CPU (target <= 3 s; 4 x the start-up floor "
               f"`python -c 'import numpy'` {floor:.2f} s wall = {4 * floor:.2f} s)")
         nowcs = chain_without_wcs(d, p, args.shear, args.seed, args.repeat)
-        print("  the same chain on a copy of the image without WCS (no astropy import, no "
-              f"RA/Dec): {sum(v[0] for v in nowcs.values()):.2f} s wall, "
+        print("  the same chain on a copy of the image without WCS (no RA/Dec, no sky-frame "
+              f"shears): {sum(v[0] for v in nowcs.values()):.2f} s wall, "
               f"{sum(v[1] for v in nowcs.values()):.2f} s CPU ("
               + ", ".join(f"{s[4:]} {nowcs[s][1]:.2f}" for s in CHAIN) + " s CPU)")
     for k, label in ((1, "CPU (what two free cores would take)"), (0, "wall (this run's load)")):
