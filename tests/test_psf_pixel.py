@@ -92,3 +92,64 @@ def test_too_few_stars_is_an_input_error(field):
     with pytest.raises(px.InputError, match="clean stars"):
         px.fit(image, shapes["x"][:4], shapes["y"][:4], Normalisation.for_image(image.shape),
                px.PixelConfig(order=2))
+
+
+def test_fit_pixels_is_weighted_least_squares_and_survives_empty_pixels():
+    """Each pixel's polynomial is its weighted least-squares fit; a pixel no star
+    weights, or fewer stars than terms, gets the minimum-norm solution, not an error."""
+    rng = np.random.default_rng(3)
+    n, t, p = 30, 6, 5
+    a = np.column_stack([np.ones(n), rng.uniform(-1, 1, (n, t - 1))])
+    r = rng.normal(size=(n, p))
+    w = rng.uniform(0.5, 2.0, (n, p))
+    w[:, 3] = 0.0                       # clipped in every star
+    w[4:, 4] = 0.0                      # 4 stars for 6 terms
+    c = px._fit_pixels(r, w, a)
+    assert c.shape == (t, p) and np.isfinite(c).all()
+    for k in range(3):
+        sw = np.sqrt(w[:, k])
+        ref = np.linalg.lstsq(a * sw[:, None], r[:, k] * sw, rcond=None)[0]
+        np.testing.assert_allclose(c[:, k], ref, rtol=1e-8, atol=1e-10)
+    np.testing.assert_array_equal(c[:, 3], 0.0)
+    sw = np.sqrt(w[:4, 4])
+    ref = np.linalg.lstsq(a[:4] * sw[:, None], r[:4, 4] * sw, rcond=None)[0]  # minimum norm
+    np.testing.assert_allclose(c[:, 4], ref, rtol=1e-6, atol=1e-8)
+
+
+def test_clip_pixels_cuts_outliers_not_the_models_misfit():
+    """A pixel that deviates in one star (a neighbour, a cosmic ray) loses its weight
+    there; one that deviates in most stars is the model's misfit and keeps it."""
+    res = np.zeros((10, 3, 3))
+    res[2, 0, 0] = 9.0                  # one star's outlier
+    res[:, 1, 1] = 8.0                  # every star: the model is wrong there
+    res[:6, 2, 2] = 7.0                 # 6 of 8 fitted stars
+    fitted = np.ones(10, bool)
+    fitted[8:] = False
+    w = px._clip_pixels(res, fitted, 5.0, nmin=3)
+    assert w[2, 0, 0] == 0 and w[:, 0, 0].sum() == 9
+    np.testing.assert_array_equal(w[:, 1, 1], 1.0)
+    np.testing.assert_array_equal(w[:, 2, 2], 1.0)
+    w = px._clip_pixels(res[:, :1, :1], fitted, 5.0, nmin=8)    # 7 of 8 left < nmin
+    np.testing.assert_array_equal(w, 1.0)
+
+
+def test_fit_survives_a_clip_that_would_empty_pixels(field):
+    """A pixel clip far below the noise (as the bright cores of an aberrated PSF are
+    clipped by a model that does not yet fit them) used to leave pixels without stars
+    (a singular system: exit 1 on 3 of the 560 fields of the paper's grid); the model
+    is now as good as with the default clip."""
+    image, shapes, psf, spec = field
+    norm = Normalisation.for_image(image.shape)
+    model, pf = px.fit(image, shapes["x"], shapes["y"], norm,
+                       px.PixelConfig(side=25, order=1, pixel_clip=0.05),
+                       rh=float(np.median(shapes["rh"])), rng=np.random.default_rng(0))
+    truth = psf.drawImage(nx=25, ny=25, scale=spec.pixscale).array
+    truth /= truth.sum()
+    x, y = shapes["x"][pf.role == px.RESERVED], shapes["y"][pf.role == px.RESERVED]
+    img = model.image(x, y)
+    sw = model.meta["weight_sigma"]
+    et, tt = px.weighted_shape(truth[None], sw)
+    em, tm = px.weighted_shape(img, sw)
+    assert np.isfinite(img).all()
+    assert np.abs((em - et).mean(0)).max() < 1e-3
+    assert abs((tm / tt - 1).mean()) < 3e-3

@@ -25,7 +25,8 @@ fitted by linear least squares to the selected stars:
    stars' measured centroids), and each star's flux and centre are refitted
    to it (a linear fit of f, f dx, f dy with the model's gradient);
    pixels deviating by more than ``pixel_clip`` sigma (a neighbour's light,
-   a cosmic ray) get zero weight, and stars whose reduced chi^2 lies more
+   a cosmic ray) get zero weight unless they deviate in most stars (then
+   the model is what is wrong there), and stars whose reduced chi^2 lies more
    than ``clip`` robust sigma above the median are rejected; steps 1-4 are
    repeated ``niter`` times.
 
@@ -229,12 +230,43 @@ def _recentre(coef, terms, sigma):
 
 
 def _fit_pixels(r, w, a):
-    """Per-pixel weighted least squares: r (N, P) ~ a (N, T) @ c (T, P)."""
+    """Per-pixel weighted least squares: r (N, P) ~ a (N, T) @ c (T, P).
+
+    A pixel whose stars cannot fix all T terms (fewer weighted stars than
+    terms, or stars placed so that the design is degenerate) gets the
+    minimum-norm solution of its normal system instead of an error.
+    """
     # normal matrices per pixel: sum_j w_jp a_jt a_js
     ata = np.einsum("jp,jt,js->pts", w, a, a)
     atb = np.einsum("jp,jt,jp->pt", w, a, r)
     ridge = 1e-12 * np.trace(ata, axis1=1, axis2=2)[:, None, None] * np.eye(a.shape[1])
-    return np.linalg.solve(ata + ridge, atb[..., None])[..., 0].T
+    m = ata + ridge
+    short = (w > 0).sum(axis=0) < a.shape[1]
+    c = np.empty(atb.shape)
+    try:
+        c[~short] = np.linalg.solve(m[~short], atb[~short][..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        short[:] = True
+    if short.any():
+        c[short] = np.einsum("pts,ps->pt", np.linalg.pinv(m[short], rcond=1e-10,
+                                                          hermitian=True), atb[short])
+    return c.T
+
+
+def _clip_pixels(res, fitted, nsigma, nmin):
+    """Zero weight for the pixels of a star that deviate by more than nsigma.
+
+    A neighbour's light or a cosmic ray hits a few stars at a pixel; a pixel
+    that deviates in most of the fitted stars (or would keep fewer than nmin
+    of them) is the model's own misfit there -- the core of bright stars
+    under a strongly aberrated PSF after the first round -- and keeps its
+    weight in every star, so that each pixel stays fitted by enough stars.
+    """
+    pixw = (np.abs(res) <= nsigma).astype(float)
+    kept = pixw[fitted].sum(axis=0)
+    nfit = int(np.count_nonzero(fitted))
+    pixw[:, (kept < 0.5 * nfit) | (kept < min(nmin, nfit))] = 1.0
+    return pixw
 
 
 def _flux_shift(stamps, model, var):
@@ -440,7 +472,7 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
             break
         reg = _crop(shift_stamps(raw, dx, dy), side)
         res = (reg - flux[:, None, None] * model_j) / np.sqrt(var_abs)
-        pixw = (np.abs(res) <= cfg.pixel_clip).astype(float)
+        pixw = _clip_pixels(res, role == FITTED, cfg.pixel_clip, nterm + 1)
         chi2 = (res**2 * pixw).sum(axis=(1, 2)) / np.maximum(pixw.sum(axis=(1, 2)) - 3, 1)
         if cfg.clip:
             cur = role == FITTED
