@@ -8,6 +8,8 @@ ksb-psffit and ksb-shear.  Printed per step: the best wall and CPU seconds of
 ``--repeat`` runs (taken in turn), the peak memory, and the load average
 before and after; then
 
+* each tool's ``--help`` (issue 11: <= 0.3 s) and the time from its start
+  to its first line on stderr (issue 11: <= 0.5 s);
 * the analysis chain (findpeaks + measure + psffit + shear) per 2048^2 field
   on one core (issue 11: <= 3 s), with ``python -c "import numpy"`` as the
   floor of a process's start-up, measured in the same run, and the same chain
@@ -116,6 +118,29 @@ def field_cost(d, psf, shear, seed, repeat):
     return best
 
 
+def first_line(cmd, repeat):
+    """Best seconds from the start of ``cmd`` to its first line on stderr with -v.
+
+    The first line is the tool's ``start`` line, written with ``-v`` as soon as
+    the options and inputs are checked (off a terminal and without -v it is
+    held to the end, so that bad input stays one line): the start-up a user
+    waits through before any work (issue 11: <= 0.5 s).
+    """
+    import subprocess
+    import time
+    cmd = [c for c in cmd if c != "-q"] + ["-v"]
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        p.stderr.readline()
+        best = min(best, time.perf_counter() - t0)
+        p.stderr.read()
+        if p.wait():
+            raise subprocess.CalledProcessError(p.returncode, cmd)
+    return best
+
+
 def projection(cost):
     """Seconds of make -j2 table N=10 from one field's step walls (two jobs at once)."""
     ncat = GRID_SHEARS * GRID_N
@@ -134,6 +159,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     psfs = [int(p) for p in args.psfs.split()]
     floor = min(run([sys.executable, "-c", "import numpy"])[0] for _ in range(3))
+    helps = {s: min(run([tool(s), "--help"])[0] for _ in range(3)) for s in STEPS}
+    print("--help, whole process, best of 3: "
+          + ", ".join(f"{s[4:]} {helps[s]:.2f} s" for s in STEPS)
+          + f" (target <= 0.3 s; `python -c 'import numpy'` {floor:.2f} s)")
     per_psf = {}
     for p in psfs:
         d = os.path.join(args.workdir, f"psf{p}")
@@ -152,6 +181,10 @@ def main(argv=None):
         print(f"  analysis chain (findpeaks + measure + psffit + shear): {chain:.2f} s wall, "
               f"{chain_cpu:.2f} s CPU (target <= 3 s; 4 x the start-up floor "
               f"`python -c 'import numpy'` {floor:.2f} s wall = {4 * floor:.2f} s)")
+        cmds = commands(d, p, args.shear, args.seed)
+        print("  first line of work (the start line on stderr, -v): "
+              + ", ".join(f"{s[4:]} {first_line(cmds[s], args.repeat):.2f} s" for s in STEPS)
+              + " (target <= 0.5 s)")
         nowcs = chain_without_wcs(d, p, args.shear, args.seed, args.repeat)
         print("  the same chain on a copy of the image without WCS (no RA/Dec, no sky-frame "
               f"shears): {sum(v[0] for v in nowcs.values()):.2f} s wall, "
