@@ -261,6 +261,13 @@ def test_one_tool_twice_at_once(tool, argv, case_dir):
     assert not [f for f in os.listdir(case_dir) if f.endswith(".tmp")]
 
 
+def _size(path):
+    try:
+        return os.path.getsize(path)
+    except FileNotFoundError:
+        return 0
+
+
 def _tool(*argv):
     code = "import sys; from ksb.cli.skymaker import main; sys.exit(main(sys.argv[1:]))"
     return [sys.executable, "-c", code, *argv]
@@ -282,16 +289,21 @@ def test_kill_9_during_a_write_then_rerun(hostile_fixture, tmp_path):
         p = subprocess.Popen(_tool(cat, "-o", str(run_dir / "im.fits"), *args))
         caught = None
         while p.poll() is None:
-            temps = [f for f in os.listdir(run_dir) if f.endswith(".tmp")]
+            # a temporary with bytes in it: the image being written (the empty one
+            # that first reserves the name is removed again at once)
+            temps = [f for f in os.listdir(run_dir) if f.endswith(".tmp")
+                     and _size(run_dir / f) > 0]
             if temps:
                 os.kill(p.pid, signal.SIGKILL)
                 caught = temps
                 break
             time.sleep(0.001)
         p.wait()
-        if caught:
+        if caught and not (run_dir / "im.fits").exists():
             break
-        os.remove(run_dir / "im.fits")   # finished before it was caught: again
+        caught = None                    # finished before it was caught: again
+        for f in os.listdir(run_dir):
+            os.remove(run_dir / f)
     assert caught, "never caught the tool in its write"
     assert not (run_dir / "im.fits").exists()
     left = [f for f in os.listdir(run_dir) if f.endswith(".tmp")]

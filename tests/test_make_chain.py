@@ -25,10 +25,16 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARGS = ["NPIX=640", "PSFS=1", "SHEARS=1 3", "N=1"]
 
 
+def _default_sigint():
+    # a test run started in the background of a shell inherits SIGINT ignored,
+    # and make keeps ignoring it: give make the Ctrl-C a user's make has
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _make(grid, *extra, **kw):
     cmd = ["make", "--no-print-directory", "-C", ROOT, "table", f"GRID={grid}", *ARGS, *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True, **kw)
+                            start_new_session=True, preexec_fn=_default_sigint, **kw)
 
 
 @pytest.fixture(scope="module")
