@@ -835,18 +835,24 @@ def _hat_moments(images, x0, y0, rf, ratio):
     """
     nobj, m, _ = images.shape
     off = (np.arange(m) - m // 2).astype(images.dtype)
-    out = []
-    for rho in (1.0, ratio):
+    out = np.empty((2, nobj, 5, 5))
+    im = images.astype(float, copy=False)
+    for j, rho in enumerate((1.0, ratio)):
         sj = (rho * rf)[:, None]
         tx = (off[None, :] - x0[:, None]) / sj
         ty = (off[None, :] - y0[:, None]) / sj
-        gx = np.exp(-0.5 * tx * tx)
-        gy = np.exp(-0.5 * ty * ty)
-        px = gx[..., None] * tx[..., None] ** np.arange(5)      # (N, m, 5)
-        py = gy[..., None] * ty[..., None] ** np.arange(5)
-        v = images @ px                                           # (N, m[y], 5[q])
-        out.append(np.einsum("nyp,nyq->npq", py, v))
-    return np.stack(out)
+        # g t^k for k = 0 .. 4 by successive products, in double precision
+        px = np.empty((nobj, m, 5))                               # (N, m[x], 5[q])
+        py = np.empty((nobj, m, 5))
+        px[..., 0] = np.exp(-0.5 * tx * tx)
+        py[..., 0] = np.exp(-0.5 * ty * ty)
+        tx, ty = tx.astype(float), ty.astype(float)
+        for k in range(1, 5):
+            np.multiply(px[..., k - 1], tx, out=px[..., k])
+            np.multiply(py[..., k - 1], ty, out=py[..., k])
+        v = im @ px                                               # (N, m[y], 5[q])
+        np.matmul(py.transpose(0, 2, 1), v, out=out[j])           # (N, 5[p], 5[q])
+    return out
 
 
 def _hat_derivatives(mom, rf, ratio):
