@@ -762,8 +762,10 @@ def psf_moments(pixel, x, y, n, rotated=False, dtype=np.complex128):
     out = []
     for rot in ((False, True) if rotated else (False,)):
         basis = _psf_basis(coef.tobytes(), coef.shape, int(n), rot, tuple(pixel.terms))
-        mom = np.tensordot(a, basis, axes=(1, 0))
-        mom /= mom[:, :1, :1, :1].real
+        # unit sum: the total is linear in the coefficients, so scale them first
+        # (one pass over the transforms fewer)
+        total = a @ basis[:, 0, 0, 0].real
+        mom = np.tensordot(a / total[:, None], basis, axes=(1, 0))
         out.append(mom.astype(dtype, copy=False))
     return out[0], (out[1] if rotated else None)
 
