@@ -303,7 +303,7 @@ $(GRID)/posdiff.md: $(addsuffix /peaks.fits,$(POSDIFF_FIELDS)) bin/posdiff.py \
 
 # make validation: docs/validation-table.md, the table beside the paper's with a
 # bootstrap error on every cell and the acceptance checks, and its figures in
-# docs/validation/ (the lead's N = 10 run: make -j2 validation N=10 RING=1)
+# docs/validation/ (the N = 10 run there: make -j2 validation N=10, ~35 min on 2 cores)
 # (from the fields that finished, as make table; the page lists the others)
 VALIDATION ?= docs/validation-table.md
 validation: | $(STAMP) $(BYTECODE)
