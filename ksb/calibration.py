@@ -247,6 +247,10 @@ def isotropic_shear(r, e, iters=4):
     R^-1 <chi>; at small |g| the correction is O(|g|^2) and u's noise does
     not matter (D_par ~ D_perp).
 
+    J is a shear's only for |g| < 1: where the start or an iterate leaves
+    the unit disc (a response too noisy, or too small, for the data: no
+    shear has |g| >= 1) the result is NaN, not a number of no meaning.
+
     Parameters
     ----------
     r : ndarray (..., 2, 2)
@@ -256,11 +260,14 @@ def isotropic_shear(r, e, iters=4):
     Returns
     -------
     ndarray (..., 2)
+        NaN where no shear in the unit disc is found.
     """
     g = _solve(r, e)
+    out = ~(np.hypot(g[..., 0], g[..., 1]) < 1.0)
     for _ in range(iters):
-        g = _solve(effective_response(r, g), e)
-    return g
+        g = _solve(effective_response(r, np.where(out[..., None], 0.0, g)), e)
+        out |= ~(np.hypot(g[..., 0], g[..., 1]) < 1.0)
+    return np.where(out[..., None], np.nan, g)
 
 
 def composition_jacobian(g):

@@ -89,6 +89,26 @@ def test_isotropic_shear_exact_at_large_shear(g):
     assert np.allclose(gb, g[None], rtol=1e-6, atol=1e-9)
 
 
+def test_isotropic_shear_is_nan_outside_the_unit_disc():
+    """A response too small for the mean ellipticity (a noisy R from few galaxies) has
+    no shear with |g| < 1: NaN, where the iteration used to run off to |g| ~ 50 (a
+    cell of the paper's grid at -28605 %); the well-posed rows of a batch are kept."""
+    chi = np.array([0.1, 0.12])
+    r_ok = 0.8 * np.eye(2)
+    r_small = np.array([[0.09, 0.01], [-0.02, 0.08]])       # R^-1 chi has |g| > 1
+    assert np.hypot(*np.linalg.solve(r_small, chi)) > 1
+    g = cal.isotropic_shear(np.stack([r_ok, r_small]), np.stack([chi, chi]))
+    assert np.isfinite(g[0]).all() and np.hypot(*g[0]) < 1
+    assert np.isnan(g[1]).all()
+    # an iterate that leaves the disc after a start inside it: NaN too, never a
+    # number from a Jacobian 1 - |g|^2 of the wrong sign
+    r_edge = 0.2 * np.eye(2)
+    start = np.linalg.solve(r_edge, chi)
+    assert np.hypot(*start) < 1
+    g = cal.isotropic_shear(r_edge, chi, iters=8)
+    assert np.isnan(g).all() or np.hypot(*g) < 1
+
+
 @pytest.mark.parametrize("select_on", [False, True])
 def test_metacal_shear_recovers_g_with_its_selection_response(select_on):
     g = (0.03, -0.02)

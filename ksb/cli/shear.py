@@ -199,6 +199,13 @@ def run_metacal(r):
     ngal = cs.ngal["noshear"]
     if ngal == 0:
         r.log("warning: no galaxy survived the cuts; the field means are NaN")
+    elif not np.isfinite(cs.g).all():
+        err = cs.r_err[np.isfinite(cs.r_err)]
+        r.log("warning: the calibrated shear is NaN: R = "
+              f"[[{cs.r[0, 0]:.3g}, {cs.r[0, 1]:.3g}], [{cs.r[1, 0]:.3g}, {cs.r[1, 1]:.3g}]]"
+              + (f" (+- {err.max():.2g})" if err.size else "")
+              + f" from {ngal} galaxies gives no shear with |g| < 1; more galaxies, or "
+              "--mcal-response linear")
     summary = {"calibration": "metacal", "g1": _num(cs.g[0]), "g2": _num(cs.g[1]),
                "g1err": _num(cs.g_err[0]), "g2err": _num(cs.g_err[1])}
     for i in range(2):
