@@ -400,7 +400,9 @@ def shear_table(tables, cs, dg, response="linear"):
     e = np.column_stack([rows["e1"], rows["e2"]]).astype(float)
     # the matrix the field estimate inverts (R, or A of isotropic_shear)
     a = effective_response(cs.r, cs.g) if response == "isotropic" else cs.r
-    if np.isfinite(a).all() and np.linalg.det(a) != 0:
+    # no field shear (isotropic_shear found none with |g| < 1): no A about it either
+    if np.isfinite(a).all() and np.linalg.det(a) != 0 and \
+            (response != "isotropic" or np.isfinite(cs.g).all()):
         g = e @ np.linalg.inv(a).T
     else:
         g = np.full_like(e, np.nan)
