@@ -78,6 +78,22 @@ def test_table_reads_the_true_shear_from_the_catalogues(grid, capsys):
     assert capsys.readouterr().out.startswith("|  | g1 0.03")  # the table on stdout
 
 
+def test_a_field_without_galaxies_pastes_as_nothing(grid, tmp_path):
+    """A third image whose cuts kept no galaxy (a SHEAR table of zero rows, which
+    fitsio cannot read: exit 1 before) adds nothing to its cell's shears."""
+    ref = os.path.join(grid, "ref.md")
+    args = ["--psfs", "1", "--shears", "2", "--nboot", "10", "-q"]
+    assert skytable.main([grid, "-o", ref, "--reals", "1 2", *args]) == 0
+    with np.errstate(invalid="ignore"):      # the mean of no galaxies
+        make_field(grid, 1, 2, "3", (0.03, 0.05), MEAS, n=0)
+    out = os.path.join(grid, "table.md")
+    assert skytable.main([grid, "-o", out, "--reals", "1 2 3", *args]) == 0
+    def shears(path):    # the relative errors (the density counts the third image)
+        return [r.split("|")[1:4] for r in Path(path).read_text().splitlines()
+                if r.startswith("| PSF_")]
+    assert shears(out) == shears(ref) and len(shears(out)) == 2
+
+
 def test_table_errors_are_one_line(grid, capsys):
     out = os.path.join(grid, "table.md")
     args = ["--psfs", "1", "--shears", "2", "--nboot", "10"]

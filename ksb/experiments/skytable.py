@@ -38,7 +38,7 @@ import fitsio
 import numpy as np
 
 from ..errors import ConfigError, InputError
-from ..fits import atomic_output
+from ..fits import atomic_output, read_table
 from ..plots import pyplot, save_figure
 from ..shear import bootstrap_error, bootstrap_means, weighted_mean
 from . import grid as layout
@@ -69,7 +69,8 @@ def read_cell(grid, p, k, reals, base="shear"):
         d = field_dir(grid, p, k, i)
         with open(_need(os.path.join(d, f"{base}.json"))) as fh:
             summaries.append(json.loads(fh.read().strip().splitlines()[-1]))
-        tables[i] = fitsio.read(_need(os.path.join(d, f"{base}.fits")))
+        # read_table: a field whose cuts kept no galaxy has a table of zero rows
+        tables[i] = read_table(_need(os.path.join(d, f"{base}.fits")))[0]
         rh.append(fitsio.read_header(_need(os.path.join(d, "psf.fits")), 0)
                   .get("RHLOCUS", np.nan))
     return tables, summaries, float(np.nanmedian(rh))
