@@ -75,7 +75,8 @@ class CalibrationConfig(Config):
                                "response across the shear's direction used along it too, "
                                "after undoing the shear composition (exact at any shear for "
                                "an isotropic set of galaxies, which the round target PSF keeps "
-                               "isotropic; see isotropic_shear): for strong shears",
+                               "isotropic; see isotropic_shear): for strong shears; NaN "
+                               "where no shear with |g| < 1 fits",
                                choices=("linear", "isotropic"))
     mcal_snr_min: float = param(10.0, "", "S/N cut of the calibrated estimate (softened; "
                                 "--snr-min overrides): objects near the detection threshold "

@@ -103,29 +103,26 @@ def main(argv=None):
     from .. import metacal as mc
 
     # and the detection redone on the five images (--scale image: peak_and_scale)
-    t_meas, t_peak = 0.0, 0.0
-    orig, orig_peak = mc.measure_stamps, mc.peak_and_scale
+    spent = {"measure_stamps": 0.0, "peak_and_scale": 0.0}
+    originals = {name: getattr(mc, name) for name in spent}
 
-    def timed(*a, **k):
-        nonlocal t_meas
-        t0 = time.perf_counter()
-        out = orig(*a, **k)
-        t_meas += time.perf_counter() - t0
-        return out
+    def timed(name):
+        def call(*a, **k):
+            t0 = time.perf_counter()
+            out = originals[name](*a, **k)
+            spent[name] += time.perf_counter() - t0
+            return out
+        return call
 
-    def timed_peak(*a, **k):
-        nonlocal t_peak
-        t0 = time.perf_counter()
-        out = orig_peak(*a, **k)
-        t_peak += time.perf_counter() - t0
-        return out
-
-    mc.measure_stamps, mc.peak_and_scale = timed, timed_peak
+    for name in spent:
+        setattr(mc, name, timed(name))
     try:
         metacal_objects(image, shapes, model.pixel, sigma, cfg, mcfg, noise=noise,
                         background=back)
     finally:
-        mc.measure_stamps, mc.peak_and_scale = orig, orig_peak
+        for name, fn in originals.items():
+            setattr(mc, name, fn)
+    t_meas, t_peak = spent["measure_stamps"], spent["peak_and_scale"]
     from dataclasses import replace
 
     t_det, _ = _best(lambda: metacal_objects(image, shapes, model.pixel, sigma,
