@@ -153,3 +153,31 @@ def test_fit_survives_a_clip_that_would_empty_pixels(field):
     assert np.isfinite(img).all()
     assert np.abs((em - et).mean(0)).max() < 1e-3
     assert abs((tm / tt - 1).mean()) < 3e-3
+
+
+def test_a_bright_impostor_among_the_stars_is_rejected(field):
+    """A blend the star locus let through (here a binary of 20 x a star's flux, its
+    two components 2 pixels apart) deviates by a few per cent per pixel, below the
+    pixel clip, but as the brightest object it used to dominate the polynomial near
+    it (psf3/s6/2 of the paper's grid: the model 25 % too large in a corner, the
+    target PSF 4 x too wide).  Its weighted shape gives it away."""
+    image, shapes, psf, spec = field
+    image = image.copy()
+    x, y = shapes["x"].copy(), shapes["y"].copy()
+    k = int(np.argmin(np.hypot(x - 1, y - 1)))       # the star nearest a corner
+    flux = 20 * np.median(shapes["flux"])
+    pair = galsim.Add([psf.shift(-0.2, 0.0), psf.shift(0.2, 0.0)]).withFlux(flux)
+    ix, iy = int(round(x[k])), int(round(y[k]))
+    stamp = pair.drawImage(nx=41, ny=41, scale=spec.pixscale,
+                           offset=galsim.PositionD(x[k] - ix, y[k] - iy)).array
+    image[iy - 21:iy + 20, ix - 21:ix + 20] += stamp
+    norm = Normalisation.for_image(image.shape)
+    model, pf = px.fit(image, x, y, norm, px.PixelConfig(side=25, order=1, reserve=0.0),
+                       rh=float(np.median(shapes["rh"])), rng=np.random.default_rng(0))
+    assert pf.role[k] == px.REJECTED
+    truth = psf.drawImage(nx=25, ny=25, scale=spec.pixscale).array
+    sw = model.meta["weight_sigma"]
+    et, tt = px.weighted_shape(truth[None] / truth.sum(), sw)
+    em, tm = px.weighted_shape(model.image(x[k], y[k]), sw)
+    assert abs(tm[0] / tt[0] - 1) < 3e-3
+    assert np.abs(em[0] - et[0]).max() < 1e-3

@@ -27,7 +27,9 @@ fitted by linear least squares to the selected stars:
    pixels deviating by more than ``pixel_clip`` sigma (a neighbour's light,
    a cosmic ray) get zero weight unless they deviate in most stars (then
    the model is what is wrong there), and stars whose reduced chi^2 lies more
-   than ``clip`` robust sigma above the median are rejected; steps 1-4 are
+   than ``clip`` robust sigma above the median, or whose weighted ellipticity
+   or size lies more than ``clip`` robust sigma from the model's (and, before
+   the first fit, from the stars' median), are rejected; steps 1-4 are
    repeated ``niter`` times.
 
 A fraction ``reserve`` of the stars (chosen at random with the seed) is
@@ -63,7 +65,9 @@ class PixelConfig(Config):
     reserve: float = param(0.2, "", "fraction of the stars reserved for validation (not "
                            "fitted)", ge=0.0, lt=0.9, name="pix_reserve")
     clip: float = param(4.0, "sigma", "reject stars whose reduced chi^2 lies more than this "
-                        "many robust sigma above the median (0 = none)", ge=0.0,
+                        "many robust sigma above the median, or whose weighted ellipticity "
+                        "or size lies this many from the model's (blends, galaxies; "
+                        "0 = none)", ge=0.0,
                         le=100.0, name="pix_clip")
     sky_width: float = param(12.0, "pix", "width of the sky annulus of the stars, which starts "
                              "outside the star's stamp (the PSF's wings bias a closer one)",
@@ -269,6 +273,35 @@ def _clip_pixels(res, fitted, nsigma, nmin):
     return pixw
 
 
+def _shape_outliers(e, t, e_ref, t_ref, snr, cur, nsigma, floor=1e-4):
+    """Stars of ``cur`` whose weighted shape is far from the reference.
+
+    A star whose ellipticity (either component) or relative size T / T_ref - 1
+    is an outlier is not a clean star: a blend, a galaxy or a binary that the
+    locus let through.  Its pixels deviate by a few per cent each, below the
+    pixel clip, so neither the pixel clip nor the clipped chi^2 sees it,
+    while as a bright object it can dominate the polynomial where it lies
+    (psf3/s6/2 of the paper's grid: one such object of 17 x the median flux
+    made the model 25 % too large in its corner).  An outlier lies more than
+    ``nsigma`` robust sigma (MAD over ``cur``) from the median both in the
+    deviation itself (at least ``floor``) and in the deviation times the
+    star's S/N: faint stars scatter by their noise, bright ones by the
+    model's misfit, and neither alone is an impostor.
+    """
+    dev = np.column_stack([e - e_ref, t / t_ref - 1.0])
+    out = np.zeros(len(e), dtype=bool)
+    good = cur & np.isfinite(dev).all(axis=1) & np.isfinite(snr)
+    if good.sum() < 3:
+        return out
+    far = np.ones_like(dev, dtype=bool)
+    for d, fl in ((dev, floor), (dev * snr[:, None], 0.0)):
+        med = np.median(d[good], axis=0)
+        mad = MAD_TO_SIGMA * np.median(np.abs(d[good] - med), axis=0)
+        with np.errstate(invalid="ignore"):
+            far &= np.abs(d - med) > nsigma * np.maximum(mad, fl)
+    return cur & (far.any(axis=1) | ~good)
+
+
 def _flux_shift(stamps, model, var):
     """Linear fit stamps ~ f M - f d . grad M per star: flux f and residual shift d."""
     gx, gy = _gradient(model)
@@ -440,12 +473,27 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
     g = float(gain) if gain and gain > 0 else np.inf
     flux = None
     pixw = np.ones((n, side, side))
+
+    def _snr(f):
+        # a star's S/N within the weight: sky and its own Poisson noise
+        return f / np.sqrt(4.0 * np.pi * sig_w**2 * var0 + np.clip(f, 0.0, None) / g)
+
     coef = None
     for it in range(cfg.niter):
         reg = _crop(shift_stamps(raw, dx, dy), side)
         if flux is None:
             flux = reg.sum(axis=(1, 2))
             model_j = np.clip(reg, 0.0, None) / np.where(flux > 0, flux, 1.0)[:, None, None]
+            if cfg.clip:
+                # gross impostors out before the first fit, against the stars'
+                # median shape (the PSF's variation across the field is a few
+                # per cent, inside the robust sigma)
+                e_s, t_s = weighted_shape(reg, sig_w)
+                cur = role == FITTED
+                out = _shape_outliers(e_s, t_s, np.median(e_s[cur], axis=0),
+                                      np.median(t_s[cur]), _snr(flux), cur, cfg.clip)
+                if (cur & ~out).sum() >= nterm + 1:
+                    role[out] = REJECTED
         good = role == FITTED
         good &= flux > 0
         fl = np.where(flux > 0, flux, 1.0)
@@ -479,6 +527,9 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
             med = np.median(chi2[cur])
             mad = MAD_TO_SIGMA * np.median(np.abs(chi2[cur] - med))
             out = cur & (chi2 > med + cfg.clip * max(mad, 1e-3 * med))
+            e_s, t_s = weighted_shape(reg, sig_w)
+            e_m, t_m = weighted_shape(model_j, sig_w)
+            out |= _shape_outliers(e_s, t_s, e_m, t_m, _snr(flux), cur, cfg.clip)
             if (cur & ~out).sum() >= nterm + 1:
                 role[out] = REJECTED
 
