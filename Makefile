@@ -36,6 +36,7 @@ help:
 	@echo "make posdiff - the paper's fig. 10 (dpos per magnitude, five ways) from the grid"
 	@echo "make validation - docs/validation-table.md: the table beside the paper's, checks"
 	@echo "make bench-metacal - ksb-metacal galaxies/s on one core, GalSim peer"
+	@echo "make bench-psfpix - ksb-psffit's pixel PSF model vs PSFEx, both vs the true PSF"
 	@echo "make bias   - m, c, alpha of the paper's estimators and the calibrated one (BIAS_ARGS=...)"
 	@echo "make clean  - remove $(WORK)/ (the demo, grids and benchmarks)"
 
@@ -73,7 +74,7 @@ demo: $(STAMP) $(BYTECODE)
 
 # each tool adds its bench-<tool> target here
 bench: bench-measure bench-stuff bench-findpeaks bench-chain bench-shear bench-skymaker bench-scaling \
-	bench-metacal
+	bench-metacal bench-psfpix
 
 # the per-field cost of every step of the grid (one core each), the analysis
 # chain's seconds per field and the projected wall time of make -j2 table N=10
@@ -84,6 +85,13 @@ bench-chain: $(STAMP) $(BYTECODE)
 # ksb-metacal: objects per second on one core, the GalSim peer (ngmix's recipe)
 bench-metacal: $(STAMP) $(BYTECODE)
 	$(PY) bin/bench_metacal.py
+
+# ksb-psffit's pixel PSF model and PSFEx (Debian's psfex, source-extractor) on the
+# same stars, both against GalSim's true PSF at the reserved stars (a minute or two)
+bench-psfpix: $(STAMP) $(BYTECODE)
+	@mkdir -p $(WORK)/bench_psfpix
+	$(PY) bin/bench_psfpix.py --workdir $(WORK)/bench_psfpix \
+	    --json $(WORK)/bench_psfpix/psfpix.json
 
 # the shear-bias harness: +-g pairs of 2048^2 GalSim fields through the whole chain,
 # m c alpha with bootstrap errors (hours at the defaults; BIAS_ARGS=--help)
@@ -344,4 +352,5 @@ gauss-quick: $(STAMP) $(BYTECODE)
 clean:
 	rm -rf $(WORK)
 
-.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-chain bench-shear bench-skymaker bench-metacal bias clean
+.PHONY: help install test demo bench bench-measure bench-stuff bench-findpeaks bench-chain \
+	bench-shear bench-skymaker bench-metacal bench-psfpix bias clean
