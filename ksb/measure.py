@@ -243,7 +243,8 @@ def _photometry(stamps, ox, oy, xc, yc, r_ap, step=0.05):
     return flux, rh
 
 
-def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
+def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None,
+            stamp_half=None):
     """KSB shapes for objects at (x, y) in ``image``.
 
     Parameters
@@ -265,6 +266,12 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
         ``sigsky`` the object's effective pixel sigma sqrt(sum W^2 / weight /
         sum W^2), both sums over the pixels with data; ``sigma_sky`` is not
         used.
+    stamp_half : int, optional
+        Stamp half-size for every object (at least the one its rg needs):
+        the objects are measured in one batch instead of one per stamp size,
+        the same numbers (the weight and box are each object's own), fewer
+        and larger array operations for a few hundred small objects
+        (:func:`ksb.metacal.measure_stamps`).
 
     Returns
     -------
@@ -302,6 +309,8 @@ def measure(image, x, y, rg, cfg=None, mask=None, progress=None, weight=None):
     flags[huge] |= F.EDGE
     rg_safe[huge] = 1.0
     half = stamp_half_size(rg_safe, cfg)
+    if stamp_half is not None:
+        half = np.maximum(half, int(stamp_half))
     _, r_out = _annulus(rg_safe, cfg)
     # likewise a sky annulus wider than the image: no sky (NOSKY)
     no_annulus = r_out > max(nx, ny)

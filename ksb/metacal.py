@@ -528,7 +528,9 @@ def measure_stamps(images, x, y, rg, measure_cfg, sigma_sky):
     cx = col * m + m // 2
     cy = row * m + m // 2
     cfg = replace(measure_cfg, sky=0.0, sigma_sky=float(np.median(sigma_sky)))
-    out = measure(mosaic, cx + np.asarray(x) + 1.0, cy + np.asarray(y) + 1.0, rg, cfg)
+    # one batch: every object gets the largest stamp its tile holds (+ 1 pixel)
+    out = measure(mosaic, cx + np.asarray(x) + 1.0, cy + np.asarray(y) + 1.0, rg, cfg,
+                  stamp_half=m // 2 - 1)
     for name, c in (("x", cx), ("xin", cx), ("y", cy), ("yin", cy)):
         out[name] -= c + 1.0
     if np.ndim(sigma_sky):   # S/N with each object's own sigma
@@ -765,8 +767,14 @@ def psf_moments(pixel, x, y, n, rotated=False, dtype=np.complex128):
         # unit sum: the total is linear in the coefficients, so scale them first
         # (one pass over the transforms fewer)
         total = a @ basis[:, 0, 0, 0].real
-        mom = np.tensordot(a / total[:, None], basis, axes=(1, 0))
-        out.append(mom.astype(dtype, copy=False))
+        # a real matrix times complex transforms: one real product on the
+        # interleaved (re, im) view, a quarter of the complex product's work.
+        # In double precision: the transform's small values near the band
+        # limit are sums of terms of order one (single precision there moved
+        # chi by up to 0.1 for a few objects); rounded after
+        flat = basis.view(np.float64).reshape(len(basis), -1)
+        mom = ((a / total[:, None]) @ flat).view(np.complex128)
+        out.append(mom.reshape((len(a),) + basis.shape[1:]).astype(dtype, copy=False))
     return out[0], (out[1] if rotated else None)
 
 

@@ -126,6 +126,23 @@ def test_batched_chunks_equal_one_by_one():
             assert out[name][k] == pytest.approx(one[name], rel=1e-12, abs=1e-14)
 
 
+@pytest.mark.parametrize("centroid", ["imcat", "iterate"])
+def test_one_stamp_size_for_all_equals_a_stamp_per_size(centroid):
+    """stamp_half (one batch, every object in the largest stamp) measures the same
+    numbers as the batches per stamp size: the weight and box are each object's."""
+    rng = np.random.default_rng(4)
+    img, x, y, _ = _field(rng, noise=2.0)
+    rg = rng.uniform(1.2, 4.0, len(x))
+    cfg = MeasureConfig(sky=0.0, sigma_sky=2.0, centroid=centroid)
+    a = measure(img, x, y, rg, cfg)
+    b = measure(img, x, y, rg, cfg, stamp_half=20)
+    assert len(np.unique(np.ceil(cfg.box_factor * rg))) > 3     # several sizes
+    np.testing.assert_array_equal(a["flags"], b["flags"])
+    for name in a.dtype.names:
+        if a.dtype[name].kind == "f":
+            np.testing.assert_allclose(b[name], a[name], rtol=1e-12, atol=1e-13, err_msg=name)
+
+
 def test_centroid_noise_matches_the_prediction():
     """Centroid rms on noisy copies of a Gaussian equals its linear-noise prediction.
 

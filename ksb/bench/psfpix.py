@@ -218,7 +218,7 @@ def run_family(name, args, have_peer, log):
     os.makedirs(workdir, exist_ok=True)
     psf = psf_family(name, args.n)
     spec = gf.FieldSpec(n=args.n, nstars=args.nstars, npairs=args.npairs, psf=psf,
-                        noise=args.noise, seed=args.seed)
+                        noise=args.noise, seed=args.seed, layout=args.layout)
     image, header, _ = gf.render(spec)
     path = os.path.join(workdir, "image.fits")
     gf.write_field(path, image, header)
@@ -276,6 +276,9 @@ def main(argv=None):
     ap.add_argument("--npairs", type=int, default=200,
                     help="ring pairs of galaxies (FieldSpec's density on 1024^2)")
     ap.add_argument("--noise", type=float, default=4.0, help="pixel noise sigma (ADU)")
+    ap.add_argument("--layout", choices=("grid", "random"), default="grid",
+                    help="grid: one object per 26-pixel cell (a star's neighbours sit just "
+                    "outside its stamp); random: uniform positions, as on the sky")
     ap.add_argument("--pix-order", type=int, default=2,
                     help="polynomial order of both models (ksb --pix-order, PSFVAR_DEGREES)")
     ap.add_argument("--match", type=float, default=1.0,
