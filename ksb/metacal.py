@@ -865,31 +865,46 @@ def _hat_moments(images, x0, y0, rf, ratio):
     return out
 
 
+#: W_d * I and its derivatives (columns: s, x, y, xx, xy, yy, s_, xs, ys, ss)
+#: as combinations of one Gaussian's moments a(p, q) = M[p, q] (row 5 p + q),
+#: each to be multiplied by c / r^power (:func:`_hat_derivatives`)
+_HAT_TERMS = (
+    ("s", 0, {(0, 0): 1}),
+    ("x", 1, {(0, 1): 1}),
+    ("y", 1, {(1, 0): 1}),
+    ("xx", 2, {(0, 2): 1, (0, 0): -1}),
+    ("xy", 2, {(1, 1): 1}),
+    ("yy", 2, {(2, 0): 1, (0, 0): -1}),
+    ("s_", 0, {(0, 2): 1, (2, 0): 1, (0, 0): -2}),
+    ("xs", 1, {(0, 3): 1, (2, 1): 1, (0, 1): -4}),
+    ("ys", 1, {(3, 0): 1, (1, 2): 1, (1, 0): -4}),
+    ("ss", 0, {(0, 4): 1, (2, 2): 2, (4, 0): 1, (0, 2): -6, (2, 0): -6, (0, 0): 4}),
+)
+_HAT_MATRIX = np.zeros((25, len(_HAT_TERMS)))
+for _col, (_, _, _coef) in enumerate(_HAT_TERMS):
+    for (_p, _q), _c in _coef.items():
+        _HAT_MATRIX[5 * _p + _q, _col] = _c
+_HAT_POWER = np.array([t[1] for t in _HAT_TERMS], dtype=float)
+
+
+#: columns of :func:`_hat_derivatives` making the Hessian of S in (x, y, s)
+_HESSIAN = np.array([[3, 4, 7], [4, 5, 8], [7, 8, 9]])
+
+
 def _hat_derivatives(mom, rf, ratio):
     """S = W_d * I at the point, and its derivatives in x0, y0 and s = ln rf.
 
     From :func:`_hat_moments`; W_d = G(rf) - G(ratio rf) with unit-integral
-    Gaussians (Erben et al. 2001, eq. (18)).  Returns a dict of (N,) arrays
-    ``s, x, y, xx, xy, yy, s_, xs, ys, ss`` (``s_`` = dS/ds).
+    Gaussians (Erben et al. 2001, eq. (18)).  Returns (N, 10): columns
+    ``s, x, y, xx, xy, yy, s_, xs, ys, ss`` (``s_`` = dS/ds) of
+    :data:`_HAT_TERMS`, one matrix product per Gaussian.
     """
-    d = {k: 0.0 for k in ("s", "x", "y", "xx", "xy", "yy", "s_", "xs", "ys", "ss")}
+    out = 0.0
     for j, (rho, sign) in enumerate(((1.0, 1.0), (ratio, -1.0))):
-        m = mom[j]
-        r = rho * rf
-        c = sign / (2.0 * np.pi * r * r)
-        a = lambda p, q, m=m: m[:, p, q]   # noqa: E731  ty^p tx^q
-        d["s"] = d["s"] + c * a(0, 0)
-        d["x"] = d["x"] + c / r * a(0, 1)
-        d["y"] = d["y"] + c / r * a(1, 0)
-        d["xx"] = d["xx"] + c / r**2 * (a(0, 2) - a(0, 0))
-        d["xy"] = d["xy"] + c / r**2 * a(1, 1)
-        d["yy"] = d["yy"] + c / r**2 * (a(2, 0) - a(0, 0))
-        d["s_"] = d["s_"] + c * (a(0, 2) + a(2, 0) - 2.0 * a(0, 0))
-        d["xs"] = d["xs"] + c / r * (a(0, 3) + a(2, 1) - 4.0 * a(0, 1))
-        d["ys"] = d["ys"] + c / r * (a(3, 0) + a(1, 2) - 4.0 * a(1, 0))
-        d["ss"] = d["ss"] + c * (a(0, 4) + 2.0 * a(2, 2) + a(4, 0)
-                                 - 6.0 * (a(0, 2) + a(2, 0)) + 4.0 * a(0, 0))
-    return d
+        r = (rho * rf)[:, None]
+        scale = sign / (2.0 * np.pi * r * r) / r ** _HAT_POWER
+        out = out + (mom[j].reshape(len(rf), 25) @ _HAT_MATRIX) * scale
+    return out
 
 
 def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.5,
@@ -953,15 +968,12 @@ def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.
         mom = _hat_moments(images[act], x[act].astype(dt), y[act].astype(dt), r.astype(dt),
                            ratio).astype(float)
         d = _hat_derivatives(mom, r, ratio)
-        f = d["s"]
+        f = d[:, 0]
         with np.errstate(divide="ignore", invalid="ignore"):
-            g = np.stack([d["x"] / f, d["y"] / f, 1.0 + d["s_"] / f], axis=1)
-            h = np.empty((len(act), 3, 3))
-            keys = (("xx", "x", "x"), ("xy", "x", "y"), ("xs", "x", "s_"),
-                    ("xy", "y", "x"), ("yy", "y", "y"), ("ys", "y", "s_"),
-                    ("xs", "s_", "x"), ("ys", "s_", "y"), ("ss", "s_", "s_"))
-            for k, (ab, a_, b_) in enumerate(keys):
-                h[:, k // 3, k % 3] = d[ab] / f - d[a_] * d[b_] / (f * f)
+            # L = ln rf + ln S: gradient and Hessian in (x, y, s)
+            grad1 = d[:, [1, 2, 6]] / f[:, None]                  # dS / S
+            g = grad1 + np.array([0.0, 0.0, 1.0])
+            h = d[:, _HESSIAN] / f[:, None, None] - grad1[:, :, None] * grad1[:, None, :]
         fine = (f > 0) & np.isfinite(h).all(axis=(1, 2)) & np.isfinite(g).all(axis=1)
         # Newton where the Hessian is negative definite, else a gradient step
         ev = np.full((len(act), 3), np.inf)
