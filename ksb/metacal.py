@@ -417,11 +417,23 @@ def _taylor_terms(parts, kx, ky):
     component 1 or 2.
     """
     _, dx, dy, dxx, dxy, dyy = parts
-    radial = 0.5 * (kx * dx + ky * dy)
-    a1 = kx * dx - ky * dy
-    b1 = radial + 0.5 * (kx * kx * dxx - 2.0 * kx * ky * dxy + ky * ky * dyy)
-    a2 = ky * dx + kx * dy
-    b2 = radial + 0.5 * (ky * ky * dxx + 2.0 * kx * ky * dxy + kx * kx * dyy)
+    hx, hy, kxy = 0.5 * kx * kx, 0.5 * ky * ky, kx * ky   # real grids: cheap
+    kxdx, kydy = kx * dx, ky * dy
+    a1 = kxdx - kydy
+    radial = kxdx
+    radial += kydy
+    radial *= 0.5
+    a2 = ky * dx
+    a2 += kx * dy
+    w = kxy * dxy
+    b1 = hx * dxx
+    b1 += hy * dyy
+    b1 += radial
+    b1 -= w
+    b2 = hy * dxx
+    b2 += hx * dyy
+    b2 += radial
+    b2 += w
     return a1, b1, a2, b2
 
 
@@ -475,16 +487,26 @@ def metacal_taylor(f_mom, p_mom, sigma, dg, half, noise_mom=None, p_rot_mom=None
         na1, nb1, na2, nb2 = _taylor_terms(nparts, kx, ky)
         small |= np.abs(p_rot_mom[:, 0]) <= p_floor
         d0 = d0 + nparts[0]
-        a1, a2 = a1 - na1, a2 - na2   # the opposite shear: odd terms change sign
-        b1, b2 = b1 + nb1, b2 + nb2
-    keep = np.where(small, 0.0, tk)
+        a1 -= na1   # the opposite shear: odd terms change sign
+        a2 -= na2
+        b1 += nb1
+        b2 += nb2
+    keep = np.where(small, 0.0, tk).astype(real)
     side = 2 * half + 1
     dg = real(dg)
-    spec = np.stack([d0, d0 + dg * a1 + dg * dg * b1, d0 - dg * a1 + dg * dg * b1,
-                     d0 + dg * a2 + dg * dg * b2, d0 - dg * a2 + dg * dg * b2]) * keep
+    # the five spectra written in place: T D, T (D +- dg a + dg^2 b)
+    spec = np.empty((5,) + d0.shape, dtype=d0.dtype)
+    np.multiply(d0, keep, out=spec[0])
+    for k, (a, b) in enumerate(((a1, b1), (a2, b2))):
+        a *= keep * dg
+        b *= keep * (dg * dg)
+        b += spec[0]
+        np.add(b, a, out=spec[1 + 2 * k])
+        np.subtract(b, a, out=spec[2 + 2 * k])
     img = sfft.irfft2(spec, s=(n, n))
-    img = np.roll(img, (half, half), axis=(-2, -1))[..., :side, :side]
-    return img
+    # the output box about the origin pixel 0: rows and columns -half .. half
+    idx = np.arange(-half, half + 1) % n
+    return img[..., idx[:, None], idx[None, :]]
 
 
 # -- measuring the images with the chain's own KSB code ---------------------------
