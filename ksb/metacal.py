@@ -709,37 +709,44 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
                        | np.where(seen & SATURATED, F.SATURATED, 0))
             d = np.column_stack([xin[chunk] - ix[chunk], yin[chunk] - iy[chunk]])
             c = np.column_stack([ix[chunk], iy[chunk]]).astype(float)
+            nc = len(chunk)
+            smats = np.stack([shear_matrix(*steps[name]) for name in SHEARS])
+            # the detection position on each image: the peak of the image
+            # smoothed with ksb-findpeaks' filter at the object's scale
+            # (so that dpos compares two positions of the same image)
+            if cfg.scale == "image":
+                # position and scale of the detection found again on each image;
+                # the four sheared images, one batch, start from the noshear
+                # maximum, O(dg) away: Newton then needs two or three steps
+                # instead of five or six
+                start0, rf0, ok0 = peak_and_scale(imgs[0], d @ smats[0].T, rf[chunk])
+                from0 = np.where(ok0[:, None], start0, d)
+                starts = np.einsum("ni,kji->knj", from0, smats[1:]).reshape(-1, 2)
+                st4, rf4, ok4 = peak_and_scale(
+                    imgs[1:].reshape((-1,) + imgs.shape[2:]), starts,
+                    np.tile(np.where(ok0, rf0, rf[chunk]), 4), rf_ref=np.tile(rf[chunk], 4))
+                start = np.concatenate([start0, st4])
+                rf_k = np.concatenate([rf0, rf4])
+                ok = np.concatenate([ok0, ok4])
+                # the measurement must fit the tile (ksb-measure's stamp + 1):
+                # rg is capped there (the cap, a function of the tile alone, is
+                # the same on the five images; flagging the objects instead
+                # would make a selection that jumps between them)
+                rg_k = np.minimum(np.tile(rg_per[chunk], 5) * rf_k, rg_cap)
+                rg_k = np.where(ok, rg_k, np.tile(rg[chunk], 5))
+                lost = np.where(ok, 0, F.NOCONVERGE)
+            else:
+                start = np.concatenate([redetect(imgs[k], d @ smats[k].T, rf[chunk])
+                                        for k in range(len(SHEARS))])
+                rg_k, lost = np.tile(rg[chunk], 5), 0
+            # the five images measured in one batch
+            res_all = measure_stamps(imgs.reshape((-1,) + imgs.shape[2:]), start[:, 0],
+                                     start[:, 1], rg_k, measure_cfg, np.tile(sig[chunk], 5))
+            res_all["flags"] |= lost
             for k, name in enumerate(SHEARS):
-                smat = shear_matrix(*steps[name])
-                # the detection position on this image: the peak of the image
-                # smoothed with ksb-findpeaks' filter at the object's scale
-                # (so that dpos compares two positions of the same image)
-                if cfg.scale == "image":
-                    # position and scale of the detection found again on this image
-                    # (the sheared images start from the noshear maximum, O(dg) away:
-                    # Newton then needs two or three steps instead of five or six)
-                    if k == 0:
-                        start, rf_k, ok = peak_and_scale(imgs[k], d @ smat.T, rf[chunk])
-                        start0, rf0, ok0 = start, rf_k, ok
-                    else:
-                        start, rf_k, ok = peak_and_scale(
-                            imgs[k], np.where(ok0[:, None], start0, d) @ smat.T,
-                            np.where(ok0, rf0, rf[chunk]), rf_ref=rf[chunk])
-                    # the measurement must fit the tile (ksb-measure's stamp + 1):
-                    # rg is capped there (the cap, a function of the tile alone, is
-                    # the same on the five images; flagging the objects instead
-                    # would make a selection that jumps between them)
-                    rg_k = np.minimum(rg_per[chunk] * rf_k, rg_cap)
-                    rg_k = np.where(ok, rg_k, rg[chunk])
-                    lost = np.where(ok, 0, F.NOCONVERGE)
-                else:
-                    start = redetect(imgs[k], d @ smat.T, rf[chunk])
-                    rg_k, lost = rg[chunk], 0
-                res = measure_stamps(imgs[k], start[:, 0], start[:, 1], rg_k, measure_cfg,
-                                     sig[chunk])
-                res["flags"] |= lost
+                res = res_all[k * nc:(k + 1) * nc]
                 # the stamp centre in the field sheared about its centre
-                base = centre + (c - centre) @ smat.T + 1.0
+                base = centre + (c - centre) @ smats[k].T + 1.0
                 t = out[name]
                 for col in res.dtype.names:
                     if col in ("id", "flags"):
