@@ -978,9 +978,10 @@ def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.
     ok : ndarray of bool (N,)
         Converged to a maximum within the image (False: start values returned).
     """
-    images = np.asarray(images)
-    dt = images.dtype if images.dtype in (np.float32, np.float64) else np.float64
-    images = images.astype(dt, copy=False)
+    # double precision once here, not per iteration: the filter sums are
+    # matrix products of the image with the Gaussians' rows
+    images = np.asarray(images, dtype=np.float64)
+    dt = np.float64
     x = np.asarray(start[:, 0], dtype=float).copy()
     y = np.asarray(start[:, 1], dtype=float).copy()
     s = np.log(np.asarray(rf, dtype=float))
@@ -994,8 +995,8 @@ def peak_and_scale(images, start, rf, ratio=2.0, iters=12, tol=1e-5, max_step=0.
         if not act.size:
             break
         r = np.exp(s[act])
-        mom = _hat_moments(images[act], x[act].astype(dt), y[act].astype(dt), r.astype(dt),
-                           ratio).astype(float)
+        mom = _hat_moments(images if act.size == len(x) else images[act], x[act], y[act], r,
+                           ratio)
         d = _hat_derivatives(mom, r, ratio)
         f = d[:, 0]
         with np.errstate(divide="ignore", invalid="ignore"):
