@@ -352,7 +352,7 @@ def metacal_stamps(stamps, psf_hat, sigma, dg, half, noise=None, band=1e-4, p_fl
 
 # -- the production kernel: the shear expanded to second order in dg --------------------
 
-def moment_transforms(fields, n, dtype=np.float64):
+def moment_transforms(fields, n, dtype=np.float64, order=2):
     """Transforms of f, and their k-derivatives, on an n x n grid with origin n // 2.
 
     Returns (..., 6, n, n // 2 + 1): F, dF/dkx, dF/dky, d2F/dkx2, d2F/dkxdky,
@@ -360,17 +360,19 @@ def moment_transforms(fields, n, dtype=np.float64):
     so that dF/dkx = FFT(-i x f) and d2F/dkx dky = FFT(-x y f): exact
     derivatives of the transform of the finite stamp.  ``dtype`` float32
     halves the work (complex64 transforms, ~1e-7 relative precision).
+    ``order`` 1: the first three only (F and its first derivatives).
     """
     f = _centred(np.asarray(fields, dtype=dtype))
     x = (np.fft.fftfreq(n) * n).astype(dtype)
     xx, yy = x[None, :], x[:, None]
-    stack = np.empty(f.shape[:-2] + (6, n, n), dtype=dtype)
+    stack = np.empty(f.shape[:-2] + (6 if order == 2 else 3, n, n), dtype=dtype)
     stack[..., 0, :, :] = f
     np.multiply(f, xx, out=stack[..., 1, :, :])
     np.multiply(f, yy, out=stack[..., 2, :, :])
-    np.multiply(stack[..., 1, :, :], xx, out=stack[..., 3, :, :])
-    np.multiply(stack[..., 1, :, :], yy, out=stack[..., 4, :, :])
-    np.multiply(stack[..., 2, :, :], yy, out=stack[..., 5, :, :])
+    if order == 2:
+        np.multiply(stack[..., 1, :, :], xx, out=stack[..., 3, :, :])
+        np.multiply(stack[..., 1, :, :], yy, out=stack[..., 4, :, :])
+        np.multiply(stack[..., 2, :, :], yy, out=stack[..., 5, :, :])
     out = sfft.rfft2(stack)
     out[..., 1:3, :, :] *= -1j
     out[..., 3:, :, :] *= -1.0
@@ -395,12 +397,15 @@ def psf_moment_basis(coef, n, rotate=False, wings=None, const=0):
 
 
 def _deconvolved_taylor(f, p):
-    """D = F/P and its first and second k-derivatives, from moment transforms."""
+    """D = F/P and its first and second k-derivatives, from moment transforms
+    (first derivatives only when ``f`` holds three transforms, order 1)."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv = np.where(np.abs(p[:, 0]) > 0, 1.0 / p[:, 0], 0.0)
         d = f[:, 0] * inv
         dx = (f[:, 1] - d * p[:, 1]) * inv
         dy = (f[:, 2] - d * p[:, 2]) * inv
+        if f.shape[1] == 3:
+            return d, dx, dy
         dxx = (f[:, 3] - 2.0 * dx * p[:, 1] - d * p[:, 3]) * inv
         dxy = (f[:, 4] - dx * p[:, 2] - dy * p[:, 1] - d * p[:, 4]) * inv
         dyy = (f[:, 5] - 2.0 * dy * p[:, 2] - d * p[:, 5]) * inv
@@ -484,13 +489,15 @@ def metacal_taylor(f_mom, p_mom, sigma, dg, half, noise_mom=None, p_rot_mom=None
     d0 = parts[0]
     if noise_mom is not None:
         nparts = _deconvolved_taylor(noise_mom, p_rot_mom)
-        na1, nb1, na2, nb2 = _taylor_terms(nparts, kx, ky)
         small |= np.abs(p_rot_mom[:, 0]) <= p_floor
         d0 = d0 + nparts[0]
-        a1 -= na1   # the opposite shear: odd terms change sign
-        a2 -= na2
-        b1 += nb1
-        b2 += nb2
+        _, ndx, ndy = nparts[:3]
+        a1 -= kx * ndx - ky * ndy   # the opposite shear: odd terms change sign
+        a2 -= ky * ndx + kx * ndy
+        if len(nparts) == 6:        # the noise to second order too
+            _, nb1, _, nb2 = _taylor_terms(nparts, kx, ky)
+            b1 += nb1
+            b2 += nb2
     keep = np.where(small, 0.0, tk).astype(real)
     side = 2 * half + 1
     dg = real(dg)
@@ -695,12 +702,16 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
             if noisy is not None:
                 nz, _ = _cut(noisy, ix[chunk], iy[chunk], side)
                 nz *= sig[chunk, None, None]
+            # the noise field to first order in dg: its O(dg^2) terms enter the
+            # +dg and -dg images alike, so the response (their difference) is
+            # the same without them, and they change the noise power by ~dg^2
             p_mom, p_rot = psf_moments(pixel, xin[chunk] + 1.0, yin[chunk] + 1.0, side,
-                                       rotated=nz is not None, dtype=np.complex64)
+                                       rotated=nz is not None, dtype=np.complex64,
+                                       rotated_order=1)
             # single precision: images good to ~1e-7 of their peak, twice as fast
             imgs = metacal_taylor(moment_transforms(st, side, np.float32), p_mom, sigma, cfg.dg,
                                   h, noise_mom=None if nz is None else
-                                  moment_transforms(nz, side, np.float32),
+                                  moment_transforms(nz, side, np.float32, order=1),
                                   p_rot_mom=p_rot, band=cfg.band, p_floor=cfg.p_floor)
             # pixels of the original that the whole stamp sees (the kernel
             # spreads a hole or a clipped star over the margin)
@@ -775,7 +786,7 @@ def _psf_basis(coef_bytes, shape, n, rotate, terms):
     return psf_moment_basis(coef, n, rotate, wings=wings, const=const)
 
 
-def psf_moments(pixel, x, y, n, rotated=False, dtype=np.complex128):
+def psf_moments(pixel, x, y, n, rotated=False, dtype=np.complex128, rotated_order=2):
     """Moment transforms of the pixel PSF model at 1-based (x, y) on an n x n grid.
 
     Linear in the model's coefficient images, so the transforms of the
@@ -783,7 +794,9 @@ def psf_moments(pixel, x, y, n, rotated=False, dtype=np.complex128):
     each PSF is normalised to unit sum.  The model's extrapolated wings
     (:func:`ksb.psf.pixel.wing_image`) continue it to the stamp's edge.
     Returns (p_mom, p_rot_mom), the
-    second (the PSF turned by 90 degrees, for fixnoise) None unless ``rotated``.
+    second (the PSF turned by 90 degrees, for fixnoise) None unless ``rotated``;
+    ``rotated_order`` 1: its first three transforms only (a noise field
+    sheared to first order, :func:`metacal_objects`).
     """
     from .psf.model import design_matrix
 
@@ -801,6 +814,8 @@ def psf_moments(pixel, x, y, n, rotated=False, dtype=np.complex128):
         # In double precision: the transform's small values near the band
         # limit are sums of terms of order one (single precision there moved
         # chi by up to 0.1 for a few objects); rounded after
+        if rot and rotated_order == 1:
+            basis = basis[:, :3]
         flat = basis.view(np.float64).reshape(len(basis), -1)
         mom = ((a / total[:, None]) @ flat).view(np.complex128)
         out.append(mom.reshape((len(a),) + basis.shape[1:]).astype(dtype, copy=False))

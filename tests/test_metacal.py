@@ -185,9 +185,41 @@ def test_response_is_the_finite_difference_of_galsims_sheared_images():
         assert abs(r_mc[j]) > 0.3   # a real response, not two zeros
 
 
-def test_fixnoise_makes_the_sheared_noise_isotropic():
+def test_noise_to_first_order_leaves_the_response_unchanged():
+    """ksb-metacal shears the fixnoise field to first order in dg: its second-order
+    terms enter the +dg and -dg images alike, so their difference (the response)
+    is the same, and their mean moves by ~dg^2 of the noise."""
+    n, half, dg = 32, 12, 0.01
+    rng = np.random.default_rng(6)
+    p = unit(draw(galsim.Gaussian(fwhm=3.5).shear(g1=0.1), 25))
+    sigma = mc.target_sigma(p, dg)
+    pe = mc.embed(p, n)[None]
+    pm = np.repeat(mc.moment_transforms(pe, n), 20, axis=0)
+    pr = np.repeat(mc.moment_transforms(np.rot90(pe, -1, axes=(1, 2)), n), 20, axis=0)
+    gal = np.repeat(draw(galsim.Convolve(galsim.Exponential(half_light_radius=1.5, flux=500)
+                                         .shear(e1=0.3), galsim.Gaussian(fwhm=3.5)
+                                         .shear(g1=0.1)), n)[None], 20, axis=0)
+    noise = rng.normal(size=(20, n, n))
+    full = mc.metacal_taylor(mc.moment_transforms(gal, n), pm, sigma, dg, half,
+                             noise_mom=mc.moment_transforms(noise, n), p_rot_mom=pr)
+    first = mc.metacal_taylor(mc.moment_transforms(gal, n), pm, sigma, dg, half,
+                              noise_mom=mc.moment_transforms(noise, n, order=1),
+                              p_rot_mom=pr[:, :3])
+    np.testing.assert_allclose(first[0], full[0], atol=1e-12)
+    noise_rms = (full[0] - mc.metacal_taylor(mc.moment_transforms(gal, n), pm, sigma, dg,
+                                             half)[0]).std()
+    for k in (1, 3):
+        np.testing.assert_allclose(first[k] - first[k + 1], full[k] - full[k + 1], atol=1e-11)
+        mean_shift = 0.5 * (first[k] + first[k + 1] - full[k] - full[k + 1])
+        core = mean_shift[:, half - 6:half + 7, half - 6:half + 7]   # where the weight is
+        assert 0 < core.std() < 0.015 * noise_rms            # measured 0.6-0.9 %
+
+
+@pytest.mark.parametrize("order", [2, 1])
+def test_fixnoise_makes_the_sheared_noise_isotropic(order):
     """The spin-2 part of the noise power of a sheared image, with an
-    anisotropic PSF: O(dg) and O(e_psf) without fixnoise, gone with it."""
+    anisotropic PSF: O(dg) and O(e_psf) without fixnoise, gone with it (the
+    noise field sheared to second order or, as ksb-metacal does, to first)."""
     n, half, dg = 32, 12, 0.01
     rng = np.random.default_rng(5)
     p = unit(draw(galsim.Gaussian(fwhm=3.5).shear(g1=0.1), 25))
@@ -211,7 +243,8 @@ def test_fixnoise_makes_the_sheared_noise_isotropic():
         n2 = rng.normal(size=(400, n, n))
         a = mc.metacal_taylor(mc.moment_transforms(n1, n), pm, sigma, dg, half)
         b = mc.metacal_taylor(mc.moment_transforms(n1, n), pm, sigma, dg, half,
-                              noise_mom=mc.moment_transforms(n2, n), p_rot_mom=pr)
+                              noise_mom=mc.moment_transforms(n2, n, order=order),
+                              p_rot_mom=pr[:, :3 * order])
         without.append(spin2(a[1]))
         with_.append(spin2(b[1]))
     without, with_ = np.mean(without, axis=0), np.mean(with_, axis=0)
