@@ -252,11 +252,14 @@ $(GRID)/psf%/shapes.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits $(CHAI
 $(GRID)/psf%/psf.fits: $(GRID)/psf%/shapes.fits $(GRID)/psf%/image.fits $(CHAIN)
 	$(_step) $(KSB)-psffit $(word 1,$^) $(word 2,$^) -o $@ -c $(CHAIN) $(_opts)
 
-# the five metacalibration catalogues of a field (ksb-metacal; seeded)
+# the five metacalibration catalogues of a field (ksb-metacal; seeded); ksb-stuff
+# shears the galaxies' shapes, not their positions, so the sheared catalogues keep
+# the unsheared frame (--positions fixed): the neighbour and border cuts must not
+# respond to a shear that did not move the galaxies
 $(GRID)/psf%/mcal.fits: $(GRID)/psf%/image.fits $(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits \
 		$(CHAIN)
 	$(_step) $(KSB)-metacal $(word 1,$^) $(word 2,$^) $(word 3,$^) -o $@ -c $(CHAIN) $(_opts) \
-	    --seed 1
+	    --seed 1 --positions fixed
 
 # shear.json, or shear_TAG.json of a variant (on mcal.fits for metacal): ksb-shear
 # writes the JSON summary itself (--json), atomically and together with the FITS,

@@ -132,6 +132,13 @@ class MetacalConfig(Config):
                        "response of the detection's position and scale is measured; "
                        "'detection' = rg kept from SHAPES and the peak found again at "
                        "SHAPES' rf", choices=("image", "detection"))
+    positions: str = param("sheared", "", "the frame of the sheared catalogues' x, y: "
+                           "'sheared' = the field sheared about its centre, as a lensing "
+                           "shear moves the sky (the neighbour and border cuts respond to "
+                           "the shear); 'fixed' = mapped back to the unsheared frame, for "
+                           "simulations that shear the galaxies' shapes but not their "
+                           "positions (ksb-stuff, Stuff; the paper's grid)",
+                           choices=("sheared", "fixed"))
     band: float = 1e-4    # frequencies where T(S^-1 k) < band are dropped
     p_floor: float = 1e-6  # the target stays below |P| down to this level
 
@@ -566,6 +573,26 @@ def measure_stamps(images, x, y, rg, measure_cfg, sigma_sky):
         out["snr"] *= out["sigsky"] / np.asarray(sigma_sky)
         out["sigsky"] = sigma_sky
     return out
+
+
+def unshear_positions(tables, shape, dg):
+    """The catalogues' positions mapped back to the unsheared frame (in place).
+
+    Each sheared catalogue's x, y (and xin, yin) are in the frame of the
+    field sheared about its centre; x -> c + S^-1 (x - c) puts them where
+    the object lies on the unsheared image, so that distances between
+    objects and to the border do not respond to the shear (``--positions
+    fixed``: the data's shear moved shapes, not positions).
+    """
+    centre = field_centre(shape) + 1.0          # 1-based, as the columns
+    for name, g in shear_steps(dg).items():
+        si = np.linalg.inv(shear_matrix(*g))
+        t = tables[name]
+        for cx, cy in (("x", "y"), ("xin", "yin")):
+            p = np.column_stack([t[cx], t[cy]]) - centre
+            q = p @ si.T + centre
+            t[cx], t[cy] = q[:, 0], q[:, 1]
+    return tables
 
 
 # -- the five catalogues of a field, one stamp per object -------------------------------

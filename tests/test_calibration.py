@@ -168,6 +168,31 @@ def test_metacal_cli_writes_five_catalogues(chain_field):
     assert len(t) == summary["ngal"] and {"r11", "weight", "g1"} <= set(t.dtype.names)
 
 
+def test_positions_fixed_puts_the_sheared_catalogues_on_the_unsheared_frame(chain_field):
+    """--positions sheared: the catalogues' x, y move with the field sheared about its
+    centre, by dg r (~3 px at the corners of 640^2); --positions fixed maps them back:
+    each object where it lies on the unsheared image (to its own O(dg) offset), the
+    other columns unchanged."""
+    paths, d = chain_field
+    out = {}
+    for pos in ("sheared", "fixed"):
+        out[pos] = str(d / f"mcal_{pos}.fits")
+        status, _ = chain.run_tool(metacal_cli.main, [paths["image"], paths["shapes"],
+                                                      paths["psf"], "-o", out[pos], "-q",
+                                                      "--positions", pos, "--seed", "2"])
+        assert status == 0
+    for ext in ("SHEAR_1P", "SHEAR_2M"):
+        a, b = fitsio.read(out["sheared"], ext=ext), fitsio.read(out["fixed"], ext=ext)
+        ref = fitsio.read(out["fixed"], ext="NOSHEAR")
+        ok = (a["flags"] == 0) & (ref["flags"] == 0)
+        moved = np.hypot(a["x"] - ref["x"], a["y"] - ref["y"])[ok]
+        kept = np.hypot(b["x"] - ref["x"], b["y"] - ref["y"])[ok]
+        assert moved.max() > 2.0 and np.median(kept) < 0.05
+        np.testing.assert_array_equal(a["e1"], b["e1"])
+        np.testing.assert_array_equal(a["flags"], b["flags"])
+        assert fitsio.read_header(out["fixed"], ext=ext)["MCALPOS"] == "fixed"
+
+
 def test_metacal_cli_errors(chain_field, tmp_path, capsys):
     paths, _ = chain_field
     # a PSF model without the pixel model

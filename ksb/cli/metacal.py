@@ -12,7 +12,8 @@ from ..detect import FindConfig
 from ..errors import InputError
 from ..fits import image_meta, image_shape, read_mask, read_science_image, read_table, write_table
 from ..measure import MeasureConfig
-from ..metacal import SHEARS, MetacalConfig, metacal_objects, shear_steps, target_sigma
+from ..metacal import (SHEARS, MetacalConfig, metacal_objects, shear_steps, target_sigma,
+                       unshear_positions)
 from ..progress import Progress
 from ..provenance import config_from_history
 from ..psf.file import read as read_psfmodel
@@ -155,6 +156,8 @@ def run(r):
                                 mask=mask, saturate=meta["saturate"], tile=cfg.tile,
                                 progress=bar.update)
         used = _near(tables["noshear"], stars[stars["used"] == 1], 1.5)
+    if cfg.positions == "fixed":
+        unshear_positions(tables, image.shape, cfg.dg)
     rh_stars = tables["noshear"]["rh"][used]
     rh_stars = rh_stars[np.isfinite(rh_stars)]
     rh_target = float(np.median(rh_stars)) if rh_stars.size else np.nan
@@ -166,6 +169,7 @@ def run(r):
         ("MCALDG", float(cfg.dg), "shear step dg"),
         ("MCALSIG", float(sigma), "sigma of the round Gaussian target PSF [pix]"),
         ("FIXNOISE", bool(cfg.fixnoise), "rotated noise image added"),
+        ("MCALPOS", cfg.positions, "x, y frame: sheared (with the sky) or fixed"),
         ("RHTARGET", rh_target, "median r_h of the PSF stars, NOSHEAR image [pix]"),
         ("RHSIG", rh_sig, "robust scatter of the PSF stars' r_h [pix]"),
         ("RHCUT", rh_target + 3.0 * rh_sig, "RHTARGET + 3 RHSIG: galaxies above [pix]"),
