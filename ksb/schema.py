@@ -214,7 +214,7 @@ TABLES["pixstars"] = (
     X,
     Y,
     Column("role", I2, "", "0 unusable (bad pixels), 1 fitted, 2 reserved for validation, "
-           "3 rejected (chi^2 outlier)"),
+           "3 rejected (chi^2 or shape outlier)"),
     Column("pixflux", F8, "adu", "flux fitted with the pixel model"),
     Column("pixdx", F8, "pix", "fitted centre minus the nearest pixel centre, x"),
     Column("pixdy", F8, "pix", "fitted centre minus the nearest pixel centre, y"),
