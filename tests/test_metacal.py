@@ -185,17 +185,23 @@ def test_response_is_the_finite_difference_of_galsims_sheared_images():
         assert abs(r_mc[j]) > 0.3   # a real response, not two zeros
 
 
+def _elliptical_psf(n, dg, copies):
+    """An elliptical Gaussian PSF: its target sigma and the moment transforms of it
+    and of it turned by 90 degrees (fixnoise), ``copies`` times."""
+    p = unit(draw(galsim.Gaussian(fwhm=3.5).shear(g1=0.1), 25))
+    pe = mc.embed(p, n)[None]
+    pm = np.repeat(mc.moment_transforms(pe, n), copies, axis=0)
+    pr = np.repeat(mc.moment_transforms(np.rot90(pe, -1, axes=(1, 2)), n), copies, axis=0)
+    return mc.target_sigma(p, dg), pm, pr
+
+
 def test_noise_to_first_order_leaves_the_response_unchanged():
     """ksb-metacal shears the fixnoise field to first order in dg: its second-order
     terms enter the +dg and -dg images alike, so their difference (the response)
     is the same, and their mean moves by ~dg^2 of the noise."""
     n, half, dg = 32, 12, 0.01
     rng = np.random.default_rng(6)
-    p = unit(draw(galsim.Gaussian(fwhm=3.5).shear(g1=0.1), 25))
-    sigma = mc.target_sigma(p, dg)
-    pe = mc.embed(p, n)[None]
-    pm = np.repeat(mc.moment_transforms(pe, n), 20, axis=0)
-    pr = np.repeat(mc.moment_transforms(np.rot90(pe, -1, axes=(1, 2)), n), 20, axis=0)
+    sigma, pm, pr = _elliptical_psf(n, dg, 20)
     gal = np.repeat(draw(galsim.Convolve(galsim.Exponential(half_light_radius=1.5, flux=500)
                                          .shear(e1=0.3), galsim.Gaussian(fwhm=3.5)
                                          .shear(g1=0.1)), n)[None], 20, axis=0)
@@ -222,11 +228,7 @@ def test_fixnoise_makes_the_sheared_noise_isotropic(order):
     noise field sheared to second order or, as ksb-metacal does, to first)."""
     n, half, dg = 32, 12, 0.01
     rng = np.random.default_rng(5)
-    p = unit(draw(galsim.Gaussian(fwhm=3.5).shear(g1=0.1), 25))
-    sigma = mc.target_sigma(p, dg)
-    pe = mc.embed(p, n)[None]
-    pm = np.repeat(mc.moment_transforms(pe, n), 400, axis=0)
-    pr = np.repeat(mc.moment_transforms(np.rot90(pe, -1, axes=(1, 2)), n), 400, axis=0)
+    sigma, pm, pr = _elliptical_psf(n, dg, 400)
     zero = np.zeros((400, n, n))
 
     def spin2(images):
