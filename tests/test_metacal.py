@@ -306,3 +306,26 @@ def test_whole_image_is_galsims_sheared_scene():
         d = np.abs(out[name] - ref)
         assert np.isfinite(d).mean() > 0.7
         assert np.nanmax(d) < 3e-4 * ref.max(), name
+
+
+def test_unshear_positions_inverts_the_fields_shear_about_its_centre():
+    """--positions fixed: a catalogue point at c + S (x - c) goes back to x."""
+    from ksb import schema
+    rng = np.random.default_rng(8)
+    shape = (300, 500)
+    x = rng.uniform(1, 500, 40)
+    y = rng.uniform(1, 300, 40)
+    c = mc.field_centre(shape) + 1.0
+    tables = {}
+    for name, g in mc.shear_steps(0.01).items():
+        t = schema.empty("shapes", len(x))
+        p = (np.column_stack([x, y]) - c) @ mc.shear_matrix(*g).T + c
+        t["x"], t["y"], t["xin"], t["yin"] = p[:, 0], p[:, 1], p[:, 0] + 0.5, p[:, 1]
+        tables[name] = t
+    moved = np.hypot(tables["1p"]["x"] - x, tables["1p"]["y"] - y).max()
+    mc.unshear_positions(tables, shape, 0.01)
+    assert moved > 2.0
+    for t in tables.values():
+        np.testing.assert_allclose(t["x"], x, atol=1e-9)
+        np.testing.assert_allclose(t["y"], y, atol=1e-9)
+        assert np.abs(t["xin"] - x - 0.5).max() < 0.01   # the offset turns with S^-1
