@@ -181,3 +181,17 @@ def test_a_bright_impostor_among_the_stars_is_rejected(field):
     em, tm = px.weighted_shape(model.image(x[k], y[k]), sw)
     assert abs(tm[0] / tt[0] - 1) < 3e-3
     assert np.abs(em[0] - et[0]).max() < 1e-3
+
+
+def test_the_order_is_lowered_until_every_term_has_its_stars(field):
+    """--pix-order is the highest order: with fewer than 8 fitted stars per term the
+    polynomial is lowered (30 stars: order 1, 3 terms; all 70: order 2, 6 terms)."""
+    image, shapes, psf, spec = field
+    norm = Normalisation.for_image(image.shape)
+    rh = float(np.median(shapes["rh"]))
+    cfg = px.PixelConfig(side=25, order=2, reserve=0.0)
+    few, _ = px.fit(image, shapes["x"][:30], shapes["y"][:30], norm, cfg, rh=rh)
+    many, pf = px.fit(image, shapes["x"], shapes["y"], norm, cfg, rh=rh)
+    assert (pf.role != px.UNUSED).sum() >= 8 * 6
+    assert few.order == 1 and len(few.terms) == 3
+    assert many.order == 2 and len(many.terms) == 6

@@ -50,6 +50,9 @@ from ..sky import MAD_TO_SIGMA, clipped_stats
 from ..stamps import BAD, OFF_IMAGE, SATURATED, PaddedImage, annulus_offsets
 from .model import design_matrix, poly_terms
 
+#: fitted stars per polynomial term below which the order is lowered
+STARS_PER_TERM = 8
+
 #: role of a star in the fit (column ``role`` of the PIXSTARS table)
 UNUSED, FITTED, RESERVED, REJECTED = 0, 1, 2, 3
 
@@ -61,7 +64,8 @@ class PixelConfig(Config):
     side: int = param(None, "pix", "side of the pixel PSF model (odd); default: 12 r_h of the "
                       "stellar locus, odd, within 15..41", ge=5, le=101, name="pix_side")
     order: int = param(2, "", "order of the polynomial in (x, y) of every model pixel "
-                       "(PSFEx: 2)", ge=0, le=4, name="pix_order")
+                       "(PSFEx: 2); lowered until every term has 8 fitted stars",
+                       ge=0, le=4, name="pix_order")
     reserve: float = param(0.2, "", "fraction of the stars reserved for validation (not "
                            "fitted)", ge=0.0, lt=0.9, name="pix_reserve")
     clip: float = param(4.0, "sigma", "reject stars whose reduced chi^2 lies more than this "
@@ -464,6 +468,15 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
         raise InputError(f"{int((role == FITTED).sum())} clean stars to fit the pixel PSF of "
                          f"order {cfg.order} (needs {nterm + 1}); lower --pix-order or "
                          "--pix-reserve", source)
+    # the order the stars can hold: lowered until every term has STARS_PER_TERM
+    # fitted stars.  Held by fewer, the polynomial leaves the PSF where the
+    # stars thin out (the paper's PSF_5 and 6: 19-35 stars, a field corner's
+    # model broadened until the target PSF came out 3 x too wide)
+    order = cfg.order
+    while order > 0 and (role == FITTED).sum() < STARS_PER_TERM * len(poly_terms(order)):
+        order -= 1
+    terms = poly_terms(order)
+    nterm = len(terms)
     u, v = norm(x, y)
     a = design_matrix(u, v, terms)
     dx = np.where(ok, x0 - ix, 0.0)
