@@ -82,7 +82,9 @@ def _field(d):
 
     from . import galsim_shear_fields as gf
 
-    spec = gf.FieldSpec(n=384, npairs=40, nstars=30, psf=gf.kolmogorov(g1=0.04, g2=-0.02),
+    # 40 stars: enough for a pixel PSF model of order 1 (8 fitted stars per
+    # term), so that its missing-term case has a term to take away
+    spec = gf.FieldSpec(n=384, npairs=40, nstars=40, psf=gf.kolmogorov(g1=0.04, g2=-0.02),
                         g1=0.03, seed=31)
     image, header, truth = gf.render(spec)
     gf.write_field(os.path.join(d, "image.fits"), image, header)
