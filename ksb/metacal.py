@@ -426,17 +426,20 @@ def _taylor_terms(parts, kx, ky):
     (s1 = diag(1, -1), s2 = [[0, 1], [1, 0]]) and delta = S k - k:
     D(Sk) = D + delta . grad D + 1/2 delta^T H delta + O(g^3).
     Returns (a1, b1, a2, b2): D(S k) = D + g a + g^2 b for shear g along
-    component 1 or 2.
+    component 1 or 2; b1, b2 None for ``parts`` of order 1 (D, dD/dkx, dD/dky).
     """
-    _, dx, dy, dxx, dxy, dyy = parts
-    hx, hy, kxy = 0.5 * kx * kx, 0.5 * ky * ky, kx * ky   # real grids: cheap
+    dx, dy = parts[1], parts[2]
     kxdx, kydy = kx * dx, ky * dy
     a1 = kxdx - kydy
+    a2 = ky * dx
+    a2 += kx * dy
+    if len(parts) == 3:
+        return a1, None, a2, None
+    dxx, dxy, dyy = parts[3:]
+    hx, hy, kxy = 0.5 * kx * kx, 0.5 * ky * ky, kx * ky   # real grids: cheap
     radial = kxdx
     radial += kydy
     radial *= 0.5
-    a2 = ky * dx
-    a2 += kx * dy
     w = kxy * dxy
     b1 = hx * dxx
     b1 += hy * dyy
@@ -498,11 +501,10 @@ def metacal_taylor(f_mom, p_mom, sigma, dg, half, noise_mom=None, p_rot_mom=None
         nparts = _deconvolved_taylor(noise_mom, p_rot_mom)
         small |= np.abs(p_rot_mom[:, 0]) <= p_floor
         d0 = d0 + nparts[0]
-        _, ndx, ndy = nparts[:3]
-        a1 -= kx * ndx - ky * ndy   # the opposite shear: odd terms change sign
-        a2 -= ky * ndx + kx * ndy
-        if len(nparts) == 6:        # the noise to second order too
-            _, nb1, _, nb2 = _taylor_terms(nparts, kx, ky)
+        na1, nb1, na2, nb2 = _taylor_terms(nparts, kx, ky)
+        a1 -= na1   # the opposite shear: odd terms change sign
+        a2 -= na2
+        if nb1 is not None:         # the noise to second order too
             b1 += nb1
             b2 += nb2
     keep = np.where(small, 0.0, tk).astype(real)
@@ -951,10 +953,18 @@ _HAT_TERMS = (
     ("ys", 1, {(3, 0): 1, (1, 2): 1, (1, 0): -4}),
     ("ss", 0, {(0, 4): 1, (2, 2): 2, (4, 0): 1, (0, 2): -6, (2, 0): -6, (0, 0): 4}),
 )
-_HAT_MATRIX = np.zeros((25, len(_HAT_TERMS)))
-for _col, (_, _, _coef) in enumerate(_HAT_TERMS):
-    for (_p, _q), _c in _coef.items():
-        _HAT_MATRIX[5 * _p + _q, _col] = _c
+
+
+def _hat_matrix(terms):
+    """(25, len(terms)): the coefficient of a(p, q) (row 5 p + q) in each column."""
+    mat = np.zeros((25, len(terms)))
+    for col, (_, _, coef) in enumerate(terms):
+        for (p, q), c in coef.items():
+            mat[5 * p + q, col] = c
+    return mat
+
+
+_HAT_MATRIX = _hat_matrix(_HAT_TERMS)
 _HAT_POWER = np.array([t[1] for t in _HAT_TERMS], dtype=float)
 
 

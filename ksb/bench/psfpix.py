@@ -49,6 +49,7 @@ from ..psf import pixel as px
 from ..psf.file import read_pixel
 from ..testing import galsim_shear_fields as gf
 from .bias import psf_family
+from .scaling import tool
 
 INSTALL = ("PSFEx peer skipped: source-extractor and psfex are not on PATH (Debian: "
            "apt-get install -y --no-install-recommends psfex source-extractor)")
@@ -110,19 +111,13 @@ def run(cmd, cwd=None):
     return dt
 
 
-def ksb_tool(name, args):
-    """The command line of a ksb console tool (its main(), as the entry point runs it)."""
-    return [sys.executable, "-c", f"import sys; from ksb.cli.{name} import main; "
-            "sys.exit(main())", *args]
-
-
 def run_ksb(workdir, image, order):
     """ksb-findpeaks, ksb-measure, ksb-psffit on ``image``: paths and seconds."""
     p = {k: os.path.join(workdir, f"{k}.fits") for k in ("peaks", "shapes", "psf")}
-    t_cat = run(ksb_tool("findpeaks", [image, "-o", p["peaks"], "-q"]))
-    t_cat += run(ksb_tool("measure", [image, p["peaks"], "-o", p["shapes"], "-q"]))
-    t_fit = run(ksb_tool("psffit", [p["shapes"], image, "-o", p["psf"], "-q",
-                                    "--pix-order", str(order)]))
+    t_cat = run([tool("ksb-findpeaks"), image, "-o", p["peaks"], "-q"])
+    t_cat += run([tool("ksb-measure"), image, p["peaks"], "-o", p["shapes"], "-q"])
+    t_fit = run([tool("ksb-psffit"), p["shapes"], image, "-o", p["psf"], "-q",
+                 "--pix-order", str(order)])
     return p, t_cat, t_fit
 
 

@@ -51,7 +51,7 @@ DESCRIPTION = (
     "and the measurement config SHAPES' HISTORY records (centroid, chi, polarisabilities, "
     "S/N with the sky sigma, r_h, dpos from the re-found peak, flags); positions are given "
     "in the frame of the whole image sheared about its centre, so that the neighbour and "
-    "border cuts respond to the shear; flags from the original pixels anywhere in the "
+    "border cuts respond to the shear (--positions fixed: in the unsheared frame); flags from the original pixels anywhere in the "
     "stamp (EDGE, MASKED, SATURATED) and the detection flags are the same in all five. "
     "--mode image (metadetect, Sheldon et al. 2020): the whole image sheared about its "
     "centre in tiles of tile^2 pixels (the PSF model at each tile's centre; exact "
