@@ -25,14 +25,22 @@ pixel nearest x_t, and the rest of the shift is a Fourier phase.  Per tile
   symmetric matrix of determinant 1 is a product of three), each a shift
   of every row (column) by a Fourier phase.
 
-fixnoise: a white noise image of the sky's sigma is processed in small
-tiles (``noise_tile``), each turned about its own centre, sheared and
-turned back (the turned PSF and the opposite shear), and the tiles placed
-where the sky moves them (:func:`sheared_field`).  Turning the noise about
-the field centre instead would move it against the galaxies by 2 dg r
-(tens of pixels) between the +dg and -dg images and decorrelate every
-galaxy's noise between them; in tiles the relative motion stays below
-2 dg noise_tile / sqrt(2).
+fixnoise: a white noise image of the sky's sigma goes through the same
+tiles as the image, cut where the sky moves it, but within each tile it is
+first sheared by S^2 (about the tile's source point), deconvolved by the
+PSF turned by 90 degrees (R), reconvolved by T(S k) and sheared by S^-1:
+in all, sheared by S like the image, so that it keeps its place at every
+galaxy in all five images.  The sheared image's transform is T(k) I(S k) /
+P(S k), its noise power sigma^2 |T(k)|^2 / |P(S k)|^2; the fixnoise
+field's is sigma^2 |T(k)|^2 / |P(R S^-1 k)|^2 = sigma^2 |T(k)|^2 / |P(S R
+k)|^2 (white noise stays white under the shear S^2), the image noise's
+power turned by 90 degrees, so that their sum has no spin-2 part: the
+anisotropy that the shear (O(dg)) and the PSF (O(e_psf)) give the noise
+cancels, as the turned noise of per-stamp metacalibration makes it
+(Sheldon & Huff 2017).  Turning the noise image about a centre instead
+would move it against the galaxies by 2 dg r between the +dg and -dg
+images (r their distance from that centre) and decorrelate their noise
+between the images.
 
 Pixels whose source is within ``margin`` of a bad pixel (NaN, masked,
 saturated) or of the image border are NaN in the sheared images, so that
@@ -131,20 +139,30 @@ def taper(n, width):
     return w[:, None] * w[None, :]
 
 
-def sheared_field(field, pixel, sigma, g, g_local, tile, margin, reach, dg, rotate=False,
+def turn(images):
+    """(..., n, n) images turned by 90 degrees about the pixel n // 2 (exact)."""
+    n = images.shape[-1]
+    out = np.rot90(images, k=1, axes=(-2, -1))
+    # rot90 turns about (n - 1) / 2: for even n the centre pixel n // 2 lands
+    # one row off
+    return np.roll(out, 1, axis=-2) if n % 2 == 0 else out
+
+
+def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=False, band=1e-4,
                   chunk=8):
     """One sheared, reconvolved image of a whole field, tile by tile.
 
     The output tile around y_t comes from the input around the source of
     y_t under the field's shear ``g`` about the field centre (so the
     content moves with the sky); within the tile the image is sheared by
-    ``g_local`` about the tile's centre, deconvolved by the PSF model at
-    the tile (turned by 90 degrees with ``rotate``) and reconvolved by the
-    target.  For the image g_local = g.  For the fixnoise field g_local = -g
-    with the turned PSF: that is the noise turned about the tile centre,
-    sheared by g and turned back (R^-1 S_g R = S_-g), while the tile still
-    moves with the sky; in small tiles the noise near every galaxy is then
-    nearly the same in all five images, as per-stamp fixnoise leaves it.
+    ``g`` about the tile's centre, deconvolved by the PSF model at the tile
+    and reconvolved by the target.  ``fixnoise``: the field is white noise,
+    sheared within the tile by S^2, deconvolved by the PSF turned by 90
+    degrees, reconvolved by T(S k) and sheared by S^-1 (the module's notes).
+    Frequencies where the target's transform in the output frame is below
+    ``band`` are dropped, as for the stamps (:mod:`ksb.metacal`): there the
+    PSF model's transform may be far below the target's, and T / P would
+    amplify the noise without bound.
 
     Returns the (ny, nx) float64 image (no NaN handling).
     """
@@ -160,11 +178,14 @@ def sheared_field(field, pixel, sigma, g, g_local, tile, margin, reach, dg, rota
     half_lo = tile // 2
     smat = shear_matrix(*g)
     si = np.linalg.inv(smat)
-    lmat = shear_matrix(*g_local)
-    li = np.linalg.inv(lmat)
+    # the local shear after the deconvolution: S (its target at S^-1 k), or
+    # S^-1 for the fixnoise field (after S^2 before it)
+    local = si if fixnoise else smat
+    li = np.linalg.inv(local)
     qx = li[0, 0] * kx + li[0, 1] * ky
     qy = li[1, 0] * kx + li[1, 1] * ky
     tq = gaussian_transform(qx * qx + qy * qy, sigma)
+    tq = np.where(tq >= band, tq, 0.0)
     if n % 2 == 0:
         tq[n // 2, :] = 0.0
         tq[:, n // 2] = 0.0
@@ -179,15 +200,17 @@ def sheared_field(field, pixel, sigma, g, g_local, tile, margin, reach, dg, rota
         cut = np.stack([pf[c[1] + pad - n // 2:c[1] + pad - n // 2 + n,
                            c[0] + pad - n // 2:c[0] + pad - n // 2 + n] for c in ct])
         psf = embed(pixel.image(xt[:, 0] + 1.0, xt[:, 1] + 1.0), n) + wings
-        if rotate:
-            psf = np.rot90(psf, k=-1, axes=(1, 2))
+        cut = cut * win
+        if fixnoise:
+            psf = turn(psf)
+            cut = resample(cut, smat @ smat, n // 2, n)
         psf /= psf.sum(axis=(1, 2), keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
             p_hat = sfft.rfft2(_centred(psf))
-            d_hat = np.where(np.abs(p_hat) > 1e-12, sfft.rfft2(_centred(cut * win)) / p_hat, 0.0)
+            d_hat = np.where(np.abs(p_hat) > 1e-12, sfft.rfft2(_centred(cut)) / p_hat, 0.0)
         phase = np.exp(1j * (kx[None] * r[:, 0, None, None] + ky[None] * r[:, 1, None, None]))
         j = np.roll(sfft.irfft2(d_hat * tq * phase, s=(n, n)), (n // 2, n // 2), axis=(1, 2))
-        total = resample(j, lmat, half_lo, tile)
+        total = resample(j, local, half_lo, tile)
         for (y0, x0), t in zip(group, total):
             h = min(tile, ny - y0)
             w = min(tile, nx - x0)
@@ -196,7 +219,7 @@ def sheared_field(field, pixel, sigma, g, g_local, tile, margin, reach, dg, rota
 
 
 def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach=8, bad=None,
-                  noise_tile=32):
+                  band=1e-4):
     """The five metacalibration images of a whole (background-subtracted) image.
 
     Parameters
@@ -208,7 +231,8 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
         Target sigma (pixels).
     dg : float
     noise : ndarray (ny, nx), optional
-        White noise of the image's sigma (fixnoise).
+        White noise of the image's sigma (fixnoise: sheared with the sky,
+        see the module's notes).
     tile : int
         Output tile side (pixels): the PSF is taken constant over a tile.
     margin : int
@@ -219,10 +243,8 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
         tile; output pixels within it of a bad pixel are set NaN.
     bad : ndarray of bool (ny, nx), optional
         Bad pixels.
-    noise_tile : int
-        Tile side of the fixnoise field (:func:`sheared_field`): the added
-        noise moves against the galaxies by up to 2 dg noise_tile / sqrt(2)
-        pixels between the +dg and -dg images.
+    band : float
+        Band limit of the target's transform (:func:`sheared_field`).
 
     Returns
     -------
@@ -242,10 +264,10 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=256, margin=8, reach
     out = {}
     for name in SHEARS:
         g = shear_steps(dg)[name]
-        res = sheared_field(img, pixel, sigma, g, g, tile, margin, reach, dg)
+        res = sheared_field(img, pixel, sigma, g, tile, margin, reach, dg, band=band)
         if noise is not None:
-            res += sheared_field(noise, pixel, sigma, g, (-g[0], -g[1]), noise_tile, margin,
-                                 reach, dg, rotate=True, chunk=64)
+            res += sheared_field(noise, pixel, sigma, g, tile, margin, reach, dg,
+                                 fixnoise=True, band=band)
         res = res.astype(np.float32)
         # NaN where the source pixel is bad or off the image
         si = np.linalg.inv(shear_matrix(*g))
@@ -307,7 +329,7 @@ def metadetect(image, pixel, sigma, cfg, find_cfg, measure_cfg, noise=None, mask
     work = img - back.level
     nz = None if noise is None else np.asarray(noise, dtype=float) * back.sigma
     images = metacal_image(work, pixel, sigma, cfg.dg, noise=nz, tile=tile, margin=cfg.margin,
-                           reach=cfg.margin, bad=bad)
+                           reach=cfg.margin, bad=bad, band=cfg.band)
     # the sheared images are background-subtracted: detection and measurement
     # take the sky as 0 and the noise sigma as the original's (ksb-measure's
     # annulus sky, a clipped mode, jumps by a fraction of the noise between

@@ -308,6 +308,57 @@ def test_whole_image_is_galsims_sheared_scene():
         assert np.nanmax(d) < 3e-4 * ref.max(), name
 
 
+def test_whole_image_fixnoise_has_the_turned_noise_power():
+    """metadetect's fixnoise: on each of the five images its transfer power is
+    the image's turned by 90 degrees, |T(k)|^2 / |P(S R k)|^2, so that the
+    two noises' sum has no spin-2 part (the PSF's anisotropy and the shear's
+    cancel).  Checked on the response to one pixel at the field centre."""
+    n, dg = 129, 0.01
+    pix = constant_pixel_psf(unit(draw(galsim.Gaussian(fwhm=3.5).shear(g1=0.12, g2=-0.08), 25)))
+    sigma = mc.target_sigma(pix.coef[0], dg)
+    delta = np.zeros((n, n))
+    delta[n // 2, n // 2] = 1.0
+    img = md.metacal_image(delta, pix, sigma, dg, tile=256)
+    fix = md.metacal_image(np.zeros((n, n)), pix, sigma, dg, noise=delta, tile=256)
+    box = np.s_[n // 2 - 24:n // 2 + 25, n // 2 - 24:n // 2 + 25]
+
+    def power(im, turned=False):
+        a = np.nan_to_num(np.asarray(im, dtype=float))[box]
+        return np.abs(np.fft.fft2(md.turn(a) if turned else a))
+
+    for name in mc.SHEARS:
+        want, got = power(img[name], turned=True), power(fix[name])
+        assert np.abs(got - want).max() < 1e-3 * want.max(), name          # measured 1e-4
+        assert np.abs(got - power(img[name])).max() > 0.3 * want.max()     # not the unturned
+    # and the fixnoise follows the shear: its +dg image is not the unsheared one turned
+    assert np.abs(power(fix["1p"]) - power(img["noshear"], turned=True)).max() > \
+        0.02 * power(img["noshear"]).max()                                  # measured 0.06
+
+
+def test_whole_image_fixnoise_moves_with_the_sky():
+    """The fixnoise field is sheared about the field centre with the galaxies:
+    near a corner, far from the centre, the +dg and -dg images' noise
+    mapped back to the unsheared frame is nearly the same realisation."""
+    from scipy import ndimage
+
+    n, dg = 512, 0.01
+    pix = constant_pixel_psf(unit(draw(GAUSS, 25)))
+    sigma = mc.target_sigma(pix.coef[0], dg)
+    noise = np.random.default_rng(4).normal(size=(n, n))
+    out = md.metacal_image(np.zeros((n, n)), pix, sigma, dg, noise=noise, tile=128)
+    c = mc.field_centre((n, n))
+    yy, xx = np.mgrid[40:100, 40:100].astype(float)          # ~250 px from the centre
+
+    def back(name):
+        s = mc.shear_matrix(*mc.shear_steps(dg)[name])
+        q = s @ np.stack([xx.ravel() - c[0], yy.ravel() - c[1]])
+        return ndimage.map_coordinates(np.nan_to_num(out[name]), [q[1] + c[1], q[0] + c[0]],
+                                       order=3)
+
+    a, b = back("1p"), back("1m")
+    assert np.corrcoef(a, b)[0, 1] > 0.99   # measured 0.997; the turned tiles of 45afa2e: 0.62
+
+
 def test_unshear_positions_inverts_the_fields_shear_about_its_centre():
     """--positions fixed: a catalogue point at c + S (x - c) goes back to x."""
     from ksb import schema
