@@ -25,7 +25,10 @@ Three PSF families: ``round`` (Kolmogorov, 0.7"), ``optics`` (Kolmogorov x
 an OpticalPSF with astigmatism and coma), ``varying`` (an anisotropy
 varying across the field).  Errors: bootstrap over the pairs.  Prints one
 table per PSF family with the paper's tensor and scalar estimators and the
-calibrated one side by side; ``--json`` writes the numbers.
+calibrated ones side by side (``metacal``: ksb-metacal's stamps, each
+object's detection kept from the unsheared image; ``metadetect``: the whole
+image sheared and detected again on each of the five, which the detection's
+and the blends' response needs); ``--json`` writes the numbers.
 """
 
 import argparse
@@ -45,7 +48,11 @@ OPTICS = {"lam_over_diam": 0.12, "astig1": 0.15, "astig2": -0.1, "coma1": 0.1,
           "obscuration": 0.3}
 
 #: estimator -> keys of (g1, g2) in its JSON summary
-ESTIMATORS = {"tensor": ("g1", "g2"), "scalar": ("g1s", "g2s"), "metacal": ("g1", "g2")}
+ESTIMATORS = {"tensor": ("g1", "g2"), "scalar": ("g1s", "g2s"), "metacal": ("g1", "g2"),
+              "metadetect": ("g1", "g2")}
+
+#: calibrated estimator -> (ksb-metacal's options, file stem)
+CALIBRATED = {"metacal": ((), "mcal"), "metadetect": (("--mode", "image"), "mdet")}
 
 
 def varying(n, e0=(0.04, -0.02)):
@@ -87,18 +94,21 @@ def run_field(workdir, spec, args):
     s = chain.run_chain(workdir, spec, peaks=peaks, shear_args=args.shear_args.split())
     p = s["paths"]
     out = {"tensor": s, "scalar": s}
-    if "metacal" in args.estimators:
-        mcal = os.path.join(workdir, "mcal.fits")
+    for est, (options, stem) in CALIBRATED.items():
+        if est not in args.estimators:
+            continue
+        mcal = os.path.join(workdir, f"{stem}.fits")
         st, _ = chain.run_tool(metacal_cli.main, [p["image"], p["shapes"], p["psf"], "-o", mcal,
-                                                  "-q", "--seed", "1", *args.metacal_args.split()])
-        assert st == 0, "ksb-metacal failed"
+                                                  "-q", "--seed", "1", *options,
+                                                  *args.metacal_args.split()])
+        assert st == 0, f"ksb-metacal failed ({est})"
         st, text = chain.run_tool(shear_cli.main, [mcal, p["psf"], "-o",
-                                                   os.path.join(workdir, "shear_mcal.fits"),
+                                                   os.path.join(workdir, f"shear_{stem}.fits"),
                                                    "-q", "--calibration", "metacal",
                                                    *args.shear_args.split(),
                                                    *args.calib_args.split()])
-        assert st == 0, "ksb-shear --calibration metacal failed"
-        out["metacal"] = json.loads(text)
+        assert st == 0, f"ksb-shear --calibration metacal failed ({est})"
+        out[est] = json.loads(text)
     if not args.keep:
         for path in p.values():
             if path.endswith("image.fits") and os.path.exists(path):
@@ -193,14 +203,14 @@ def print_table(results, args, stream=sys.stdout):
     print(f"shear bias: +-g = ({g[0]:+.3f}, {g[1]:+.3f}) pairs x {args.pairs}, {args.n}^2 "
           f"fields, layout {args.layout}, "
           f"noise {args.noise:g} ADU; errors: bootstrap over pairs", file=stream)
-    print(f"{'PSF':8s} {'estimator':9s} {'m1':>16s} {'m2':>16s} {'c1':>16s} {'c2':>16s}"
+    print(f"{'PSF':8s} {'estimator':10s} {'m1':>16s} {'m2':>16s} {'c1':>16s} {'c2':>16s}"
           f"{'alpha1':>15s} {'alpha2':>15s} {'ngal':>8s}", file=stream)
     for name, res in results.items():
         for est, r in res.items():
             def f(key, w=16, p=4, r=r):
                 v, e = r.get(key, np.nan), r.get(key + "_err", np.nan)
                 return f"{v:+.{p}f}+-{e:.{p}f}".rjust(w)
-            print(f"{name:8s} {est:9s} {f('m1')} {f('m2')} {f('c1', p=5)} {f('c2', p=5)}"
+            print(f"{name:8s} {est:10s} {f('m1')} {f('m2')} {f('c1', p=5)} {f('c2', p=5)}"
                   f"{f('alpha1', 15, 3)}{f('alpha2', 15, 3)} {r['ngal']:8d}", file=stream)
 
 
@@ -208,7 +218,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="bias", description=__doc__.splitlines()[0])
     ap.add_argument("--psf", nargs="*", default=["round", "optics", "varying"],
                     help="PSF families (round optics varying)")
-    ap.add_argument("--estimators", nargs="*", default=["tensor", "scalar", "metacal"])
+    ap.add_argument("--estimators", nargs="*", default=["tensor", "scalar", "metacal"],
+                    choices=tuple(ESTIMATORS),
+                    help="the paper's tensor and scalar estimators; metacal = ksb-metacal's "
+                         "stamps (--mode stamp); metadetect = its whole sheared images, "
+                         "detected again (--mode image)")
     ap.add_argument("--n", type=int, default=2048, help="image side (pixels)")
     ap.add_argument("--npairs", type=int, default=2000, help="ring pairs of galaxies per field")
     ap.add_argument("--nstars", type=int, default=250)
