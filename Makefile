@@ -37,7 +37,7 @@ help:
 	@echo "make validation - docs/validation-table.md: the table beside the paper's, checks"
 	@echo "make bench-metacal - ksb-metacal galaxies/s on one core, GalSim peer"
 	@echo "make bench-psfpix - ksb-psffit's pixel PSF model vs PSFEx, both vs the true PSF"
-	@echo "make bias   - m, c, alpha of the paper's estimators and the calibrated one (BIAS_ARGS=...)"
+	@echo "make bias   - m, c, alpha of the paper's estimators and the calibrated ones, metacal and metadetect (BIAS_ARGS=...)"
 	@echo "make clean  - remove $(WORK)/ (the demo, grids and benchmarks)"
 
 ifdef NO_INSTALL

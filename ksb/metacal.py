@@ -113,9 +113,10 @@ class MetacalConfig(Config):
                                 "the sheared frequencies", gt=0.0, le=1000.0)
     p_max: float = param(0.5, "", "the target's transform stays below |P(k)| wherever "
                          "|P(k)| < p_max (noise not amplified there)", gt=0.0, le=1.0)
-    fixnoise: bool = param(True, "", "add a noise image through the same operations, rotated "
-                           "by 90 degrees (cancels the anisotropy of the sheared noise; "
-                           "doubles the noise variance)")
+    fixnoise: bool = param(True, "", "add a noise image whose correlation is the sheared "
+                           "image noise's turned by 90 degrees (cancels the anisotropy of the "
+                           "sheared noise; doubles the noise variance; --mode image: it is "
+                           "sheared with the sky, so it stays in place at every galaxy)")
     margin: int = param(8, "pix", "stamp margin around the measurement box (the reach of "
                         "the deconvolution kernel; with --mode image also the taper of the "
                         "tiles)", ge=2, le=1000)

@@ -13,7 +13,7 @@ Simulations the field uses to test shear estimators at the 10^-3 level
 * **90-degree ring pairs** inside each field (every galaxy also appears
   turned by 90 degrees).
 * **blended fields** (``--layout groups``, the default): 2048^2 fields with
-  the galaxies in groups of three within 7 pixels (blends), the positions
+  the galaxies in groups (blends; by default pairs 12 pixels apart), the positions
   sheared with the sky about each group's centre, stars on a locus, sky
   not subtracted; ``--layout random`` puts the galaxies anywhere (sheared
   about the field centre: galaxies far from it then move across the noise
@@ -218,7 +218,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="bias", description=__doc__.splitlines()[0])
     ap.add_argument("--psf", nargs="*", default=["round", "optics", "varying"],
                     help="PSF families (round optics varying)")
-    ap.add_argument("--estimators", nargs="*", default=["tensor", "scalar", "metacal"],
+    ap.add_argument("--estimators", nargs="*",
+                    default=["tensor", "scalar", "metacal", "metadetect"],
                     choices=tuple(ESTIMATORS),
                     help="the paper's tensor and scalar estimators; metacal = ksb-metacal's "
                          "stamps (--mode stamp); metadetect = its whole sheared images, "
