@@ -215,3 +215,36 @@ def test_metacal_cli_errors(chain_field, tmp_path, capsys):
     status, _ = chain.run_tool(metacal_cli.main, [paths["image"], paths["shapes"], paths["psf"],
                                                   "-o", out, "-q", "--dg", "0"])
     assert status == 2
+
+
+@pytest.mark.slow
+def test_metadetect_recovers_the_shear_of_a_noise_free_pair(tmp_path):
+    """ksb-metacal --mode image (metadetect) through the whole chain: a +-g
+    pair of noise-free isolated fields, the same galaxies, each field
+    detected again on its five sheared images; m from the pair (measured
+    +0.0020, +0.0009 here; +0.002, +0.005 with two pairs of 1024^2)."""
+    g = (0.02, -0.02)
+    est = {}
+    for sign in (+1, -1):
+        d = tmp_path / ("p" if sign > 0 else "m")
+        d.mkdir()
+        spec = gf.FieldSpec(n=768, npairs=110, nstars=60, g1=sign * g[0], g2=sign * g[1],
+                            noise=0.05, seed=5, cell=40)
+        p = chain.run_chain(str(d), spec)["paths"]
+        mcal = str(d / "mdet.fits")
+        status, _ = chain.run_tool(metacal_cli.main, [p["image"], p["shapes"], p["psf"], "-o",
+                                                      mcal, "-q", "--seed", "1",
+                                                      "--mode", "image"])
+        assert status == 0
+        status, out = chain.run_tool(shear_cli.main, [mcal, p["psf"], "-o",
+                                                      str(d / "shear.fits"), "-q",
+                                                      "--calibration", "metacal"])
+        assert status == 0
+        s = json.loads(out)
+        assert s["ngal"] > 150
+        est[sign] = np.array([s["g1"], s["g2"]])
+    m = (est[+1] - est[-1]) / (2.0 * np.array(g)) - 1.0
+    c = 0.5 * (est[+1] + est[-1])
+    print(f"metadetect noise-free m = {m}, c = {c}")
+    assert np.all(np.abs(m) < 0.01), m
+    assert np.all(np.abs(c) < 1e-3), c            # measured 2e-4, 1e-4
