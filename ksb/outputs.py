@@ -20,7 +20,8 @@
   written (two runs at once).
 * :func:`clean_stale` -- every run that writes into a directory first
   removes the stale temporaries of this pattern there: those of a process
-  of this host that no longer exists.  Those of other hosts (a shared file
+  of this host that no longer exists (or is a zombie: exited, not yet
+  reaped).  Those of other hosts (a shared file
   system) are left alone: whether their process lives cannot be told.
 """
 
@@ -66,6 +67,24 @@ def temp_prefix(path):
     return f".{name}.{_host()}-{os.getpid()}-"
 
 
+def _zombie(pid):
+    """Whether ``pid`` has exited but not been reaped (state Z in /proc, Linux).
+
+    A process killed with its parent (``kill -9`` to make's process group)
+    stays a zombie until init reaps it, and in a container whose first
+    process reaps late that can outlast the next run; it writes nothing any
+    more, so its temporaries are stale.  False where /proc cannot tell.
+    """
+    try:
+        with open(f"/proc/{int(pid)}/stat", "rb") as fh:
+            stat = fh.read()
+    except (OSError, ValueError):
+        return False
+    # "pid (command) state ...": the command may hold spaces and parentheses
+    end = stat.rfind(b")")
+    return end >= 0 and stat[end + 2:end + 3] == b"Z"
+
+
 def _alive(pid):
     if pid == os.getpid():
         return True
@@ -75,7 +94,7 @@ def _alive(pid):
         return False
     except (PermissionError, OverflowError):
         return True   # another user's process (or not a pid we can ask about)
-    return True
+    return not _zombie(pid)
 
 
 def clean_stale(directory):

@@ -25,6 +25,8 @@ import numpy as np
 import pytest
 from conftest import CHAIN_ARGS, ROOT
 
+from ksb import outputs
+
 FIELDS = ("psf1/s1/1", "psf1/s3/1")
 PRODUCTS = ("image.fits", "peaks.fits", "shapes.fits", "psf.fits", "shear.fits", "shear.json")
 
@@ -55,11 +57,8 @@ TEMP = re.compile(r"^\..*\.[0-9a-f]{8}-(?P<pid>\d+)-\w{8}\.tmp$")
 
 
 def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
+    """A live process (a zombie of an earlier kill is not one)."""
+    return outputs._alive(pid)
 
 
 def _text(path):

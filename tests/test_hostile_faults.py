@@ -198,6 +198,32 @@ def test_two_processes_writing_one_output_at_once(tmp_path):
     assert os.listdir(tmp_path) == ["same.fits"]
 
 
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc (Linux)")
+def test_a_zombies_temporaries_are_stale(tmp_path):
+    """fault-zombie: a writer killed with its parent stays a zombie until it is
+    reaped (late, in a container whose first process reaps late); it writes
+    nothing more, so the next run removes its temporary file."""
+    import time
+
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0)
+    try:
+        for _ in range(200):        # until the child has exited (not reaped: no wait)
+            with open(f"/proc/{pid}/stat", "rb") as fh:
+                if fh.read().rsplit(b")", 1)[1][1:2] == b"Z":
+                    break
+            time.sleep(0.01)
+        os.kill(pid, 0)             # the kernel still has it
+        assert not outputs._alive(pid)
+        stale = tmp_path / f".peaks.fits.{outputs._host()}-{pid}-abcdefgh.tmp"
+        stale.write_bytes(b"half a file")
+        assert outputs.clean_stale(str(tmp_path)) == [stale.name]
+    finally:
+        os.waitpid(pid, 0)
+    assert outputs._alive(os.getppid()) and not outputs._zombie(os.getpid())
+
+
 def test_the_failure_record_is_written_atomically(tmp_path, monkeypatch, capsys):
     """fault-failure-record: KSB_FAILURE_FILE is written through a temporary name; one
     that cannot be written (no such directory) costs the run nothing."""
