@@ -180,8 +180,7 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
     si = np.linalg.inv(smat)
     # the local shear after the deconvolution: S (its target at S^-1 k), or
     # S^-1 for the fixnoise field (after S^2 before it)
-    local = si if fixnoise else smat
-    li = np.linalg.inv(local)
+    local, li = (si, smat) if fixnoise else (smat, si)
     qx = li[0, 0] * kx + li[0, 1] * ky
     qy = li[1, 0] * kx + li[1, 1] * ky
     tq = gaussian_transform(qx * qx + qy * qy, sigma)

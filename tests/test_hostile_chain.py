@@ -56,11 +56,6 @@ def _kill_when(p, ready, timeout=600):
 TEMP = re.compile(r"^\..*\.[0-9a-f]{8}-(?P<pid>\d+)-\w{8}\.tmp$")
 
 
-def _alive(pid):
-    """A live process (a zombie of an earlier kill is not one)."""
-    return outputs._alive(pid)
-
-
 def _text(path):
     with open(path) as fh:
         return fh.read()
@@ -130,7 +125,8 @@ def test_kill_9_at_several_points_then_rerun(chain_reference, tmp_path):
                 continue
             for n in names:
                 m = TEMP.match(n)
-                if m and _alive(int(m["pid"])):
+                # a zombie of an earlier kill is not a live writer
+                if m and outputs._alive(int(m["pid"])):
                     return True
         return False
 

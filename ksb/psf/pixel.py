@@ -64,8 +64,8 @@ class PixelConfig(Config):
     side: int = param(None, "pix", "side of the pixel PSF model (odd); default: 12 r_h of the "
                       "stellar locus, odd, within 15..41", ge=5, le=101, name="pix_side")
     order: int = param(2, "", "order of the polynomial in (x, y) of every model pixel "
-                       "(PSFEx: 2); lowered until every term has 8 fitted stars",
-                       ge=0, le=4, name="pix_order")
+                       f"(PSFEx: 2); lowered until every term has {STARS_PER_TERM} fitted "
+                       "stars", ge=0, le=4, name="pix_order")
     reserve: float = param(0.2, "", "fraction of the stars reserved for validation (not "
                            "fitted)", ge=0.0, lt=0.9, name="pix_reserve")
     clip: float = param(4.0, "sigma", "reject stars whose reduced chi^2 lies more than this "
