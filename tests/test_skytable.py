@@ -16,29 +16,35 @@ import numpy as np
 import pytest
 
 from ksb.cli import report, skytable
+from ksb.experiments.skytable import build
 from ksb.fits import write_image, write_table
 from ksb.paper import SHEARS_SKYMAKER
 
-SHEAR_COLUMNS = ("g1", "g2", "g1_scalar", "g2_scalar", "weight", "weight_scalar")
-
 
 def make_field(grid, p, k, i, g_true, g_meas, n=50, seed=0):
-    """One field dir and its catalogue: weighted mean of the estimates = g_meas."""
+    """One field dir and its catalogue: weighted mean of the estimates = g_meas.
+
+    With g_meas = {"metacal": (g1, g2)} the field is the calibrated estimate's
+    (shear_metacal.fits, .json); else the paper's tensor and scalar (shear.*).
+    """
     rng = np.random.default_rng(seed)
     d = os.path.join(grid, f"psf{p}", f"s{k}", i)
     c = os.path.join(grid, "cat", f"s{k}", i)
     os.makedirs(d, exist_ok=True)
     os.makedirs(c, exist_ok=True)
-    t = np.zeros(n, dtype=[(name, "f8") for name in SHEAR_COLUMNS])
+    calibrated = "metacal" in g_meas
+    columns = {"metacal": ("g1", "g2", "weight")} if calibrated else \
+        {"tensor": ("g1", "g2", "weight"), "scalar": ("g1_scalar", "g2_scalar", "weight_scalar")}
+    t = np.zeros(n, dtype=[(name, "f8") for cols in columns.values() for name in cols])
     w = rng.uniform(1, 3, n)
-    for est, (c1, c2, cw) in {"tensor": ("g1", "g2", "weight"),
-                              "scalar": ("g1_scalar", "g2_scalar", "weight_scalar")}.items():
+    for est, (c1, c2, cw) in columns.items():
         noise = rng.normal(0, 0.2, (n, 2))
         noise -= (noise * w[:, None]).sum(0) / w.sum()  # weighted mean exactly zero
         t[c1], t[c2] = g_meas[est][0] + noise[:, 0], g_meas[est][1] + noise[:, 1]
         t[cw] = w
-    write_table(os.path.join(d, "shear.fits"), t)
-    with open(os.path.join(d, "shear.json"), "w") as fh:
+    base = "shear_metacal" if calibrated else "shear"
+    write_table(os.path.join(d, f"{base}.fits"), t)
+    with open(os.path.join(d, f"{base}.json"), "w") as fh:
         fh.write(json.dumps({"nobj": 2 * n, "ngal": n, "g1": 0.0, "g2": 0.0, "g1err": 0.0,
                              "g2err": 0.0, "g1s": 0.0, "g2s": 0.0, "g1serr": 0.0,
                              "g2serr": 0.0}) + "\n")
@@ -114,6 +120,42 @@ def test_table_errors_are_one_line(grid, capsys):
     assert len(err) == 1 and err[0].endswith("shear.fits: no such file (is the grid complete? "
                                              "make grid)")
     assert not os.path.exists(out)
+
+
+def calibrated_grid(path, offsets):
+    """Shears 2 and 3 of PSF_1, image I measured high by offsets[I] (relative) in both."""
+    g = str(path)
+    for k, gt in ((2, (0.03, 0.05)), (3, (0.25, 0.2))):
+        for i, d in offsets.items():
+            make_field(g, 1, k, i, gt, {"metacal": (gt[0] * (1 + d), gt[1] * (1 + d))},
+                       n=400, seed=k)  # the same weights in every image: equal sums
+    return g
+
+
+def test_the_calibrated_median_resamples_images_not_galaxies(tmp_path):
+    """All the cells share their galaxies, so their shape noise is common:
+    image 1 high by 2 % and image 2 low by 2 % in every cell give a median of
+    0, and a median that is +2, 0 or -2 % as the images are drawn (1, 1),
+    (1, 2) or (2, 2): an error of 2 / sqrt(2) %.  A bootstrap of the galaxies
+    per cell would not see it; here it would be their scatter (0.2 per galaxy)."""
+    g = calibrated_grid(tmp_path / "grid", {"1": 0.02, "2": -0.02})
+    t = build(g, ["1"], ["2", "3"], ["1", "2"], nboot=2000, seed=3, tag="metacal")
+    med, err = t.medians["1"]
+    assert abs(med) < 1e-9
+    assert err == pytest.approx(2 / np.sqrt(2), rel=0.05)
+    out = os.path.join(g, "table_metacal.md")
+    assert skytable.main([g, "-o", out, "--tag", "metacal", "--psfs", "1", "--shears", "2 3",
+                          "--reals", "1 2", "--nboot", "10", "-q"]) == 0
+    assert "both components, per cent: PSF_1 +0.00 +- 1." in Path(out).read_text()
+
+
+def test_a_ring_twin_is_drawn_with_its_image(tmp_path):
+    """Twins that cancel (+2 and -2 %, +1 and -1 %): every draw of the pairs gives
+    a median of 0; drawn one by one they would scatter."""
+    g = calibrated_grid(tmp_path / "grid", {"1": 0.02, "1r": -0.02, "2": 0.01, "2r": -0.01})
+    t = build(g, ["1"], ["2", "3"], ["1", "2", "1r", "2r"], nboot=200, tag="metacal")
+    assert t.medians["1"][1] < 1e-9
+    assert abs(t.medians["1"][0]) < 1e-9
 
 
 def test_report_reads_the_catalogue_shear(grid, capsys):

@@ -140,6 +140,68 @@ def ring_gain(cell_tables, reals):
     return out
 
 
+def strong_shears(gtrue, shears):
+    """The shears of the calibrated table's summary: |g| >= 0.02 (the paper's six)."""
+    return [k for k in shears if np.hypot(*gtrue[k]) >= 0.02]
+
+
+def _relative_median(g, gtrue, strong):
+    """Median of 100 (g - g_true) / g_true over ``strong`` and both components."""
+    return np.median([100 * (g[k][j] - gtrue[k][j]) / gtrue[k][j]
+                      for k in strong if k in g for j in (0, 1)])
+
+
+def median_errors(cell_tables, gtrue, psfs, strong, nboot=200, seed=1):
+    """Per PSF the median relative error of the calibrated estimate and its error.
+
+    The error resamples the images, not the galaxies: every cell of a grid
+    holds the same galaxies (image I of every PSF and shear is made from the
+    catalogue of seed I, sheared), so their shape noise is common to all the
+    cells, and a galaxy bootstrap per cell, which treats the cells as
+    independent, would miss it.  One draw of the images (with replacement)
+    serves every cell; an image and its ring twin (I, Ir) are drawn together.
+
+    Parameters
+    ----------
+    cell_tables : dict (psf, shear) -> {real: table}
+    gtrue : dict shear -> (g1, g2)
+    psfs, strong : sequence
+        The PSFs, and the shears of the median (:func:`strong_shears`).
+    nboot : int
+        Draws of the images.
+    seed : int
+
+    Returns
+    -------
+    dict psf -> (median, error)
+        Per cent.
+    """
+    units = sorted({i.rstrip("r") for tables in cell_tables.values() for i in tables})
+    sums = {}  # (p, k) -> (units, 3): sum w g1, sum w g2, sum w
+    for (p, k), tables in cell_tables.items():
+        s = np.zeros((len(units), 3))
+        for i, table in tables.items():
+            (_, g, w), = estimator_arrays(table)
+            s[units.index(i.rstrip("r"))] += [*(g * w[:, None]).sum(axis=0), w.sum()]
+        sums[p, k] = s
+    draws = np.random.default_rng(seed).integers(0, len(units), (nboot, len(units)))
+    counts = np.stack([np.bincount(d, minlength=len(units)) for d in draws])
+    out = {}
+    for p in psfs:
+        cells = [k for k in strong if (p, k) in sums]
+        if not cells:
+            continue
+        med = _relative_median({k: sums[p, k][:, :2].sum(0) / sums[p, k][:, 2].sum()
+                                for k in cells}, gtrue, cells)
+        boot = []
+        for c in counts:
+            tot = {k: c @ sums[p, k] for k in cells}
+            boot.append(_relative_median({k: v[:2] / v[2] for k, v in tot.items() if v[2] > 0},
+                                         gtrue, cells))
+        out[p] = (med, float(np.std(boot, ddof=1)))
+    return out
+
+
 @dataclass
 class SkyTable:
     """The numbers of one table: what :func:`write` writes.
@@ -156,6 +218,8 @@ class SkyTable:
         Galaxies used per arcmin^2 and the stars' r_h (pix), first shear.
     gain : dict or None
         :func:`ring_gain`.
+    medians : dict or None
+        :func:`median_errors` (the calibrated table only).
     names : tuple of str
         The estimators (the paper's scalar and tensor, or the calibrated one).
     status : list of ksb.experiments.grid.FieldStatus
@@ -172,6 +236,7 @@ class SkyTable:
     gain: dict
     status: list = ()
     names: tuple = ("scalar", "tensor")
+    medians: dict = None
 
     @property
     def left_out(self):
@@ -239,8 +304,13 @@ def build(grid, psfs, shears, reals, nboot=200, seed=1, tag="", log=None, skip_f
                 rh_star[p] = rh
         if log:
             log(f"PSF_{p} done")
+    names = names or ("scalar", "tensor")
+    medians = None
+    if names == tuple(name for name, *_ in CALIBRATED):
+        medians = median_errors(cell_tables, gtrue, psfs, strong_shears(gtrue, shears),
+                                nboot, seed)
     return SkyTable(psfs, shears, reals, gtrue, cells, density, rh_star,
-                    ring_gain(cell_tables, reals), status, names or ("scalar", "tensor"))
+                    ring_gain(cell_tables, reals), status, names, medians)
 
 
 def markdown(t, tag=""):
@@ -268,14 +338,14 @@ def markdown(t, tag=""):
     if t.left_out:
         note += (f"\n{layout.summarize(t.status)} (listed in failures{'_' * bool(tag)}{tag}"
                  ".csv).\n")
-    if t.names == tuple(name for name, *_ in CALIBRATED):
-        strong = [k for k in t.shears if np.hypot(*t.gtrue[k]) >= 0.02]
-        med = {p: np.median([100 * (t.cells[p, k]["metacal"][j] - t.gtrue[k][j])
-                             / t.gtrue[k][j] for k in strong if (p, k) in t.cells
-                             for j in (0, 1)]) for p in t.psfs}
+    if t.medians:
+        strong = strong_shears(t.gtrue, t.shears)
         note += (f"\nMedian relative error over the {len(strong)} strong shears (|g| >= 0.02), "
-                 "both components, per cent: " + ", ".join(f"PSF_{p} {v:+.2f}"
-                                                           for p, v in med.items()) + ".\n")
+                 "both components, per cent: " + ", ".join(
+                     f"PSF_{p} {v:+.2f} +- {e:.2f}" for p, (v, e) in t.medians.items())
+                 + ".  The errors resample the images, one draw for every cell (a ring "
+                 "twin with its image): all the cells are made of the same galaxies, so "
+                 "their shape noise is common to every PSF and shear.\n")
     if t.gain:
         note += ("\nRing pairs (from this grid: images 1, 2 and their 90-degree twins): "
                  + "; ".join(f"{name}: rms per image {v[0]:.4f}, per pair {v[1]:.4f}, so a "
