@@ -166,6 +166,9 @@ def run_family(name, args, log):
         log(f"# {name} pair {k + 1}/{args.pairs}: {line}")
     out = {}
     for est in args.estimators:
+        if not args.pairs:  # --pairs 0: the alpha pairs alone
+            out[est] = {"ngal": 0}
+            continue
         gp, gm = np.array(results[est]["gp"]), np.array(results[est]["gm"])
         vals, errs = bootstrap(np.stack([gp, gm], axis=1), lambda v: m_and_c(v[:, 0], v[:, 1], g))
         out[est] = {"m1": vals[0], "m2": vals[1], "c1": vals[2], "c2": vals[3],
@@ -198,7 +201,8 @@ def run_family(name, args, log):
     return out
 
 
-def print_table(results, args, stream=sys.stdout):
+def print_table(results, args, stream=None):
+    stream = stream or sys.stdout  # looked up when called (a test's or a pipe's stdout)
     g = tuple(args.g)
     print(f"shear bias: +-g = ({g[0]:+.3f}, {g[1]:+.3f}) pairs x {args.pairs}, {args.n}^2 "
           f"fields, layout {args.layout}, "
@@ -229,7 +233,8 @@ def main(argv=None):
     ap.add_argument("--nstars", type=int, default=250)
     ap.add_argument("--nsat", type=int, default=10, help="saturated stars per field")
     ap.add_argument("--cell", type=int, default=26, help="grid cell (isolated layout), pixels")
-    ap.add_argument("--pairs", type=int, default=4, help="+-g field pairs per PSF family")
+    ap.add_argument("--pairs", type=int, default=4,
+                    help="+-g field pairs per PSF family (0: only the --alpha pairs)")
     ap.add_argument("--g", type=float, nargs=2, default=[0.02, 0.02])
     ap.add_argument("--noise", type=float, default=4.0, help="pixel noise sigma (ADU)")
     ap.add_argument("--gal-mag", type=float, nargs=2, default=[20.5, 24.0])
