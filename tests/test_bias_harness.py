@@ -18,10 +18,13 @@ TRUE = {"tensor": (0.05, -0.03, 0.002, -0.001, 0.1),
 
 
 @pytest.fixture
-def fake_chain(monkeypatch):
+def fields(monkeypatch):
+    """The fields run: a list of (workdir, seed) per call of the fake chain."""
     monkeypatch.setattr(bias, "psf_family", lambda name, n, e_psf=(0.0, 0.0): ("psf", e_psf))
+    calls = []
 
     def run_field(workdir, spec, args):
+        calls.append((workdir, spec.seed))
         e = np.array(spec.psf[1])
         n = np.random.default_rng(spec.seed).normal(0, 0.01, 2)  # a pair's own noise
         out = {}
@@ -31,31 +34,59 @@ def fake_chain(monkeypatch):
             out[est] = {k1: g[0], k2: g[1], "ngal": 100}
         return out
     monkeypatch.setattr(bias, "run_field", run_field)
+    return calls
 
 
-def args(*extra):
-    return ["--psf", "round", "--estimators", "tensor", "metacal", "--workdir", "unused",
-            *extra]
+def run(tmp_path, *extra, name="bias.json"):
+    out = tmp_path / name
+    rc = bias.main(["--psf", "round", "--estimators", "tensor", "metacal", "--workdir",
+                    str(tmp_path / "work"), "--json", str(out), *extra])
+    return rc, (json.loads(out.read_text())["results"]["round"] if rc == 0 else None)
 
 
-def test_m_c_and_alpha_from_the_pairs(fake_chain, tmp_path, capsys):
-    out = tmp_path / "bias.json"
-    assert bias.main(args("--pairs", "3", "--alpha", "0.05", "--alpha-pairs", "2",
-                          "--json", str(out))) == 0
-    res = json.loads(out.read_text())["results"]["round"]
+def test_m_c_and_alpha_from_the_pairs(fields, tmp_path, capsys):
+    rc, res = run(tmp_path, "--pairs", "3", "--alpha", "0.05", "--alpha-pairs", "2")
+    assert rc == 0
     for est, (m1, m2, c1, c2, alpha) in TRUE.items():
         r = res[est]
         assert [r["m1"], r["m2"]] == pytest.approx([m1, m2], abs=1e-12)
         # c: the pairs' noise does not cancel in (g+ + g-) / 2
         assert [r["c1"], r["c2"]] == pytest.approx([c1, c2], abs=0.02)
         assert [r["alpha1"], r["alpha2"]] == pytest.approx([alpha, alpha], abs=1e-12)
-        assert r["m1_err"] > 0 or m1 == m2  # errors from three pairs
+        assert r["pairs"] == 3 and r["alpha_pairs"] == 2
     text = capsys.readouterr().out
-    assert "round    tensor" in text and "+0.100+-" in text
+    assert "pairs x 3," in text and "round    tensor" in text and "+0.100+-" in text
 
 
-def test_alpha_pairs_alone(fake_chain, capsys):
+def test_alpha_pairs_alone(fields, tmp_path, capsys):
     """--pairs 0: no +-g pairs, only the PSF leakage."""
-    assert bias.main(args("--pairs", "0", "--alpha", "0.1", "--alpha-pairs", "2")) == 0
+    assert run(tmp_path, "--pairs", "0", "--alpha", "0.1", "--alpha-pairs", "2")[0] == 0
     line = [r for r in capsys.readouterr().out.splitlines() if r.startswith("round    metacal ")]
     assert line and "-0.020+-" in line[0] and "+nan" in line[0]  # alpha, and m not measured
+
+
+def test_shards_combine_to_the_whole_run(fields, tmp_path):
+    """Pairs 0-1 and 2-3 run apart (two tasks of a job array) and combined give
+    the run of pairs 0-3, bit for bit; a rerun runs no field again."""
+    pairs = ["--alpha", "0.05", "--alpha-pairs"]
+    _, whole = run(tmp_path / "a", "--pairs", "4", *pairs, "4")
+    n_whole = len(fields)
+    assert run(tmp_path, "--pairs", "2", *pairs, "2")[0] == 0
+    assert run(tmp_path, "--pairs", "2", "--first-pair", "2", *pairs, "2")[0] == 0
+    assert len(fields) == 2 * n_whole
+    # the same pairs, seed for seed
+    assert sorted(s for w, s in fields[n_whole:]) == sorted(s for w, s in fields[:n_whole])
+    rc, combined = run(tmp_path, "--combine", "--alpha", "0.05", name="c.json")
+    assert rc == 0 and len(fields) == 2 * n_whole
+    assert combined == whole
+    assert run(tmp_path, "--pairs", "4", *pairs, "4")[1] == whole
+    assert len(fields) == 2 * n_whole  # every pair's record reused
+
+
+def test_pairs_of_other_settings_are_refused(fields, tmp_path, capsys):
+    assert run(tmp_path, "--pairs", "1")[0] == 0
+    capsys.readouterr()
+    assert run(tmp_path, "--pairs", "1", "--noise", "2")[0] == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("bias: error: ") and "(noise)" in err[0]
+    assert "use another --workdir" in err[0]

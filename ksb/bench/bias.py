@@ -29,6 +29,14 @@ calibrated ones side by side (``metacal``: ksb-metacal's stamps, each
 object's detection kept from the unsheared image; ``metadetect``: the whole
 image sheared and detected again on each of the five, which the detection's
 and the blends' response needs); ``--json`` writes the numbers.
+
+Each pair is recorded (``WORKDIR/pairs/<family>_g<K>.json``, ``_a<K>`` for
+an alpha pair) once both its fields are done, and a run reuses the records
+of its pairs: a killed run resumes where it stopped, and a large run can be
+cut into shards (``--first-pair K --pairs N``: pairs K .. K + N - 1, seeds
+seed + 1000 K), e.g. the tasks of a cluster's job array, whose records
+``--combine`` makes into one table.  A record of other settings (noise,
+shear, layout, ...) in the work directory is an error, not mixed in.
 """
 
 import argparse
@@ -39,6 +47,8 @@ import time
 
 import numpy as np
 
+from .. import provenance
+from ..errors import InputError
 from ..cli import metacal as metacal_cli
 from ..cli import shear as shear_cli
 from ..testing import chain
@@ -142,69 +152,133 @@ def m_and_c(gp, gm, g):
     return np.concatenate([m, 0.5 * (gp + gm)])
 
 
+#: the options that make a pair what it is (its record is reused only with the same)
+IDENTITY = ("n", "npairs", "nstars", "nsat", "cell", "noise", "gal_mag", "bulge_fraction",
+            "layout", "positions", "group_size", "group_radius", "truth_peaks", "shear_args",
+            "metacal_args", "calib_args", "seed", "estimators")
+
+
+def settings(args, kind):
+    """What a pair of ``kind`` ("g": +-g, "a": +-e_psf) depends on, as a dict."""
+    out = {key: getattr(args, key) for key in IDENTITY}
+    out["g" if kind == "g" else "alpha"] = list(args.g) if kind == "g" else args.alpha
+    return out
+
+
+def pair_path(args, name, kind, k):
+    return os.path.join(args.workdir, "pairs", f"{name}_{kind}{k}.json")
+
+
+def read_pair(path, args, kind):
+    """A pair's record, or None; a record of other settings is an error."""
+    if not os.path.exists(path):
+        return None
+    with open(path) as fh:
+        rec = json.load(fh)
+    if rec["settings"] != json.loads(json.dumps(settings(args, kind))):
+        mine = json.loads(json.dumps(settings(args, kind)))
+        diff = sorted(k for k in mine if rec["settings"].get(k) != mine[k])
+        raise InputError(f"a pair run with other settings ({', '.join(diff)}): use another "
+                         "--workdir", path)
+    return rec
+
+
+def run_pair(name, kind, k, args, log):
+    """One +-g (kind "g") or +-e_psf (kind "a") pair: {"+": {est: [e1, e2, ngal]}, "-": ...}.
+
+    Its record (``WORKDIR/pairs/<family>_<kind><k>.json``, written when both
+    fields are done) is reused when it exists: a run killed halfway resumes,
+    and shards of the pairs run apart (``--first-pair``) combine.
+    """
+    path = pair_path(args, name, kind, k)
+    rec = read_pair(path, args, kind)
+    if rec is not None:
+        return rec
+    g, e = tuple(args.g), args.alpha
+    seed = args.seed + 1000 * k + (500 if kind == "a" else 0)
+    rec = {"settings": settings(args, kind), "version": provenance.version()}
+    for sign, key in ((+1, "+"), (-1, "-")):
+        if kind == "g":
+            spec = spec_for(args, psf_family(name, args.n), (sign * g[0], sign * g[1]), seed)
+            tag = f"{name}_{k}_{'p' if sign > 0 else 'm'}"
+        else:
+            spec = spec_for(args, psf_family(name, args.n, (sign * e, sign * e)), (0.0, 0.0),
+                            seed)
+            tag = f"{name}_a{k}_{'p' if sign > 0 else 'm'}"
+        res = run_field(os.path.join(args.workdir, tag), spec, args)
+        rec[key] = {est: [*_estimates(res, est)[0].tolist(), _estimates(res, est)[1]]
+                    for est in args.estimators}
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as fh:
+        json.dump(rec, fh)
+    os.replace(tmp, path)
+    return rec
+
+
+def pairs_of(name, kind, args, log):
+    """The records of this run's pairs (running the missing ones), or with
+    ``--combine`` every record of the family in the work directory."""
+    if args.combine:
+        pre = f"{name}_{kind}"
+        ks = sorted(int(f[len(pre):-5]) for f in os.listdir(os.path.join(args.workdir, "pairs"))
+                    if f.startswith(pre) and f.endswith(".json") and f[len(pre):-5].isdigit()) \
+            if os.path.isdir(os.path.join(args.workdir, "pairs")) else []
+        return [read_pair(pair_path(args, name, kind, k), args, kind) for k in ks]
+    count = args.pairs if kind == "g" else args.alpha_pairs
+    g = tuple(args.g)
+    recs = []
+    for k in range(args.first_pair, args.first_pair + count):
+        rec = run_pair(name, kind, k, args, log)
+        recs.append(rec)
+        if kind == "g":
+            m = {est: [(rec["+"][est][j] - rec["-"][est][j]) / (2 * g[j]) - 1 for j in (0, 1)]
+                 for est in args.estimators}
+            line = "  ".join(f"{est} m=({v[0]:+.4f},{v[1]:+.4f})" for est, v in m.items())
+            log(f"# {name} pair {k + 1 - args.first_pair}/{count}: {line}")
+        else:
+            log(f"# {name} alpha pair {k + 1 - args.first_pair}/{count} done")
+    return recs
+
+
 def run_family(name, args, log):
     """+-g pairs (and +-e_psf pairs with --alpha) for one PSF family."""
     g = tuple(args.g)
-    results = {est: {"gp": [], "gm": [], "ngal": []} for est in args.estimators}
-    for k in range(args.pairs):
-        seed = args.seed + 1000 * k
-        pair = {}
-        for sign in (+1, -1):
-            gs = (sign * g[0], sign * g[1])
-            spec = spec_for(args, psf_family(name, args.n), gs, seed)
-            pair[sign] = run_field(os.path.join(args.workdir, f"{name}_{k}_{'p' if sign > 0 else 'm'}"),
-                                   spec, args)
-        for est in args.estimators:
-            gp, n1 = _estimates(pair[+1], est)
-            gm, n2 = _estimates(pair[-1], est)
-            results[est]["gp"].append(gp)
-            results[est]["gm"].append(gm)
-            results[est]["ngal"].append(n1 + n2)
-        line = "  ".join(f"{est} m=({(results[est]['gp'][-1][0] - results[est]['gm'][-1][0]) / (2 * g[0]) - 1:+.4f},"
-                         f"{(results[est]['gp'][-1][1] - results[est]['gm'][-1][1]) / (2 * g[1]) - 1:+.4f})"
-                         for est in args.estimators)
-        log(f"# {name} pair {k + 1}/{args.pairs}: {line}")
     out = {}
+    recs = pairs_of(name, "g", args, log)
     for est in args.estimators:
-        if not args.pairs:  # --pairs 0: the alpha pairs alone
-            out[est] = {"ngal": 0}
+        if not recs:  # --pairs 0: the alpha pairs alone
+            out[est] = {"ngal": 0, "pairs": 0}
             continue
-        gp, gm = np.array(results[est]["gp"]), np.array(results[est]["gm"])
+        gp = np.array([r["+"][est][:2] for r in recs])
+        gm = np.array([r["-"][est][:2] for r in recs])
         vals, errs = bootstrap(np.stack([gp, gm], axis=1), lambda v: m_and_c(v[:, 0], v[:, 1], g))
         out[est] = {"m1": vals[0], "m2": vals[1], "c1": vals[2], "c2": vals[3],
                     "m1_err": errs[0], "m2_err": errs[1], "c1_err": errs[2], "c2_err": errs[3],
-                    "ngal": int(np.sum(results[est]["ngal"])), "gp": gp.tolist(),
-                    "gm": gm.tolist()}
+                    "ngal": int(sum(r["+"][est][2] + r["-"][est][2] for r in recs)),
+                    "pairs": len(recs), "gp": gp.tolist(), "gm": gm.tolist()}
     if args.alpha:
         e = args.alpha
-        al = {est: {"cp": [], "cm": []} for est in args.estimators}
-        for k in range(args.alpha_pairs):
-            seed = args.seed + 500 + 1000 * k
-            pair = {}
-            for sign in (+1, -1):
-                spec = spec_for(args, psf_family(name, args.n, (sign * e, sign * e)), (0.0, 0.0),
-                                seed)
-                pair[sign] = run_field(os.path.join(args.workdir,
-                                                    f"{name}_a{k}_{'p' if sign > 0 else 'm'}"),
-                                       spec, args)
-            for est in args.estimators:
-                al[est]["cp"].append(_estimates(pair[+1], est)[0])
-                al[est]["cm"].append(_estimates(pair[-1], est)[0])
-            log(f"# {name} alpha pair {k + 1}/{args.alpha_pairs} done")
+        recs = pairs_of(name, "a", args, log)
         for est in args.estimators:
-            cp, cm = np.array(al[est]["cp"]), np.array(al[est]["cm"])
+            if not recs:
+                continue
+            cp = np.array([r["+"][est][:2] for r in recs])
+            cm = np.array([r["-"][est][:2] for r in recs])
             vals, errs = bootstrap(np.stack([cp, cm], axis=1),
                                    lambda v: (np.nanmean(v[:, 0], axis=0)
                                               - np.nanmean(v[:, 1], axis=0)) / (2.0 * e))
             out[est].update(alpha1=vals[0], alpha2=vals[1], alpha1_err=errs[0],
-                            alpha2_err=errs[1])
+                            alpha2_err=errs[1], alpha_pairs=len(recs))
     return out
 
 
 def print_table(results, args, stream=None):
     stream = stream or sys.stdout  # looked up when called (a test's or a pipe's stdout)
     g = tuple(args.g)
-    print(f"shear bias: +-g = ({g[0]:+.3f}, {g[1]:+.3f}) pairs x {args.pairs}, {args.n}^2 "
+    counts = sorted({r.get("pairs", 0) for res in results.values() for r in res.values()})
+    pairs = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+    print(f"shear bias: +-g = ({g[0]:+.3f}, {g[1]:+.3f}) pairs x {pairs}, {args.n}^2 "
           f"fields, layout {args.layout}, "
           f"noise {args.noise:g} ADU; errors: bootstrap over pairs", file=stream)
     print(f"{'PSF':8s} {'estimator':10s} {'m1':>16s} {'m2':>16s} {'c1':>16s} {'c2':>16s}"
@@ -235,6 +309,13 @@ def main(argv=None):
     ap.add_argument("--cell", type=int, default=26, help="grid cell (isolated layout), pixels")
     ap.add_argument("--pairs", type=int, default=4,
                     help="+-g field pairs per PSF family (0: only the --alpha pairs)")
+    ap.add_argument("--first-pair", type=int, default=0,
+                    help="run pairs K .. K + pairs - 1 (their seeds: seed + 1000 K): a shard "
+                         "of a larger run, e.g. one task of a cluster's job array")
+    ap.add_argument("--combine", action="store_true",
+                    help="run nothing: the table from every pair recorded in --workdir "
+                         "(WORKDIR/pairs/*.json, each written when its two fields are done; "
+                         "a run reuses the records of its pairs, so a killed run resumes)")
     ap.add_argument("--g", type=float, nargs=2, default=[0.02, 0.02])
     ap.add_argument("--noise", type=float, default=4.0, help="pixel noise sigma (ADU)")
     ap.add_argument("--gal-mag", type=float, nargs=2, default=[20.5, 24.0])
@@ -253,7 +334,8 @@ def main(argv=None):
                          "sheared about its own centre only), 'auto' = fixed for the grid "
                          "layout, sheared otherwise")
     ap.add_argument("--group-size", type=int, default=2)
-    ap.add_argument("--group-radius", type=float, default=6.0, help="pixels (half the separation of a pair)")
+    ap.add_argument("--group-radius", type=float, default=6.0,
+                    help="pixels (half the separation of a pair)")
     ap.add_argument("--truth-peaks", action="store_true",
                     help="positions from the truth (adaptive moments) instead of ksb-findpeaks")
     ap.add_argument("--alpha", type=float, default=0.0,
@@ -272,10 +354,16 @@ def main(argv=None):
     def log(msg):
         print(f"{msg}  [{time.time() - t0:.0f} s]", file=sys.stderr, flush=True)
 
-    results = {name: run_family(name, args, log) for name in args.psf}
+    try:
+        results = {name: run_family(name, args, log) for name in args.psf}
+    except InputError as exc:
+        print(f"bias: error: {exc}", file=sys.stderr)
+        return 2
     print_table(results, args)
     print(f"total {time.time() - t0:.0f} s", flush=True)
-    if args.json:
-        with open(args.json, "w") as fh:
+    if args.json:  # atomic: the shards of a job array may write it at once
+        tmp = f"{args.json}.{os.getpid()}.tmp"
+        with open(tmp, "w") as fh:
             json.dump({"args": vars(args), "results": results}, fh, indent=1)
+        os.replace(tmp, args.json)
     return 0
