@@ -90,3 +90,24 @@ def test_pairs_of_other_settings_are_refused(fields, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("bias: error: ") and "(noise)" in err[0]
     assert "use another --workdir" in err[0]
+
+
+def test_the_real_chain_records_its_pairs(tmp_path, capsys, monkeypatch):
+    """One small +-g pair through the whole chain (GalSim fields, ksb-findpeaks ..
+    ksb-shear, ksb-metacal): its record holds both fields' estimates, and a
+    second run takes them from it without rendering anything."""
+    argv = ["--psf", "round", "--n", "512", "--npairs", "40", "--nstars", "40", "--nsat", "0",
+            "--layout", "grid", "--cell", "32", "--pairs", "1", "--estimators", "tensor",
+            "metacal", "--workdir", str(tmp_path / "work")]
+    assert bias.main(argv) == 0
+    first = capsys.readouterr().out
+    rec = json.loads((tmp_path / "work" / "pairs" / "round_g0.json").read_text())
+    for est in ("tensor", "metacal"):
+        (gp1, gp2, n1), (gm1, gm2, n2) = rec["+"][est], rec["-"][est]
+        assert n1 > 50 and n2 > 50
+        assert gp1 > gm1 and gp2 > gm2  # +g reads higher than -g: the shear is seen
+    def no_field(*args):
+        raise AssertionError("a recorded pair was run again")
+    monkeypatch.setattr(bias, "run_field", no_field)
+    assert bias.main(argv) == 0
+    assert capsys.readouterr().out.splitlines()[:-1] == first.splitlines()[:-1]  # but "total"
