@@ -55,7 +55,7 @@ def test_m_c_and_alpha_from_the_pairs(fields, tmp_path, capsys):
         assert [r["alpha1"], r["alpha2"]] == pytest.approx([alpha, alpha], abs=1e-12)
         assert r["pairs"] == 3 and r["alpha_pairs"] == 2
     text = capsys.readouterr().out
-    assert "pairs x 3," in text and "round    tensor" in text and "+0.100+-" in text
+    assert "pairs x 3, +-e_psf = 0.05 pairs x 2," in text and "round    tensor" in text and "+0.100+-" in text
 
 
 def test_alpha_pairs_alone(fields, tmp_path, capsys):

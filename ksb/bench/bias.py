@@ -278,7 +278,10 @@ def print_table(results, args, stream=None):
     g = tuple(args.g)
     counts = sorted({r.get("pairs", 0) for res in results.values() for r in res.values()})
     pairs = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
-    print(f"shear bias: +-g = ({g[0]:+.3f}, {g[1]:+.3f}) pairs x {pairs}, {args.n}^2 "
+    acounts = sorted({r.get("alpha_pairs", 0) for res in results.values() for r in res.values()})
+    alpha = (f", +-e_psf = {args.alpha:g} pairs x {acounts[-1]}" if args.alpha and acounts
+             else "")
+    print(f"shear bias: +-g = ({g[0]:+.3f}, {g[1]:+.3f}) pairs x {pairs}{alpha}, {args.n}^2 "
           f"fields, layout {args.layout}, "
           f"noise {args.noise:g} ADU; errors: bootstrap over pairs", file=stream)
     print(f"{'PSF':8s} {'estimator':10s} {'m1':>16s} {'m2':>16s} {'c1':>16s} {'c2':>16s}"
