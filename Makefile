@@ -20,7 +20,7 @@ help:
 	@echo "make grid   - the paper's SkyMaker experiment: every field of PSFS x SHEARS x N"
 	@echo "make table  - grid, then the shear table (table.md, table.csv, figures) of it"
 	@echo "make table-pgsmooth - the table with ksb-shear --pg-smooth rg (P^g_smooth)"
-	@echo "make table-metacal - the table with the calibrated estimate (= make table CALIB=metacal)"
+	@echo "make table-metacal - the table with the calibrated estimate (= make table CALIB=metacal; RING=1 cancels the shape noise all cells share)"
 	@echo "make slurm-grid - the grid and table as Slurm job arrays (rerun: only what did not finish)"
 	@echo "make gauss  - the Gaussian experiment of sect. 4 (GAUSS_N=75000, minutes)"
 	@echo "make gauss-quick - the Gaussian experiment with 5000 galaxies (~25 s)"
