@@ -203,17 +203,11 @@ def test_a_zombies_temporaries_are_stale(tmp_path):
     """fault-zombie: a writer killed with its parent stays a zombie until it is
     reaped (late, in a container whose first process reaps late); it writes
     nothing more, so the next run removes its temporary file."""
-    import time
-
     pid = os.fork()
     if pid == 0:
         os._exit(0)
     try:
-        for _ in range(200):        # until the child has exited (not reaped: no wait)
-            with open(f"/proc/{pid}/stat", "rb") as fh:
-                if fh.read().rsplit(b")", 1)[1][1:2] == b"Z":
-                    break
-            time.sleep(0.01)
+        os.waitid(os.P_PID, pid, os.WEXITED | os.WNOWAIT)  # exited, and left unreaped
         os.kill(pid, 0)             # the kernel still has it
         assert not outputs._alive(pid)
         stale = tmp_path / f".peaks.fits.{outputs._host()}-{pid}-abcdefgh.tmp"

@@ -42,15 +42,17 @@ shear, layout, ...) in the work directory is an error, not mixed in.
 import argparse
 import json
 import os
+import re
 import sys
 import time
 
 import numpy as np
 
 from .. import provenance
-from ..errors import InputError
 from ..cli import metacal as metacal_cli
 from ..cli import shear as shear_cli
+from ..errors import InputError
+from ..outputs import atomic_output
 from ..testing import chain
 from ..testing import galsim_shear_fields as gf
 
@@ -175,15 +177,15 @@ def read_pair(path, args, kind):
         return None
     with open(path) as fh:
         rec = json.load(fh)
-    if rec["settings"] != json.loads(json.dumps(settings(args, kind))):
-        mine = json.loads(json.dumps(settings(args, kind)))
+    mine = json.loads(json.dumps(settings(args, kind)))  # as JSON reads it back (lists)
+    if rec["settings"] != mine:
         diff = sorted(k for k in mine if rec["settings"].get(k) != mine[k])
         raise InputError(f"a pair run with other settings ({', '.join(diff)}): use another "
                          "--workdir", path)
     return rec
 
 
-def run_pair(name, kind, k, args, log):
+def run_pair(name, kind, k, args):
     """One +-g (kind "g") or +-e_psf (kind "a") pair: {"+": {est: [e1, e2, ngal]}, "-": ...}.
 
     Its record (``WORKDIR/pairs/<family>_<kind><k>.json``, written when both
@@ -206,13 +208,14 @@ def run_pair(name, kind, k, args, log):
                             seed)
             tag = f"{name}_a{k}_{'p' if sign > 0 else 'm'}"
         res = run_field(os.path.join(args.workdir, tag), spec, args)
-        rec[key] = {est: [*_estimates(res, est)[0].tolist(), _estimates(res, est)[1]]
-                    for est in args.estimators}
+        rec[key] = {}
+        for est in args.estimators:
+            g_est, ngal = _estimates(res, est)
+            rec[key][est] = [*g_est.tolist(), ngal]
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "w") as fh:
-        json.dump(rec, fh)
-    os.replace(tmp, path)
+    with atomic_output(path) as tmp:
+        with open(tmp, "w") as fh:
+            json.dump(rec, fh)
     return rec
 
 
@@ -220,16 +223,16 @@ def pairs_of(name, kind, args, log):
     """The records of this run's pairs (running the missing ones), or with
     ``--combine`` every record of the family in the work directory."""
     if args.combine:
-        pre = f"{name}_{kind}"
-        ks = sorted(int(f[len(pre):-5]) for f in os.listdir(os.path.join(args.workdir, "pairs"))
-                    if f.startswith(pre) and f.endswith(".json") and f[len(pre):-5].isdigit()) \
-            if os.path.isdir(os.path.join(args.workdir, "pairs")) else []
+        found = re.compile(rf"{re.escape(name)}_{kind}(\d+)\.json")
+        directory = os.path.dirname(pair_path(args, name, kind, 0))
+        names = os.listdir(directory) if os.path.isdir(directory) else []
+        ks = sorted(int(m[1]) for m in map(found.fullmatch, names) if m)
         return [read_pair(pair_path(args, name, kind, k), args, kind) for k in ks]
     count = args.pairs if kind == "g" else args.alpha_pairs
     g = tuple(args.g)
     recs = []
     for k in range(args.first_pair, args.first_pair + count):
-        rec = run_pair(name, kind, k, args, log)
+        rec = run_pair(name, kind, k, args)
         recs.append(rec)
         if kind == "g":
             m = {est: [(rec["+"][est][j] - rec["-"][est][j]) / (2 * g[j]) - 1 for j in (0, 1)]
@@ -359,14 +362,13 @@ def main(argv=None):
 
     try:
         results = {name: run_family(name, args, log) for name in args.psf}
+        print_table(results, args)
+        print(f"total {time.time() - t0:.0f} s", flush=True)
+        if args.json:  # atomic: the shards of a job array may write it at once
+            with atomic_output(args.json) as tmp:
+                with open(tmp, "w") as fh:
+                    json.dump({"args": vars(args), "results": results}, fh, indent=1)
     except InputError as exc:
         print(f"bias: error: {exc}", file=sys.stderr)
         return 2
-    print_table(results, args)
-    print(f"total {time.time() - t0:.0f} s", flush=True)
-    if args.json:  # atomic: the shards of a job array may write it at once
-        tmp = f"{args.json}.{os.getpid()}.tmp"
-        with open(tmp, "w") as fh:
-            json.dump({"args": vars(args), "results": results}, fh, indent=1)
-        os.replace(tmp, args.json)
     return 0

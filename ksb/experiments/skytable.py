@@ -145,12 +145,6 @@ def strong_shears(gtrue, shears):
     return [k for k in shears if np.hypot(*gtrue[k]) >= 0.02]
 
 
-def _relative_median(g, gtrue, strong):
-    """Median of 100 (g - g_true) / g_true over ``strong`` and both components."""
-    return np.median([100 * (g[k][j] - gtrue[k][j]) / gtrue[k][j]
-                      for k in strong if k in g for j in (0, 1)])
-
-
 def median_errors(cell_tables, gtrue, psfs, strong, nboot=200, seed=1):
     """Per PSF the median relative error of the calibrated estimate and its error.
 
@@ -185,20 +179,22 @@ def median_errors(cell_tables, gtrue, psfs, strong, nboot=200, seed=1):
             s[units.index(i.rstrip("r"))] += [*(g * w[:, None]).sum(axis=0), w.sum()]
         sums[p, k] = s
     draws = np.random.default_rng(seed).integers(0, len(units), (nboot, len(units)))
-    counts = np.stack([np.bincount(d, minlength=len(units)) for d in draws])
+    # row 0: every image once (the table's median); then the draws' counts per image
+    counts = np.vstack([np.ones(len(units)), [np.bincount(d, minlength=len(units))
+                                              for d in draws]])
     out = {}
     for p in psfs:
         cells = [k for k in strong if (p, k) in sums]
         if not cells:
             continue
-        med = _relative_median({k: sums[p, k][:, :2].sum(0) / sums[p, k][:, 2].sum()
-                                for k in cells}, gtrue, cells)
-        boot = []
-        for c in counts:
-            tot = {k: c @ sums[p, k] for k in cells}
-            boot.append(_relative_median({k: v[:2] / v[2] for k, v in tot.items() if v[2] > 0},
-                                         gtrue, cells))
-        out[p] = (med, float(np.std(boot, ddof=1)))
+        rel = []  # (1 + nboot, 2 cells): 100 (g - g_true) / g_true of each draw
+        for k in cells:
+            tot = counts @ sums[p, k]
+            with np.errstate(invalid="ignore", divide="ignore"):  # a cell drawn empty
+                rel += [100 * (tot[:, j] / tot[:, 2] - gtrue[k][j]) / gtrue[k][j]
+                        for j in (0, 1)]
+        med = np.nanmedian(np.stack(rel, axis=1), axis=1)
+        out[p] = (float(med[0]), float(np.std(med[1:], ddof=1)))
     return out
 
 
