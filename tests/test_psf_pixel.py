@@ -87,6 +87,37 @@ def test_fit_to_a_known_psf(field):
     assert abs(model.meta["de1"]) < 4 * model.meta["ede1"] + 1e-4
 
 
+def test_the_model_is_centred_everywhere_whatever_the_stars_start_from(field):
+    """A shift of the model that varies across the field, with the same shift of
+    the stars' registered centres, fits the stars as well as none: the fit
+    alone cannot fix it.  Started from centres off by up to 0.3 pixel at the
+    corners, the model must still be centred at every position and the stars
+    registered at their measured centroids (without the constraint the model
+    kept the start's -0.15 pixel at the corners)."""
+    image, shapes, _, _ = field
+    norm = Normalisation.for_image(image.shape)
+    u, v = norm(shapes["x"], shapes["y"])
+    x = shapes["x"] + 0.15 * (u**2 + v**2)
+    y = shapes["y"] - 0.1 * u * v
+    model, pf = px.fit(image, x, y, norm, px.PixelConfig(side=25, order=2),
+                       rh=float(np.median(shapes["rh"])), rng=np.random.default_rng(0))
+    n = image.shape[0]
+    img = model.image(np.array([40.0, n / 2, n - 40, 40, n - 40]),
+                      np.array([40.0, n / 2, n - 40, n - 40, 40]))
+    off = np.arange(img.shape[-1]) - img.shape[-1] // 2
+    sw = model.meta["weight_sigma"]
+    w = np.exp(-0.5 * (off[:, None] ** 2 + off[None, :] ** 2) / sw**2)
+    cx = (img * w * off[None, :]).sum(axis=(1, 2)) / (img * w).sum(axis=(1, 2))
+    cy = (img * w * off[:, None]).sum(axis=(1, 2)) / (img * w).sum(axis=(1, 2))
+    assert np.abs(cx).max() < 1e-3 and np.abs(cy).max() < 1e-3
+    # the registered centres, against the stars' measured centroids (noise 4 ADU)
+    ex = pf.dx - (shapes["x"] - 1 - np.rint(x - 1))
+    ey = pf.dy - (shapes["y"] - 1 - np.rint(y - 1))
+    fitted = pf.role == px.FITTED
+    assert abs(np.median(ex[fitted])) < 3e-3 and abs(np.median(ey[fitted])) < 3e-3
+    assert np.percentile(np.hypot(ex, ey)[fitted], 75) < 0.02
+
+
 def test_too_few_stars_is_an_input_error(field):
     image, shapes, _, _ = field
     with pytest.raises(px.InputError, match="clean stars"):

@@ -219,8 +219,22 @@ def weighted_shape(img, sigma, iters=30):
 
 
 def _recentre(coef, terms, sigma):
-    """Shift the coefficient images so that the model at u = v = 0 is centred."""
-    centre = coef[terms.index((0, 0))]
+    """Centre the model at every position of the field.
+
+    The constant term (the model at u = v = 0) is shifted to its weighted
+    centroid (Gaussian weight of ``sigma``).  A shift of the model that
+    varies across the field, d(u, v), fits the stars as well as no shift
+    once their registered centres move by the same d (to first order): the
+    fit cannot fix it, and the registration drifts along it (0.06-0.1 pixel
+    at the corners of a field of constant PSF, after the second round).  So
+    every other term loses the part along the gradient of the constant term
+    that carries its weighted first moments, c_t -= a_t dm/dx + b_t dm/dy
+    with a_t, b_t such that its weighted first moments about the middle
+    vanish: those of the model, linear in the terms, then vanish at every
+    (u, v), and its weighted centroid is the middle pixel everywhere.
+    """
+    k0 = terms.index((0, 0))
+    centre = coef[k0]
     m0 = centre / centre.sum()
     n = m0.shape[-1]
     off = np.arange(n, dtype=float) - n // 2
@@ -234,6 +248,15 @@ def _recentre(coef, terms, sigma):
         if abs(sx) + abs(sy) < 1e-8:
             break
     shifted = shift_stamps(coef, np.full(len(coef), dx), np.full(len(coef), dy))
+    w = np.exp(-0.5 * (off[:, None] ** 2 + off[None, :] ** 2) / sigma**2)
+    wx, wy = w * off[None, :], w * off[:, None]
+    gx, gy = (g[0] for g in _gradient(shifted[k0][None]))
+    # first moments of the gradients (2 x 2) and of each term (T x 2)
+    mg = np.array([[(wx * gx).sum(), (wx * gy).sum()], [(wy * gx).sum(), (wy * gy).sum()]])
+    mt = np.stack([(shifted * wx).sum(axis=(1, 2)), (shifted * wy).sum(axis=(1, 2))], axis=1)
+    ab = np.linalg.solve(mg, mt.T).T
+    ab[k0] = 0.0
+    shifted = shifted - ab[:, 0, None, None] * gx - ab[:, 1, None, None] * gy
     return shifted, (dx, dy)
 
 
