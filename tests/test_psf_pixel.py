@@ -118,6 +118,34 @@ def test_the_model_is_centred_everywhere_whatever_the_stars_start_from(field):
     assert np.percentile(np.hypot(ex, ey)[fitted], 75) < 0.02
 
 
+def test_a_field_with_almost_no_noise_is_fitted_as_well_as_a_noisy_one():
+    """Noise 0.05 ADU with the galaxies' light all around: without the
+    model-accuracy floor of the pixel variances the wings outweighed the core
+    by hundreds, some stars' fitted fluxes came out 30-50 % low, and the model
+    was off by 1e-2 in ellipticity and 8e-2 in size; the issue asks 3e-4 and
+    1e-3 everywhere."""
+    psf = gf.kolmogorov()
+    spec = gf.FieldSpec(n=640, npairs=80, nstars=60, psf=psf, seed=5001, noise=0.05, cell=30,
+                        gal_mag=(20.5, 24.0), bulge_fraction=0.3)
+    image, _, truth = gf.render(spec)
+    st = truth[truth["is_star"]]
+    shapes = measure(image, st["x"], st["y"], 2.0, MeasureConfig())
+    model, pf = px.fit(image, shapes["x"], shapes["y"], Normalisation.for_image(image.shape),
+                       px.PixelConfig(), gain=1.0, rh=float(np.median(shapes["rh"])),
+                       rng=np.random.default_rng(0))
+    g = np.linspace(40, 600, 4)
+    x, y = np.meshgrid(g, g)
+    sw = model.meta["weight_sigma"]
+    e, t = px.weighted_shape(model.image(x.ravel(), y.ravel()), sw)
+    true = psf.drawImage(nx=model.side, ny=model.side, scale=spec.pixscale).array
+    et, tt = px.weighted_shape(true[None] / true.sum(), sw)
+    assert np.abs(e - et).max() < 3e-4
+    assert np.abs(t / tt - 1).max() < 1e-3
+    # the fluxes within the model's square: the light outside it is ~1 %
+    assert np.all(np.abs(pf.flux[pf.role == px.FITTED] / st["flux"][pf.role == px.FITTED] - 1)
+                  < 0.03)
+
+
 def test_too_few_stars_is_an_input_error(field):
     image, shapes, _, _ = field
     with pytest.raises(px.InputError, match="clean stars"):

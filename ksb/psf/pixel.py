@@ -78,6 +78,10 @@ class PixelConfig(Config):
                              ge=2.0, le=1000.0, name="pix_sky_width")
     sky_inner: float = 0.0
     pixel_clip: float = 5.0    # pixels deviating by more than this many sigma get no weight
+    # the model's accuracy per pixel, a fraction of the star's peak (a variance floor;
+    # PSFEx's PSF_ACCURACY is the same idea per pixel value): 1e-3, about what the wings
+    # hold (~1e-4 of the flux); at 4 ADU of noise it changes the fit by less than its noise
+    accuracy: float = 1e-3
     niter: int = 3             # register / fit / re-centre rounds
     pad: int = 6               # stamp margin for the sub-pixel shift
 
@@ -510,6 +514,17 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
     flux = None
     pixw = np.ones((n, side, side))
 
+    def _variance(f, model_j):
+        # each pixel's variance (ADU^2): sky, the star's Poisson noise, and
+        # the model's own accuracy, cfg.accuracy of the star's peak.  Without
+        # that floor a field with little noise weights the wings, where the
+        # model is good only to ~1e-4 of the flux, hundreds of times above
+        # the core: a star's fitted flux came out 10 x too low
+        f = f[:, None, None]
+        peak = model_j.max(axis=(1, 2), keepdims=True)
+        return (var0 + np.clip(f * model_j, 0.0, None) / g
+                + (cfg.accuracy * np.clip(f, 0.0, None) * peak) ** 2)
+
     def _snr(f):
         # a star's S/N within the weight: sky and its own Poisson noise
         return f / np.sqrt(4.0 * np.pi * sig_w**2 * var0 + np.clip(f, 0.0, None) / g)
@@ -533,7 +548,7 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
         good = role == FITTED
         good &= flux > 0
         fl = np.where(flux > 0, flux, 1.0)
-        var = (var0 + np.clip(fl[:, None, None] * model_j, 0.0, None) / g) / fl[:, None, None]**2
+        var = _variance(fl, model_j) / fl[:, None, None]**2
         w = pixw / var
         sel = np.flatnonzero(good)
         coef = _fit_pixels((reg / fl[:, None, None])[sel].reshape(len(sel), -1),
@@ -542,7 +557,7 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
         model_j = np.einsum("nt,tij->nij", a, coef)
         model_j /= model_j.sum(axis=(1, 2), keepdims=True)
         # refit each star's flux and centre to the model, clip pixels and stars
-        var_abs = var0 + np.clip(fl[:, None, None] * model_j, 0.0, None) / g
+        var_abs = _variance(fl, model_j)
         f, ex, ey = _flux_shift(reg, model_j, var_abs / pixw.clip(1e-12))
         upd = ok & np.isfinite(f) & (f > 0) & (np.abs(ex) < 1.0) & (np.abs(ey) < 1.0)
         flux = np.where(upd, f, flux)
@@ -570,7 +585,7 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
                 role[out] = REJECTED
 
     reg = _crop(shift_stamps(raw, dx, dy), side)
-    var_abs = var0 + np.clip(flux[:, None, None] * model_j, 0.0, None) / g
+    var_abs = _variance(flux, model_j)
     res = (reg - flux[:, None, None] * model_j) / np.sqrt(var_abs)
     chi2 = (res**2).sum(axis=(1, 2)) / max(side * side - 3, 1)
     e_star, t_star = weighted_shape(reg, sig_w)
