@@ -39,6 +39,7 @@ import numpy as np
 from . import schema
 from .config import Config, param
 from .errors import InputError
+from .flags import NEGEIG, NEGFLUX
 from .selection import select
 
 SHEARS = ("noshear", "1p", "1m", "2p", "2m")
@@ -168,7 +169,13 @@ def galaxy_weights(table, image_shape, selection_cfg, cfg, rh_min, mag_min):
             factors.append(("dpos", 1.0 - ramp(d, t * (1 - 0.5 * f), t * (1 + 0.5 * f))
                             if f else (d <= t).astype(float)))
         if selection_cfg.neighbour:
-            nb = nearest_neighbour(x, y) / rg
+            # a detection whose measurement found no light (flux or an
+            # eigenvalue <= 0: a noise peak) is not a neighbour: its re-found
+            # position jumps between the sheared images (one 12.5 px from a
+            # galaxy in SHEAR_1P was 4.5 px in SHEAR_1M), and the galaxy's
+            # weight with it (m2 = +0.035 on a noise-free pair)
+            lit = (np.asarray(table["flags"]) & (NEGFLUX | NEGEIG)) == 0
+            nb = nearest_neighbour(x, y, among=lit) / rg
             t = selection_cfg.neighbour
             factors.append(("neighbour", ramp(nb, t * (1 - 0.25 * f), t * (1 + 0.25 * f))))
         if snr_min:

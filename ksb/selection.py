@@ -104,18 +104,24 @@ def border_distance(x, y, shape):
     return np.minimum.reduce([x - 0.5, nx + 0.5 - x, y - 0.5, ny + 0.5 - y])
 
 
-def nearest_neighbour(x, y):
+def nearest_neighbour(x, y, among=None):
     """Distance from each object to the nearest other object (inf if alone).
 
     Objects without a finite position are neither neighbours nor measured.
+    ``among`` (bool, optional): only these objects count as neighbours (each
+    object is still measured against them).
     """
     from .neighbours import nearest
     n = len(x)
     d = np.full(n, np.inf)
     ok = np.isfinite(x) & np.isfinite(y)
-    if ok.sum() < 2:
-        return d
-    d[ok], _ = nearest(np.column_stack([x[ok], y[ok]]))  # the nearest other object
+    cand = ok if among is None else ok & np.asarray(among, dtype=bool)
+    pts = np.column_stack([x[cand], y[cand]])
+    if cand.sum() >= 2:
+        d[cand], _ = nearest(pts)  # the nearest other object
+    rest = ok & ~cand
+    if rest.any() and cand.any():
+        d[rest], _ = nearest(pts, np.column_stack([x[rest], y[rest]]))
     return d
 
 

@@ -129,6 +129,22 @@ def test_metacal_shear_recovers_g_with_its_selection_response(select_on):
     np.testing.assert_allclose(table["r11"], 0.5)
 
 
+def test_a_detection_without_light_is_not_a_neighbour():
+    """A noise peak whose measurement failed (an eigenvalue or the flux <= 0)
+    moves between the sheared images as its noise does: counted as a
+    neighbour, it took a galaxy's weight from 6.4 in SHEAR_1P to 0 in
+    SHEAR_1M.  A measured neighbour still cuts."""
+    t = _catalogues((0.0, 0.0), n=4)["noshear"]
+    t["x"], t["y"] = [100.0, 104.0, 500.0, 504.0], [100.0, 100.0, 500.0, 500.0]
+    t["flags"][1] = cal.NEGEIG          # the junk beside galaxy 0
+    sel = SelectionConfig(max_dpos=0.0, border=0.0, neighbour=3.0)
+    cfg = cal.CalibrationConfig()
+    w, counts = cal.galaxy_weights(t, (2000, 2000), sel, cfg, rh_min=2.0, mag_min=None)
+    # 0 keeps its weight; 1 is the junk (flagged); 2 and 3 cut each other (4 px < 3 rg)
+    assert w[0] == 1.0 and w[1] == 0.0 and w[2] == 0.0 and w[3] == 0.0
+    assert counts["neighbour"] == 2
+
+
 @pytest.fixture(scope="module")
 def chain_field(tmp_path_factory):
     d = tmp_path_factory.mktemp("mcal")

@@ -100,6 +100,11 @@ def test_nearest_neighbour_and_positions():
     x = np.array([0.0, 3.0, 10.0, np.nan])
     y = np.array([0.0, 4.0, 0.0, 0.0])
     np.testing.assert_allclose(nearest_neighbour(x, y), [5.0, 5.0, np.hypot(7, 4), np.inf])
+    # only the objects 'among' count as neighbours; every object is measured
+    among = np.array([True, False, True, True])
+    np.testing.assert_allclose(nearest_neighbour(x, y, among=among), [10.0, 5.0, 10.0, np.inf])
+    np.testing.assert_allclose(nearest_neighbour(x, y, among=np.array([True, False, False, True])),
+                               [np.inf, 5.0, 10.0, np.inf])
     t = _table()
     t["x"][0] = np.nan
     t["xin"][0] = 77.0
