@@ -101,6 +101,11 @@ class CalibratedShear:
     counts: dict             # cut -> objects removed (noshear catalogue)
 
 
+#: S/N a detection needs to count as a neighbour of the calibrated estimate's
+#: neighbour cut: the paper's detection threshold (nu > 4, Erben et al. 2001, sect. 5)
+NEIGHBOUR_SNR_MIN = 4.0
+
+
 def smoothstep(z):
     """0 below 0, 1 above 1, 3 z^2 - 2 z^3 between (continuous with its derivative)."""
     z = np.clip(np.nan_to_num(np.asarray(z, dtype=float), nan=-1.0), 0.0, 1.0)
@@ -169,12 +174,14 @@ def galaxy_weights(table, image_shape, selection_cfg, cfg, rh_min, mag_min):
             factors.append(("dpos", 1.0 - ramp(d, t * (1 - 0.5 * f), t * (1 + 0.5 * f))
                             if f else (d <= t).astype(float)))
         if selection_cfg.neighbour:
-            # a detection whose measurement found no light (flux or an
-            # eigenvalue <= 0: a noise peak) is not a neighbour: its re-found
-            # position jumps between the sheared images (one 12.5 px from a
-            # galaxy in SHEAR_1P was 4.5 px in SHEAR_1M), and the galaxy's
-            # weight with it (m2 = +0.035 on a noise-free pair)
-            lit = (np.asarray(table["flags"]) & (NEGFLUX | NEGEIG)) == 0
+            # a neighbour is a detection whose measurement found light above
+            # the detection threshold (flux and eigenvalues > 0, S/N >=
+            # NEIGHBOUR_SNR_MIN): the noise peaks below it are re-found
+            # anywhere on each sheared image (one 12.5 px from a galaxy in
+            # SHEAR_1P was 4.5 px in SHEAR_1M), and a galaxy's weight jumped
+            # with them (6.4 -> 0: m2 = +0.035 on a noise-free pair)
+            lit = (((np.asarray(table["flags"]) & (NEGFLUX | NEGEIG)) == 0)
+                   & (np.nan_to_num(np.asarray(table["snr"], dtype=float)) >= NEIGHBOUR_SNR_MIN))
             nb = nearest_neighbour(x, y, among=lit) / rg
             t = selection_cfg.neighbour
             factors.append(("neighbour", ramp(nb, t * (1 - 0.25 * f), t * (1 + 0.25 * f))))

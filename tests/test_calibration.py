@@ -129,20 +129,25 @@ def test_metacal_shear_recovers_g_with_its_selection_response(select_on):
     np.testing.assert_allclose(table["r11"], 0.5)
 
 
-def test_a_detection_without_light_is_not_a_neighbour():
-    """A noise peak whose measurement failed (an eigenvalue or the flux <= 0)
-    moves between the sheared images as its noise does: counted as a
-    neighbour, it took a galaxy's weight from 6.4 in SHEAR_1P to 0 in
-    SHEAR_1M.  A measured neighbour still cuts."""
-    t = _catalogues((0.0, 0.0), n=4)["noshear"]
-    t["x"], t["y"] = [100.0, 104.0, 500.0, 504.0], [100.0, 100.0, 500.0, 500.0]
-    t["flags"][1] = cal.NEGEIG          # the junk beside galaxy 0
+def test_a_noise_peak_is_not_a_neighbour():
+    """A noise peak (its measurement found no flux, no positive eigenvalues,
+    or S/N below the detection threshold) is re-found anywhere on each
+    sheared image: counted as a neighbour, one took a galaxy's weight from
+    6.4 in SHEAR_1P to 0 in SHEAR_1M.  A measured neighbour still cuts."""
+    t = _catalogues((0.0, 0.0), n=8)["noshear"]
+    t["x"] = [100.0, 104.0, 500.0, 504.0, 900.0, 904.0, 1300.0, 1304.0]
+    t["y"] = 100.0
+    t["flags"][1] = cal.NEGEIG          # junk beside galaxy 0
+    t["snr"][5] = 2.0                   # a peak below the detection threshold beside 4
+    t["snr"][7] = cal.NEIGHBOUR_SNR_MIN  # a faint neighbour at the threshold beside 6
     sel = SelectionConfig(max_dpos=0.0, border=0.0, neighbour=3.0)
-    cfg = cal.CalibrationConfig()
+    cfg = cal.CalibrationConfig(mcal_snr_min=0.0)
     w, counts = cal.galaxy_weights(t, (2000, 2000), sel, cfg, rh_min=2.0, mag_min=None)
-    # 0 keeps its weight; 1 is the junk (flagged); 2 and 3 cut each other (4 px < 3 rg)
-    assert w[0] == 1.0 and w[1] == 0.0 and w[2] == 0.0 and w[3] == 0.0
-    assert counts["neighbour"] == 2
+    # 2 and 3 cut each other (4 px < 3 rg); 0 and 4 keep their weight; 6 is cut
+    assert w[0] == 1.0 and w[4] == 1.0
+    assert w[2] == 0.0 and w[3] == 0.0 and w[6] == 0.0
+    # 2, 3, 5, 6 and 7 (the faint 5 and 7 have a neighbour that counts)
+    assert counts["neighbour"] == 5
 
 
 @pytest.fixture(scope="module")
