@@ -111,3 +111,24 @@ def test_the_real_chain_records_its_pairs(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(bias, "run_field", no_field)
     assert bias.main(argv) == 0
     assert capsys.readouterr().out.splitlines()[:-1] == first.splitlines()[:-1]  # but "total"
+
+
+def test_jitter_isolates_the_grid_and_keeps_the_galaxies():
+    """--jitter 0.5: every object within half a pixel of its cell's centre, so
+    no neighbour is closer than a cell less a pixel (the default jitter lets
+    them come within 12 px); the galaxies themselves are the same."""
+    from scipy.spatial import cKDTree
+
+    from ksb.testing import galsim_shear_fields as gf
+
+    base = dict(n=320, npairs=20, nstars=10, cell=26, seed=5, noise=4.0)
+    _, _, near = gf.render(gf.FieldSpec(**base))
+    _, _, iso = gf.render(gf.FieldSpec(**base, jitter=0.5))
+    for name in ("mag", "flux", "hlr", "pair", "is_star"):
+        np.testing.assert_array_equal(near[name], iso[name])
+    xy = np.column_stack([iso["x"], iso["y"]])
+    assert np.all(np.abs((xy - 0.5) % 26 - 13) <= 0.5)
+    d_iso = cKDTree(xy).query(xy, k=2)[0][:, 1]
+    d_near = cKDTree(np.column_stack([near["x"], near["y"]])).query(
+        np.column_stack([near["x"], near["y"]]), k=2)[0][:, 1]
+    assert d_iso.min() >= 25.0 and d_near.min() < 20.0

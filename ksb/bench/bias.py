@@ -97,7 +97,8 @@ def spec_for(args, psf, g, seed):
                         group_radius=args.group_radius,
                         shear_positions=(args.layout != "grid" if args.positions == "auto"
                                          else args.positions == "sheared"),
-                        shear_stars=args.positions == "sheared", cell=args.cell)
+                        shear_stars=args.positions == "sheared", cell=args.cell,
+                        jitter=getattr(args, "jitter", None))
 
 
 def run_field(workdir, spec, args):
@@ -163,6 +164,8 @@ IDENTITY = ("n", "npairs", "nstars", "nsat", "cell", "noise", "gal_mag", "bulge_
 def settings(args, kind):
     """What a pair of ``kind`` ("g": +-g, "a": +-e_psf) depends on, as a dict."""
     out = {key: getattr(args, key) for key in IDENTITY}
+    if getattr(args, "jitter", None) is not None:   # (records from before --jitter stay valid)
+        out["jitter"] = args.jitter
     out["g" if kind == "g" else "alpha"] = list(args.g) if kind == "g" else args.alpha
     return out
 
@@ -276,6 +279,13 @@ def run_family(name, args, log):
     return out
 
 
+def _layout_detail(args):
+    if args.layout != "grid":
+        return ""
+    jitter = getattr(args, "jitter", None)
+    return f" (cell {args.cell}" + (f", jitter {jitter:g}" if jitter is not None else "") + ")"
+
+
 def print_table(results, args, stream=None):
     stream = stream or sys.stdout  # looked up when called (a test's or a pipe's stdout)
     g = tuple(args.g)
@@ -285,7 +295,7 @@ def print_table(results, args, stream=None):
     alpha = (f", +-e_psf = {args.alpha:g} pairs x {acounts[-1]}" if args.alpha and acounts
              else "")
     print(f"shear bias: +-g = ({g[0]:+.3f}, {g[1]:+.3f}) pairs x {pairs}{alpha}, {args.n}^2 "
-          f"fields, layout {args.layout}, "
+          f"fields, layout {args.layout}{_layout_detail(args)}, "
           f"noise {args.noise:g} ADU; errors: bootstrap over pairs", file=stream)
     print(f"{'PSF':8s} {'estimator':10s} {'m1':>16s} {'m2':>16s} {'c1':>16s} {'c2':>16s}"
           f"{'alpha1':>15s} {'alpha2':>15s} {'ngal':>8s}", file=stream)
@@ -313,6 +323,11 @@ def main(argv=None):
     ap.add_argument("--nstars", type=int, default=250)
     ap.add_argument("--nsat", type=int, default=10, help="saturated stars per field")
     ap.add_argument("--cell", type=int, default=26, help="grid cell (isolated layout), pixels")
+    ap.add_argument("--jitter", type=float, default=None,
+                    help="grid layout: the galaxies and stars placed within +-jitter pixels of "
+                         "their cell's centre (default cell / 2 - 6: neighbours as close as "
+                         "12 px, inside the weight of the larger galaxies; 0.5 isolates them "
+                         "by a cell, for tests of the numerics)")
     ap.add_argument("--pairs", type=int, default=4,
                     help="+-g field pairs per PSF family (0: only the --alpha pairs)")
     ap.add_argument("--first-pair", type=int, default=0,

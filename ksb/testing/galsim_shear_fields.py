@@ -60,6 +60,8 @@ class FieldSpec:
     saturate: float = None            # clip pixels at this (ADU)
     header_saturate: bool = True      # write SATURATE in the header
     cell: int = 26                    # grid cell size (one object per cell)
+    jitter: float = None              # grid: offsets from the cell centres within +-jitter
+                                      # (default cell / 2 - 6)
     nsat_stars: int = 0               # extra bright stars (star_mag[0] - 3 .. - 1.5)
     seed: int = 1
     layout: str = "grid"              # "grid": one object per cell; "random": uniform
@@ -125,7 +127,7 @@ def render(spec):
             raise ConfigError(f"{need} objects do not fit in {len(cells)} cells: raise n or "
                               "lower cell")
         order = rng.permutation(len(cells))[:need]
-        jit = spec.cell / 2 - 6
+        jit = spec.cell / 2 - 6 if spec.jitter is None else spec.jitter
         xy = np.array([cells[k] for k in order], dtype=float) * spec.cell + spec.cell / 2 + 0.5
         xy += rng.uniform(-jit, jit, size=xy.shape)
     if spec.shear_positions and (spec.g1 or spec.g2):
