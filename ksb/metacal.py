@@ -117,6 +117,11 @@ class MetacalConfig(Config):
                            "image noise's turned by 90 degrees (cancels the anisotropy of the "
                            "sheared noise; doubles the noise variance; --mode image: it is "
                            "sheared with the sky, so it stays in place at every galaxy)")
+    subtract_stars: bool = param(True, "", "--mode stamp: subtract PSFMODEL's stars (the "
+                                 "pixel model's fitted and reserved stars, drawn by the model "
+                                 "with its wings) before the galaxies are sheared: a star's "
+                                 "light does not shear with the sky behind it (the stars "
+                                 "themselves are measured on the image as it is)")
     margin: int = param(8, "pix", "stamp margin around the measurement box (the reach of "
                         "the deconvolution kernel; with --mode image also the taper of the "
                         "tiles)", ge=2, le=1000)

@@ -189,6 +189,30 @@ def test_metacal_cli_writes_five_catalogues(chain_field):
     assert len(t) == summary["ngal"] and {"r11", "weight", "g1"} <= set(t.dtype.names)
 
 
+def test_the_stars_are_subtracted_before_the_galaxies_are_sheared(chain_field):
+    """--subtract-stars (default): the galaxies are measured on the image without
+    PSFMODEL's stars; the stars themselves, and so RHTARGET, as without it."""
+    paths, d = chain_field
+    outs = {}
+    for flag in ("--subtract-stars", "--no-subtract-stars"):
+        outs[flag] = str(d / f"mcal{flag}.fits")
+        st, _ = chain.run_tool(metacal_cli.main, [paths["image"], paths["shapes"], paths["psf"],
+                                                  "-o", outs[flag], "-q", flag])
+        assert st == 0
+    a, ha = fitsio.read(outs["--subtract-stars"], ext="NOSHEAR", header=True)
+    b, hb = fitsio.read(outs["--no-subtract-stars"], ext="NOSHEAR", header=True)
+    np.testing.assert_array_equal(a["id"], b["id"])
+    stars = np.isin(a["id"], fitsio.read(paths["psf"], ext="PIXSTARS")["id"])
+    assert stars.sum() >= 20
+    for col in ("e1", "e2", "rh", "flux"):   # (to rounding: batched in other groups)
+        np.testing.assert_allclose(a[col][stars], b[col][stars], rtol=1e-12, atol=1e-15)
+    assert ha["RHTARGET"] == pytest.approx(hb["RHTARGET"], rel=1e-12)
+    gal = ~stars & (a["flags"] == 0) & (b["flags"] == 0)
+    assert np.any(a["e1"][gal] != b["e1"][gal])
+    # the change is the stars' light: small for most galaxies
+    assert np.median(np.abs(a["flux"][gal] / b["flux"][gal] - 1)) < 0.01
+
+
 def test_positions_fixed_puts_the_sheared_catalogues_on_the_unsheared_frame(chain_field):
     """--positions sheared: the catalogues' x, y move with the field sheared about its
     centre, by dg r (~3 px at the corners of 640^2); --positions fixed maps them back:

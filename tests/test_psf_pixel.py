@@ -146,6 +146,34 @@ def test_a_field_with_almost_no_noise_is_fitted_as_well_as_a_noisy_one():
                   < 0.03)
 
 
+def test_star_image_draws_the_stars_where_they_are(field):
+    """The fitted stars drawn by the model (core moved to each fitted centre,
+    wings continued) remove the stars' light from the image: within 3 pixels
+    of each centre the residual is < 1 % of the peak, and a wrong sub-pixel
+    centre (the shift's sign turned) leaves ten times more."""
+    image, shapes, _, spec = field
+    model, pf = px.fit(image, shapes["x"], shapes["y"], Normalisation.for_image(image.shape),
+                       px.PixelConfig(), rh=float(np.median(shapes["rh"])),
+                       rng=np.random.default_rng(0))
+    use = pf.role == px.FITTED
+    x, y = shapes["x"][use], shapes["y"][use]
+    args = (image.shape, model, x, y, pf.flux[use])
+    drawn = px.star_image(*args, pf.dx[use], pf.dy[use])
+    wrong = px.star_image(*args, -pf.dx[use], -pf.dy[use])
+    ix, iy = np.rint(x - 1).astype(int), np.rint(y - 1).astype(int)
+    off = np.arange(-3, 4)
+    yy, xx = iy[:, None, None] + off[None, :, None], ix[:, None, None] + off[None, None, :]
+    data = image[yy, xx] - spec.sky
+    peak = data.max(axis=(1, 2))
+    res = np.abs(data - drawn[yy, xx]).max(axis=(1, 2)) / peak
+    res_wrong = np.abs(data - wrong[yy, xx]).max(axis=(1, 2)) / peak
+    bright = pf.flux[use] > np.median(pf.flux[use])      # above the noise
+    assert np.median(res[bright]) < 0.01
+    assert np.median(res_wrong[bright]) > 10 * np.median(res[bright])
+    # nothing is drawn where there is no star
+    assert drawn[:5, :5].max() < 1e-3 * peak.min()
+
+
 def test_too_few_stars_is_an_input_error(field):
     image, shapes, _, _ = field
     with pytest.raises(px.InputError, match="clean stars"):

@@ -43,7 +43,10 @@ DESCRIPTION = (
     "1e-4 are kept. With fixnoise a unit noise field (--seed) times the sky sigma goes "
     "through the same operations, turned by 90 degrees (noise isotropic again, variance "
     "doubled). The sky subtracted is the smooth mesh background (ksb-findpeaks' "
-    "back_size, back_filter). --mode stamp (default): one stamp per SHAPES object, around "
+    "back_size, back_filter). --mode stamp (default): PSFMODEL's stars (the fitted and "
+    "reserved ones of PIXSTARS, drawn by the pixel model with its wings) are subtracted "
+    "from the image the galaxies are cut from, for a star's light does not shear "
+    "(--no-subtract-stars keeps them); one stamp per SHAPES object, around "
     "its detection position (xin, yin), sheared about its centre pixel (the shear "
     "expanded to second order in dg, exact k-derivatives); on each image the object's "
     "peak is found again (the image smoothed by ksb-findpeaks' filter at the object's rf, "
@@ -109,6 +112,32 @@ def estimate(r):
     return parts
 
 
+def _drawn_stars(model_path, pixel, shape):
+    """(image of the pixel fit's stars, their ids), or None if PSFMODEL lists none."""
+    from ..psf.file import read_pixstars
+    from ..psf.pixel import FITTED, RESERVED, star_image
+
+    ps = read_pixstars(model_path)
+    if ps is None:
+        return None
+    use = np.isin(ps["role"], (FITTED, RESERVED)) & (np.nan_to_num(ps["pixflux"]) > 0)
+    if not use.any():
+        return None
+    ps = ps[use]
+    return (star_image(shape, pixel, ps["x"], ps["y"], ps["pixflux"], ps["pixdx"],
+                       ps["pixdy"]), ps["id"])
+
+
+def _merge(rest, stars, star_rows):
+    """The five catalogues of two sets of rows back in SHAPES' order."""
+    out = {}
+    for name in rest:
+        t = np.empty(len(star_rows), dtype=rest[name].dtype)
+        t[~star_rows], t[star_rows] = rest[name], stars[name]
+        out[name] = t
+    return out
+
+
 def run(r):
     c = r.config
     image_path = r.inputs["IMAGE"]
@@ -143,9 +172,20 @@ def run(r):
         back = estimate_background(image, mesh=fcfg.back_size, filter_size=fcfg.back_filter,
                                    mask=bad)
         with Progress(len(shapes), "ksb-metacal", quiet=r.quiet) as bar:
-            tables = metacal_objects(image, shapes, model.pixel, sigma, cfg, mcfg,
-                                     noise=noise, mask=mask, saturate=meta["saturate"],
-                                     progress=bar.update, background=back)
+            def measure(img, rows):
+                return metacal_objects(img, shapes[rows], model.pixel, sigma, cfg, mcfg,
+                                       noise=noise, mask=mask, saturate=meta["saturate"],
+                                       progress=bar.update, background=back)
+
+            drawn = _drawn_stars(model_path, model.pixel, image.shape) \
+                if cfg.subtract_stars else None
+            if drawn is None:
+                tables = measure(image, slice(None))
+            else:
+                # the galaxies on the image without the stars, the stars as they are
+                star_rows = np.isin(shapes["id"], drawn[1])
+                tables = _merge(measure(image - drawn[0], ~star_rows),
+                                measure(image, star_rows), star_rows)
         used = np.isin(tables["noshear"]["id"], stars["id"][stars["used"] == 1])
     else:
         from ..metadetect import metadetect

@@ -399,6 +399,18 @@ def read(path):
     return model, stars, head
 
 
+def read_pixstars(path):
+    """The stars of the pixel fit (HDU PIXSTARS), or None if the file has none."""
+    try:
+        tab, _ = read_table(path, ext="PIXSTARS",
+                            required=("id", "x", "y", "role", "pixflux", "pixdx", "pixdy"))
+    except InputError as exc:
+        if "has no extension" not in exc.problem:
+            raise
+        return None
+    return tab
+
+
 def read_pixel(path):
     """The pixel PSF model of a PSF model file (HDU PSFPIX), or None if it has none."""
     from .pixel import PixelPSF

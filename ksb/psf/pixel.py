@@ -424,6 +424,55 @@ def wing_image(model, n):
     return np.where(inside, 0.0, a * np.maximum(r, 1.0) ** -alpha)
 
 
+def star_image(shape, model, x, y, flux, dx, dy, reach=64):
+    """The stars as the pixel model draws them, on an image of ``shape``.
+
+    Each star is ``flux`` times the model at its position, moved to its
+    fitted centre (pixel ``round(x)`` plus ``dx, dy``, 1-based as PIXSTARS'
+    x, y, pixdx, pixdy), continued by the model's extrapolated wings
+    (:func:`wing_image`) out to ``reach`` pixels.  ksb-metacal subtracts it
+    before it shears the galaxies: a star's light does not shear with the
+    sky behind it, and a bright star's wings across a galaxy's stamp, sheared
+    with the stamp, gave the calibrated estimate a response the data do not
+    have (noise-free isolated fields: m up to +0.06 for the galaxies most
+    contaminated, +0.006, +0.013 on average for the optics PSF).
+
+    Parameters
+    ----------
+    shape : (ny, nx)
+    model : PixelPSF
+    x, y, flux, dx, dy : ndarray (N,)
+    reach : int
+        Half-side of each star's square (pixels).
+
+    Returns
+    -------
+    ndarray (ny, nx) float64
+    """
+    out = np.zeros(shape)
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(flux) & np.isfinite(dx) & np.isfinite(dy)
+    if not ok.any():
+        return out
+    x, y, f = x[ok], y[ok], np.asarray(flux, dtype=float)[ok]
+    dx, dy = np.asarray(dx, dtype=float)[ok], np.asarray(dy, dtype=float)[ok]
+    side = model.side
+    n = max(2 * reach + 1, side)
+    pad = (n - side) // 2
+    core = np.pad(model.image(x, y), ((0, 0), (pad, pad), (pad, pad)))
+    # move each model from the middle pixel to its star's fitted centre
+    core = shift_stamps(core, -dx, -dy)
+    stamps = f[:, None, None] * (core + model.wings(n)[None])
+    ix = np.rint(x - 1.0).astype(np.int64)
+    iy = np.rint(y - 1.0).astype(np.int64)
+    off = np.arange(n) - n // 2
+    yy = np.broadcast_to(iy[:, None, None] + off[None, :, None], stamps.shape)
+    xx = np.broadcast_to(ix[:, None, None] + off[None, None, :], stamps.shape)
+    inside = (yy >= 0) & (yy < shape[0]) & (xx >= 0) & (xx < shape[1])
+    np.add.at(out, (yy[inside], xx[inside]), stamps[inside])
+    return out
+
+
 def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=None, rng=None,
         source="stars"):
     """Fit the pixel PSF model to stars.
