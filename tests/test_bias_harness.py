@@ -132,3 +132,25 @@ def test_jitter_isolates_the_grid_and_keeps_the_galaxies():
     d_near = cKDTree(np.column_stack([near["x"], near["y"]])).query(
         np.column_stack([near["x"], near["y"]]), k=2)[0][:, 1]
     assert d_iso.min() >= 25.0 and d_near.min() < 20.0
+
+
+def test_a_bright_stars_stamp_ends_below_a_tenth_of_the_noise():
+    """GalSim's own stamp of a bright star ends in a step of 3e-6 of its flux
+    (0.3 ADU for a 17.5 mag star), a square ring that a field of 0.05 ADU
+    noise shows at 6 sigma; the harness widens the stamp until the step is
+    below a tenth of the noise: the star equals one drawn on the whole image."""
+    import galsim
+
+    from ksb.testing import galsim_shear_fields as gf
+
+    n, flux, edge = 192, 1e5, 0.005
+    psf = gf.kolmogorov()
+    whole = psf.withFlux(flux).drawImage(galsim.ImageF(n, n, scale=0.2),
+                                         center=galsim.PositionD(96.3, 95.8)).array
+    out = {}
+    for key, limit in (("galsim", None), ("harness", edge)):
+        full = galsim.ImageF(n, n, scale=0.2)
+        gf._draw(full, psf.withFlux(flux), 96.3, 95.8, limit)
+        out[key] = np.abs(full.array - whole).max()
+    assert out["galsim"] > 20 * edge          # the step GalSim leaves
+    assert out["harness"] < edge

@@ -143,6 +143,8 @@ def render(spec):
             xy[2 * spec.npairs:] = c0 + (xy[2 * spec.npairs:] - c0) @ smat.T
 
     full = galsim.ImageF(n, n, scale=ps)
+    # no object's stamp may end in a step above a tenth of the noise (see _draw)
+    edge_max = 0.1 * spec.noise if spec.noise > 0 else None
     rows = []
     shear = galsim.Shear(g1=spec.g1, g2=spec.g2)
     k = 0
@@ -162,7 +164,7 @@ def render(spec):
                 gal = galsim.Exponential(half_light_radius=hlr, flux=flux)
             gal = gal.shear(e1=e[0], e2=e[1]).rotate(rot * galsim.degrees).shear(shear)
             obj = galsim.Convolve(gal, _psf_at(spec, x, y))
-            _draw(full, obj, x, y)
+            _draw(full, obj, x, y, edge_max)
             rows.append((k + 1, x, y, mag, flux, False, p, hlr))
             k += 1
     for s in range(nstar_all):
@@ -173,7 +175,7 @@ def render(spec):
             mag = rng.uniform(spec.star_mag[0] - 3.0, spec.star_mag[0] - 1.5)
         flux = 10 ** (-0.4 * (mag - spec.magzp))
         obj = _psf_at(spec, x, y).withFlux(flux)
-        _draw(full, obj, x, y)
+        _draw(full, obj, x, y, edge_max)
         rows.append((k + 1, x, y, mag, flux, True, -1, 0.0))
         k += 1
 
@@ -192,8 +194,28 @@ def render(spec):
     return image.astype(np.float32), header, truth
 
 
-def _draw(full, obj, x, y):
+def _draw(full, obj, x, y, edge_max=None):
+    """Add ``obj`` centred at (x, y) to ``full``.
+
+    GalSim's own stamp size holds all but ~0.5 % of the light and ends in a
+    step: 3e-6 of the flux for a Kolmogorov star at its edge (21 pixels for
+    0.7" seeing at 0.2"/pix), which on a field of little noise is a square
+    ring that ksb-findpeaks detects as objects and that no real image has.
+    With ``edge_max`` the stamp is widened until its border is below it
+    (the wings fall at least as r^-3).
+    """
     stamp = obj.drawImage(scale=full.scale, center=galsim.PositionD(x, y))
+    if edge_max is not None:
+        for _ in range(4):
+            a = stamp.array
+            edge = max(np.abs(a[0]).max(), np.abs(a[-1]).max(), np.abs(a[:, 0]).max(),
+                       np.abs(a[:, -1]).max())
+            if not edge > edge_max or a.shape[0] >= 2 * max(full.array.shape):
+                break
+            side = int(np.ceil(a.shape[0] * min((edge / edge_max) ** (1 / 3), 4.0)))
+            side = min(side + side % 2, 2 * max(full.array.shape))
+            stamp = obj.drawImage(scale=full.scale, center=galsim.PositionD(x, y), nx=side,
+                                  ny=side)
     b = stamp.bounds & full.bounds
     if b.isDefined():
         full[b] += stamp[b]
