@@ -380,3 +380,45 @@ def test_unshear_positions_inverts_the_fields_shear_about_its_centre():
         np.testing.assert_allclose(t["x"], x, atol=1e-9)
         np.testing.assert_allclose(t["y"], y, atol=1e-9)
         assert np.abs(t["xin"] - x - 0.5).max() < 0.01   # the offset turns with S^-1
+
+
+def test_whole_image_tiles_are_small_enough_for_a_varying_psf():
+    """--mode image takes the PSF as constant over a tile: a star at a tile's
+    edge keeps the PSF's change from the tile's centre.  Stars through a PSF
+    whose g1 varies by +-0.03 across a 512^2 field (as make bias's varying
+    family over 1024^2 pixels): on the noshear image, reconvolved to a round
+    target, every star is round to 0.008 with the default tile (256-pixel
+    tiles leave 0.016, and gave metadetect m = -0.02 on noise-free fields)."""
+    import inspect
+
+    from ksb.psf.pixel import weighted_shape
+
+    n, side, a = 512, 25, 0.03
+
+    def kolmo(g1):
+        return galsim.Kolmogorov(fwhm=3.5).shear(g1=g1, g2=0.0)
+
+    c0 = unit(draw(kolmo(0.0), side))
+    cu = (draw(kolmo(a), side) - draw(kolmo(-a), side)) / 2.0
+    norm = Normalisation.for_image((n, n))
+    pix = PixelPSF(coef=np.stack([c0, cu]), terms=[(0, 0), (1, 0)], norm=norm, meta={})
+    rng = np.random.default_rng(1)
+    xy = np.array([(x, y) for x in range(24, n - 24, 32) for y in range(24, n - 24, 32)],
+                  float) + rng.uniform(-0.5, 0.5, 2)
+    img = galsim.ImageD(n, n, scale=1.0)
+    for (x, y), u in zip(xy, norm(xy[:, 0], xy[:, 1])[0]):
+        kolmo(a * u).withFlux(1e4).drawImage(img, center=galsim.PositionD(x, y),
+                                              add_to_image=True)
+    sigma = mc.target_sigma(pix.image(np.array([1.0, n]), np.array([1.0, n])), 0.01)
+    ix, iy = np.rint(xy - 1.0).astype(int).T
+    worst = {}
+    default = inspect.signature(md.metacal_image).parameters["tile"].default
+    assert default == mc.MetacalConfig().tile
+    for tile in (default, 256):
+        out = md.metacal_image(img.array, pix, sigma, 0.01, tile=tile)["noshear"]
+        stars = np.stack([out[j - 12:j + 13, i - 12:i + 13] for i, j in zip(ix, iy)])
+        e, _ = weighted_shape(stars, 3.0)
+        worst[tile] = np.abs(e).max()
+    print(f"largest star |e| by tile: {worst}")
+    assert worst[default] < 0.008
+    assert worst[256] > 0.012       # what the test is there to catch
