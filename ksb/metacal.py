@@ -817,12 +817,12 @@ def metacal_objects(image, shapes, pixel, sigma, cfg, measure_cfg, noise=None, m
 
 
 @lru_cache(maxsize=16)
-def _psf_basis(coef_bytes, shape, n, rotate, terms):
+def _psf_basis(coef_bytes, shape, n, rotate, terms, law=None):
     from .psf.pixel import wing_image
 
     coef = np.frombuffer(coef_bytes).reshape(shape)
     const = terms.index((0, 0))
-    wings = wing_image(coef[const] / coef[const].sum(), n) * coef[const].sum()
+    wings = wing_image(coef[const] / coef[const].sum(), n, law) * coef[const].sum()
     return psf_moment_basis(coef, n, rotate, wings=wings, const=const)
 
 
@@ -845,7 +845,8 @@ def psf_moments(pixel, x, y, n, rotated=False, dtype=np.complex128, rotated_orde
     a = design_matrix(u, v, pixel.terms)
     out = []
     for rot in ((False, True) if rotated else (False,)):
-        basis = _psf_basis(coef.tobytes(), coef.shape, int(n), rot, tuple(pixel.terms))
+        basis = _psf_basis(coef.tobytes(), coef.shape, int(n), rot, tuple(pixel.terms),
+                           pixel.wing_law)
         # unit sum: the total is linear in the coefficients, so scale them first
         # (one pass over the transforms fewer)
         total = a @ basis[:, 0, 0, 0].real

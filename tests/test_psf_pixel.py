@@ -282,3 +282,50 @@ def test_the_order_is_lowered_until_every_term_has_its_stars(field):
     assert (pf.role != px.UNUSED).sum() >= 8 * 6
     assert few.order == 1 and len(few.terms) == 3
     assert many.order == 2 and len(many.terms) == 6
+
+
+def _star_field(psf, noise, flux=(2e4, 1e5), n=768, seed=2):
+    """Stars of ``psf`` on a 128-pixel grid, sky 300 ADU: image, 0-based x, y, fluxes."""
+    rng = np.random.default_rng(seed)
+    img = galsim.ImageF(n, n, scale=0.2)
+    xy = np.array([(x, y) for x in range(128, n - 127, 128) for y in range(128, n - 127, 128)],
+                  float) + rng.uniform(-0.5, 0.5, (1, 2))
+    f = rng.uniform(*flux, len(xy))
+    for (x, y), fl in zip(xy, f):
+        gf._draw(img, psf.withFlux(fl), x, y, 0.1 * noise)
+    return img.array + 300.0 + rng.normal(0.0, noise, (n, n)), xy[:, 0] - 1, xy[:, 1] - 1, f
+
+
+@pytest.mark.parametrize("optics", [False, True])
+def test_stacked_wings_follow_the_stars_beyond_the_model(optics):
+    """The wings beyond a 25-pixel model, fitted to the stars' own light out to
+    62 px, are the true PSF's to 10 % at 16-32 px for Kolmogorov seeing, 15 %
+    with optics (one power law cannot follow its turn from seeing's r^-11/3
+    to diffraction's r^-3); the extrapolation of the model's outer third
+    gave 0.65-0.88 and 0.47-0.81 of them."""
+    from ksb.bench.bias import OPTICS
+
+    psf = gf.kolmogorov(optics=OPTICS if optics else None)
+    img, x, y, f = _star_field(psf, 0.05)
+    law = px.stacked_wings(img, x, y, f, 12.5, 62.5)
+    big = psf.drawImage(galsim.ImageD(161, 161, scale=0.2)).array
+    off = np.arange(161) - 80
+    r = np.hypot(off[:, None], off[None, :])
+    model = big[80 - 12:80 + 13, 80 - 12:80 + 13]
+    old = px.wing_fit(model / model.sum())
+    for rr in (16, 24, 32):
+        true = big[np.abs(r - rr) < 0.5].mean()
+        assert law[0] * rr ** -law[1] == pytest.approx(true, rel=0.15 if optics else 0.1), rr
+    # the extrapolation this replaces, 10 % off or more beyond 24 px
+    assert old[0] * 32.0 ** -old[1] < 0.9 * big[np.abs(r - 32) < 0.5].mean()
+
+
+def test_stacked_wings_undetected_fall_back_to_the_extrapolation():
+    """Faint stars in 4 ADU of noise: the wings are not detected, the law is
+    NaN and the model's own extrapolation continues it (wing_image)."""
+    img, x, y, f = _star_field(gf.kolmogorov(), 4.0, flux=(2e3, 5e3))
+    law = px.stacked_wings(img, x, y, f, 12.5, 62.5)
+    assert np.isnan(law).all()
+    off = np.arange(25) - 12
+    model = 3e-3 * np.maximum(np.hypot(off[:, None], off[None, :]), 0.5) ** -3.6
+    np.testing.assert_array_equal(px.wing_image(model, 61, law), px.wing_image(model, 61))

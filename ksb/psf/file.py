@@ -146,6 +146,8 @@ PIXEL_CARDS = (
     ("PIXCHI2", "chi2", "reserved stars: median reduced chi^2"),
     ("PIXSKYS", "sigma_sky", "sky sigma of the star stamps [ADU]"),
     ("PIXWING", "wing", "own-wing level in the sky annulus / flux [pix-2]"),
+    ("WINGAMP", "wing_amp", "stars' wings beyond the model: A of A r^-alpha / flux"),
+    ("WINGSLOP", "wing_slope", "stars' wings beyond the model: alpha of A r^-alpha"),
 )
 
 

@@ -127,7 +127,13 @@ class PixelPSF:
     def wings(self, n):
         """Extrapolated wings beyond the model on an n x n grid (:func:`wing_image`),
         for unit total flux of the model at the field centre."""
-        return wing_image(self.centre_image(), n)
+        return wing_image(self.centre_image(), n, self.wing_law)
+
+    @property
+    def wing_law(self):
+        """(A, alpha) of the stars' own wings (:func:`stacked_wings`), or None."""
+        law = (self.meta.get("wing_amp", np.nan), self.meta.get("wing_slope", np.nan))
+        return law if np.all(np.isfinite(law)) and law[0] > 0 else None
 
     def image(self, x, y):
         """PSF images (N, side, side) at 1-based (x, y): unit sum, centred."""
@@ -404,16 +410,19 @@ def wing_level(model, r1, r2):
                  / ((alpha - 2.0) * (r2 * r2 - r1 * r1)))
 
 
-def wing_image(model, n):
-    """The wings of :func:`wing_fit` on an n x n grid (centre n // 2), outside the model.
+def wing_image(model, n, law=None):
+    """The wings A r^-alpha on an n x n grid (centre n // 2), outside the model.
 
     Zero on the model's own m x m square: added to the model embedded in a
     larger stamp, it continues the PSF's wings that the model's finite size
     cuts off (a Kolmogorov PSF holds a few per cent of its light beyond
     3.5 FWHM; a deconvolution by the cut PSF leaves a faint ring around
-    every object).
+    every object).  ``law`` = (A, alpha) for unit flux, as fitted to the
+    stars (:func:`stacked_wings`); default, or if not finite: extrapolated
+    from the model's outer third (:func:`wing_fit`).
     """
-    a, alpha = wing_fit(model)
+    a, alpha = law if law is not None and np.all(np.isfinite(law)) and law[0] > 0 \
+        else wing_fit(model)
     m = model.shape[-1]
     out = np.zeros((n, n))
     if a == 0.0 or n <= m:
@@ -422,6 +431,80 @@ def wing_image(model, n):
     r = np.hypot(off[:, None], off[None, :])
     inside = (np.abs(off)[:, None] <= m // 2) & (np.abs(off)[None, :] <= m // 2)
     return np.where(inside, 0.0, a * np.maximum(r, 1.0) ** -alpha)
+
+
+def stacked_wings(image, x, y, flux, r1, r2, mask=None, nbins=10, iters=3):
+    """Power-law wings A r^-alpha (unit flux) fitted to the stars' own light, r1..r2.
+
+    The model's square holds the PSF out to r1 = side / 2; beyond it its
+    wings were extrapolated from the square's outer third, where neither
+    seeing (r^-11/3) nor diffraction (r^-3) has reached its asymptote: the
+    extrapolation fell to 0.74 (Kolmogorov) and 0.57 (Kolmogorov x optics)
+    of the true wings at 32 px.  Here the stars themselves are measured out
+    to r2: each star's median in logarithmic rings (robust to a neighbour
+    in part of a ring) less its sky, the median of its outermost ring less
+    the fitted wing there; the flux-weighted least-squares wing per ring
+    over the stars (the same noise per star: the bright ones dominate); and
+    a power law fitted in log-log to the rings where it is detected at 3
+    sigma.
+
+    Parameters
+    ----------
+    image : ndarray (ny, nx)
+        Sky not subtracted.
+    x, y : ndarray (N,)
+        The stars' fitted centres, 0-based.
+    flux : ndarray (N,)
+        Their fitted fluxes (NaN or <= 0: not used).
+    r1, r2 : float
+        The fitted range of radii (pixels); the sky is the ring 0.85 r2 .. r2.
+    mask : ndarray of bool, optional
+
+    Returns
+    -------
+    (A, alpha), or (nan, nan) where fewer than three rings detect the wings
+    or the slope is not that of wings (2 < alpha < 6).
+    """
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(flux) & (flux > 0)
+    if ok.sum() < 3 or not r2 > r1 * 1.5:
+        return np.nan, np.nan
+    x, y, f = x[ok], y[ok], flux[ok]
+    pad = int(np.ceil(r2)) + 2
+    padded = PaddedImage(image, pad, mask=mask)
+    ix, iy = np.rint(x).astype(np.int64), np.rint(y).astype(np.int64)
+    off = annulus_offsets(r1, r2)
+    vals = padded.pixels(ix, iy, off).astype(float)
+    r = np.hypot(off[None, :, 0] + ix[:, None] - x[:, None],
+                 off[None, :, 1] + iy[:, None] - y[:, None])
+    edges = np.geomspace(r1, r2, nbins + 1)
+    edges[-2] = max(edges[-2], 0.85 * r2)   # the sky ring
+    rb = np.sqrt(edges[:-1] * edges[1:])
+    prof = np.full((len(f), nbins), np.nan)
+    for b in range(nbins):
+        inb = (r >= edges[b]) & (r < edges[b + 1])
+        v = np.where(inb, vals, np.nan)
+        with np.errstate(all="ignore"):
+            enough = inb.sum(axis=1) >= 8
+            prof[enough, b] = np.nanmedian(v[enough], axis=1)
+    law = (0.0, 3.0)
+    for _ in range(iters):
+        sky = prof[:, -1] - f * law[0] * rb[-1] ** -law[1]
+        d = prof[:, :-1] - sky[:, None]               # the wings, ADU
+        use = np.isfinite(d)
+        fw = np.where(use, f[:, None], 0.0)
+        with np.errstate(all="ignore"):
+            q = np.nansum(fw * np.where(use, d, 0.0), axis=0) / np.sum(fw * fw, axis=0)
+            res = np.where(use, d - f[:, None] * q[None, :], 0.0)
+            err = np.sqrt(np.sum(fw * fw * res * res, axis=0)) / np.sum(fw * fw, axis=0)
+        det = np.isfinite(q) & np.isfinite(err) & (q > 3.0 * err) & (err > 0)
+        if det.sum() < 3:
+            return np.nan, np.nan
+        wt = (q[det] / err[det]) ** 2
+        slope, lna = np.polyfit(np.log(rb[:-1][det]), np.log(q[det]), 1, w=np.sqrt(wt))
+        law = (float(np.exp(lna)), float(-slope))
+        if not 2.0 < law[1] < 6.0:
+            return np.nan, np.nan
+    return law
 
 
 def star_image(shape, model, x, y, flux, dx, dy, reach=64):
@@ -648,6 +731,12 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
                   t_star=np.where(ok, t_star, np.nan), t_model=np.where(ok, t_model, np.nan),
                   residual=norm_res)
     meta = validate(pf)
+    # the wings beyond the model, fitted to the stars' own light out to 2.5
+    # times the model's half-side (the sky of each from its outermost ring)
+    use = ok & (role != REJECTED) & np.isfinite(flux) & (flux > 0)
+    amp, slope = stacked_wings(image, ix + dx, iy + dy, np.where(use, flux, np.nan),
+                               side / 2.0, 2.5 * side, mask=mask)
+    meta.update(wing_amp=amp, wing_slope=slope)
     meta.update(residual=norm_res, weight_sigma=sig_w, sigma_sky=sigma_sky, wing=wing, nfit=int(fitted.sum()), nreserve=int((role == RESERVED).sum()),
                 nreject=int((role == REJECTED).sum()), side=side)
     return PixelPSF(coef=coef, terms=terms, norm=norm, meta=meta), pf
