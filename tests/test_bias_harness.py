@@ -154,3 +154,33 @@ def test_a_bright_stars_stamp_ends_below_a_tenth_of_the_noise():
         out[key] = np.abs(full.array - whole).max()
     assert out["galsim"] > 20 * edge          # the step GalSim leaves
     assert out["harness"] < edge
+
+
+def test_fixnoise_is_drawn_from_the_pairs_seed(tmp_path, monkeypatch):
+    """ksb-metacal's noise image (fixnoise) is the pair's: the same in its +g and
+    -g fields, where it cancels in m, and another in every pair (one common to
+    all pairs left c1 = +4e-4 on noise-free fields, from that one noise)."""
+    import argparse
+
+    from ksb.cli import metacal as metacal_cli
+
+    seeds = []
+
+    def fake_tool(main, argv):
+        if main is metacal_cli.main:
+            seeds.append(int(argv[argv.index("--seed") + 1]))
+            return 0, ""
+        return 0, json.dumps({"g1": 0.0, "g2": 0.0, "ngal": 1})
+
+    monkeypatch.setattr(bias.chain, "run_chain",
+                        lambda d, spec, **kw: {"paths": {"image": "i", "shapes": "s",
+                                                         "psf": "p"}})
+    monkeypatch.setattr(bias.chain, "run_tool", fake_tool)
+    args = argparse.Namespace(truth_peaks=False, shear_args="", metacal_args="", calib_args="",
+                              estimators=["metacal"], keep=True, g=[0.02, 0.02], alpha=0.0,
+                              seed=1, workdir=str(tmp_path))
+    for k in (0, 1):
+        for sign in (+1, -1):
+            spec = bias.gf.FieldSpec(seed=args.seed + 1000 * k, g1=0.02 * sign)
+            bias.run_field(str(tmp_path / f"{k}{sign}"), spec, args)
+    assert seeds[0] == seeds[1] and seeds[2] == seeds[3] and seeds[0] != seeds[2]

@@ -111,8 +111,12 @@ def run_field(workdir, spec, args):
         if est not in args.estimators:
             continue
         mcal = os.path.join(workdir, f"{stem}.fits")
+        # fixnoise's noise image from the pair's seed: the same in its +g and -g
+        # fields (it cancels in m), another in every pair (a noise image common
+        # to all pairs put the galaxies of every pair on the same noise: c1 =
+        # +4e-4 on noise-free fields, from that one realisation)
         st, _ = chain.run_tool(metacal_cli.main, [p["image"], p["shapes"], p["psf"], "-o", mcal,
-                                                  "-q", "--seed", "1", *options,
+                                                  "-q", "--seed", str(spec.seed), *options,
                                                   *args.metacal_args.split()])
         assert st == 0, f"ksb-metacal failed ({est})"
         st, text = chain.run_tool(shear_cli.main, [mcal, p["psf"], "-o",
@@ -166,6 +170,8 @@ def settings(args, kind):
     out = {key: getattr(args, key) for key in IDENTITY}
     if getattr(args, "jitter", None) is not None:   # (records from before --jitter stay valid)
         out["jitter"] = args.jitter
+    # ksb-metacal's seed (fixnoise) is the pair's, not 1 as before: older records differ
+    out["metacal_seed"] = "pair"
     out["g" if kind == "g" else "alpha"] = list(args.g) if kind == "g" else args.alpha
     return out
 
