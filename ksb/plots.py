@@ -103,8 +103,40 @@ def psffit_plots(prefix, shapes, stars, locus, model):
     plt.close(fig)
 
 
+def _wing_panel(ax, pix):
+    """The model's radial profile, the stars' wings beyond it and the laws that continue it."""
+    from .psf.pixel import wing_fit
+
+    img = pix.centre_image()
+    m = img.shape[0]
+    off = np.arange(m) - m // 2
+    r = np.hypot(off[:, None], off[None, :]).ravel()
+    rb = np.round(r).astype(int)
+    prof = np.bincount(rb, img.ravel()) / np.maximum(np.bincount(rb), 1)
+    keep = (np.arange(len(prof)) > 0) & (np.arange(len(prof)) <= m // 2) & (prof > 0)
+    ax.loglog(np.arange(len(prof))[keep], prof[keep], "k-", label="model (centre)")
+    rings = pix.meta.get("wing_rings")
+    if rings is not None and len(rings[0]):
+        rr, q, err = rings
+        det = np.isfinite(q) & (q > 0)
+        ax.errorbar(rr[det], q[det], yerr=err[det], fmt="o", color="C0", ms=4,
+                    label="stars, stacked")
+    grid = np.geomspace(m / 2.0, 3.0 * m, 30)
+    a0, al0 = wing_fit(img)
+    if a0 > 0:
+        ax.loglog(grid, a0 * grid ** -al0, "--", color="0.5",
+                  label=f"extrapolated, r^-{al0:.2f}")
+    if pix.wing_law is not None:
+        a, al = pix.wing_law
+        ax.loglog(grid, a * grid ** -al, "-", color="C3", label=f"fitted, r^-{al:.2f} (used)")
+    ax.set_xlabel("r [pix]")
+    ax.set_ylabel("PSF per unit flux [pix^-2]")
+    ax.set_title("wings beyond the model", fontsize=9)
+    ax.legend(fontsize=8)
+
+
 def psfpix_plots(prefix, model, pixstars):
-    """Write ``PREFIX_psfpix.png`` (the pixel PSF model and its residuals).
+    """Write ``PREFIX_psfpix.png`` (the pixel PSF model, its residuals, its wings).
 
     Parameters
     ----------
@@ -118,7 +150,7 @@ def psfpix_plots(prefix, model, pixstars):
     pix = model.pixel
     ny, nx = model.image_shape
     centre = pix.image([0.5 * (nx + 1)], [0.5 * (ny + 1)])[0]
-    fig, axes = plt.subplots(2, 2, figsize=(10, 9))
+    fig, axes = plt.subplots(2, 3, figsize=(15, 9))
     ax = axes[0, 0]
     im = ax.imshow(np.log10(np.clip(centre, centre.max() * 1e-5, None)), origin="lower",
                    cmap="viridis")
@@ -159,6 +191,8 @@ def psfpix_plots(prefix, model, pixstars):
     ax.set_xlabel("(T(model) - T(star)) / T(star)")
     ax.set_title(f"size residuals; reserved: <dT/T> = {m['dt']:+.1e}", fontsize=9)
     ax.legend(fontsize=8)
+    _wing_panel(axes[0, 2], pix)
+    axes[1, 2].axis("off")
     fig.tight_layout()
     save_figure(fig, f"{prefix}_psfpix.png")
     plt.close(fig)

@@ -307,7 +307,7 @@ def test_stacked_wings_follow_the_stars_beyond_the_model(optics):
 
     psf = gf.kolmogorov(optics=OPTICS if optics else None)
     img, x, y, f = _star_field(psf, 0.05)
-    law = px.stacked_wings(img, x, y, f, 12.5, 62.5)
+    wf = px.stacked_wings(img, x, y, f, 12.5, 62.5)
     big = psf.drawImage(galsim.ImageD(161, 161, scale=0.2)).array
     off = np.arange(161) - 80
     r = np.hypot(off[:, None], off[None, :])
@@ -315,7 +315,7 @@ def test_stacked_wings_follow_the_stars_beyond_the_model(optics):
     old = px.wing_fit(model / model.sum())
     for rr in (16, 24, 32):
         true = big[np.abs(r - rr) < 0.5].mean()
-        assert law[0] * rr ** -law[1] == pytest.approx(true, rel=0.15 if optics else 0.1), rr
+        assert wf.amp * rr ** -wf.slope == pytest.approx(true, rel=0.15 if optics else 0.1), rr
     # the extrapolation this replaces, 10 % off or more beyond 24 px
     assert old[0] * 32.0 ** -old[1] < 0.9 * big[np.abs(r - 32) < 0.5].mean()
 
@@ -324,7 +324,8 @@ def test_stacked_wings_undetected_fall_back_to_the_extrapolation():
     """Faint stars in 4 ADU of noise: the wings are not detected, the law is
     NaN and the model's own extrapolation continues it (wing_image)."""
     img, x, y, f = _star_field(gf.kolmogorov(), 4.0, flux=(2e3, 5e3))
-    law = px.stacked_wings(img, x, y, f, 12.5, 62.5)
+    wf = px.stacked_wings(img, x, y, f, 12.5, 62.5)
+    law = (wf.amp, wf.slope)
     assert np.isnan(law).all()
     off = np.arange(25) - 12
     model = 3e-3 * np.maximum(np.hypot(off[:, None], off[None, :]), 0.5) ** -3.6

@@ -85,7 +85,7 @@ def test_psffit_plots(field, tmp_path):
     out = str(tmp_path / "psf.fits")
     prefix = str(tmp_path / "diag")
     assert _psffit(field, out, "--plot", prefix)[0] == 0
-    for suffix in ("_rhmag.png", "_whiskers.png"):
+    for suffix in ("_rhmag.png", "_whiskers.png", "_psfpix.png"):
         with open(prefix + suffix, "rb") as fh:
             assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
 

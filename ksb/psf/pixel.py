@@ -433,6 +433,17 @@ def wing_image(model, n, law=None):
     return np.where(inside, 0.0, a * np.maximum(r, 1.0) ** -alpha)
 
 
+@dataclass
+class WingFit:
+    """The stars' wings beyond the model (:func:`stacked_wings`)."""
+
+    amp: float           # A of A r^-alpha, per unit flux (NaN: not detected)
+    slope: float         # alpha
+    r: np.ndarray        # the rings' radii (pix)
+    q: np.ndarray        # the wing per unit flux in each ring (pix^-2)
+    err: np.ndarray      # its error
+
+
 def stacked_wings(image, x, y, flux, r1, r2, mask=None, nbins=10, iters=3):
     """Power-law wings A r^-alpha (unit flux) fitted to the stars' own light, r1..r2.
 
@@ -462,12 +473,15 @@ def stacked_wings(image, x, y, flux, r1, r2, mask=None, nbins=10, iters=3):
 
     Returns
     -------
-    (A, alpha), or (nan, nan) where fewer than three rings detect the wings
-    or the slope is not that of wings (2 < alpha < 6).
+    WingFit
+        amp, slope = A, alpha, NaN where fewer than three rings detect the
+        wings or the slope is not that of wings (2 < alpha < 6); r, q, err:
+        the rings' radii, wing per unit flux and its error (for the plot).
     """
     ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(flux) & (flux > 0)
+    none = np.full(0, np.nan)
     if ok.sum() < 3 or not r2 > r1 * 1.5:
-        return np.nan, np.nan
+        return WingFit(np.nan, np.nan, none, none, none)
     x, y, f = x[ok], y[ok], flux[ok]
     pad = int(np.ceil(r2)) + 2
     padded = PaddedImage(image, pad, mask=mask)
@@ -498,13 +512,13 @@ def stacked_wings(image, x, y, flux, r1, r2, mask=None, nbins=10, iters=3):
             err = np.sqrt(np.sum(fw * fw * res * res, axis=0)) / np.sum(fw * fw, axis=0)
         det = np.isfinite(q) & np.isfinite(err) & (q > 3.0 * err) & (err > 0)
         if det.sum() < 3:
-            return np.nan, np.nan
+            return WingFit(np.nan, np.nan, rb[:-1], q, err)
         wt = (q[det] / err[det]) ** 2
         slope, lna = np.polyfit(np.log(rb[:-1][det]), np.log(q[det]), 1, w=np.sqrt(wt))
         law = (float(np.exp(lna)), float(-slope))
         if not 2.0 < law[1] < 6.0:
-            return np.nan, np.nan
-    return law
+            return WingFit(np.nan, np.nan, rb[:-1], q, err)
+    return WingFit(law[0], law[1], rb[:-1], q, err)
 
 
 def star_image(shape, model, x, y, flux, dx, dy, reach=64):
@@ -734,9 +748,9 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
     # the wings beyond the model, fitted to the stars' own light out to 2.5
     # times the model's half-side (the sky of each from its outermost ring)
     use = ok & (role != REJECTED) & np.isfinite(flux) & (flux > 0)
-    amp, slope = stacked_wings(image, ix + dx, iy + dy, np.where(use, flux, np.nan),
-                               side / 2.0, 2.5 * side, mask=mask)
-    meta.update(wing_amp=amp, wing_slope=slope)
+    wf = stacked_wings(image, ix + dx, iy + dy, np.where(use, flux, np.nan), side / 2.0,
+                       2.5 * side, mask=mask)
+    meta.update(wing_amp=wf.amp, wing_slope=wf.slope, wing_rings=(wf.r, wf.q, wf.err))
     meta.update(residual=norm_res, weight_sigma=sig_w, sigma_sky=sigma_sky, wing=wing, nfit=int(fitted.sum()), nreserve=int((role == RESERVED).sum()),
                 nreject=int((role == REJECTED).sum()), side=side)
     return PixelPSF(coef=coef, terms=terms, norm=norm, meta=meta), pf
