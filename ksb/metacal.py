@@ -74,6 +74,12 @@ from . import _lazy_fft as sfft
 from .config import Config, param
 from .errors import KsbValueError
 
+#: --mode image: side of the tiles of constant PSF.  128, not 256: a PSF whose
+#: anisotropy varies by 0.06 across a 1024^2 field leaves its stars 0.016 of
+#: ellipticity at the edges of 256-pixel tiles (0.0075 at 128) and gave
+#: metadetect m1, m2 = -0.019, +0.018 on noise-free fields (128: +0.004, +0.005)
+TILE = 128
+
 #: the five images, in output order
 SHEARS = ("noshear", "1p", "1m", "2p", "2m")
 
@@ -129,11 +135,7 @@ class MetacalConfig(Config):
                       "(position, rg) kept from SHAPES and its peak re-found on each image; "
                       "'image': the whole image sheared in tiles and the objects detected and "
                       "measured on each sheared image (metadetect)", choices=("stamp", "image"))
-    # 128, not 256: a PSF whose anisotropy varies by 0.06 across a 1024^2
-    # field leaves its stars 0.016 of ellipticity at the edges of 256-pixel
-    # tiles (0.0075 at 128) and gave metadetect m1, m2 = -0.019, +0.018 on
-    # noise-free fields (128: +0.004, +0.005, as round and optics give)
-    tile: int = param(128, "pix", "--mode image: side of the tiles over which the PSF is "
+    tile: int = param(TILE, "pix", "--mode image: side of the tiles over which the PSF is "
                       "taken as constant (a star at a tile's edge keeps the PSF's change "
                       "from the tile's centre)", ge=32, le=65536)
     scale: str = param("image", "", "--mode stamp: 'image' = each object's position and "

@@ -53,6 +53,7 @@ from . import _lazy_fft as sfft
 from . import schema
 from .metacal import (
     SHEARS,
+    TILE,
     _centred,
     embed,
     field_centre,
@@ -217,7 +218,7 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
     return res
 
 
-def metacal_image(image, pixel, sigma, dg, noise=None, tile=128, margin=8, reach=8, bad=None,
+def metacal_image(image, pixel, sigma, dg, noise=None, tile=TILE, margin=8, reach=8, bad=None,
                   band=1e-4):
     """The five metacalibration images of a whole (background-subtracted) image.
 
@@ -285,7 +286,7 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=128, margin=8, reach
 
 
 def metadetect(image, pixel, sigma, cfg, find_cfg, measure_cfg, noise=None, mask=None,
-               saturate=None, tile=128, progress=None):
+               saturate=None, tile=TILE, progress=None):
     """The five catalogues of metadetect: detect and measure on each sheared image.
 
     Parameters

@@ -105,16 +105,13 @@ def psffit_plots(prefix, shapes, stars, locus, model):
 
 def _wing_panel(ax, pix):
     """The model's radial profile, the stars' wings beyond it and the laws that continue it."""
-    from .psf.pixel import wing_fit
+    from .psf.pixel import radial_profile, wing_fit
 
     img = pix.centre_image()
     m = img.shape[0]
-    off = np.arange(m) - m // 2
-    r = np.hypot(off[:, None], off[None, :]).ravel()
-    rb = np.round(r).astype(int)
-    prof = np.bincount(rb, img.ravel()) / np.maximum(np.bincount(rb), 1)
-    keep = (np.arange(len(prof)) > 0) & (np.arange(len(prof)) <= m // 2) & (prof > 0)
-    ax.loglog(np.arange(len(prof))[keep], prof[keep], "k-", label="model (centre)")
+    rr, prof, count = radial_profile(img, 0.5, m // 2)
+    keep = (count > 0) & (prof > 0)
+    ax.loglog(rr[keep], prof[keep], "k-", label="model (centre)")
     rings = pix.meta.get("wing_rings")
     if rings is not None and len(rings[0]):
         rr, q, err = rings

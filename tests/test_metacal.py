@@ -389,8 +389,6 @@ def test_whole_image_tiles_are_small_enough_for_a_varying_psf():
     family over 1024^2 pixels): on the noshear image, reconvolved to a round
     target, every star is round to 0.008 with the default tile (256-pixel
     tiles leave 0.016, and gave metadetect m = -0.02 on noise-free fields)."""
-    import inspect
-
     from ksb.psf.pixel import weighted_shape
 
     n, side, a = 512, 25, 0.03
@@ -412,8 +410,7 @@ def test_whole_image_tiles_are_small_enough_for_a_varying_psf():
     sigma = mc.target_sigma(pix.image(np.array([1.0, n]), np.array([1.0, n])), 0.01)
     ix, iy = np.rint(xy - 1.0).astype(int).T
     worst = {}
-    default = inspect.signature(md.metacal_image).parameters["tile"].default
-    assert default == mc.MetacalConfig().tile
+    default = mc.MetacalConfig().tile
     for tile in (default, 256):
         out = md.metacal_image(img.array, pix, sigma, 0.01, tile=tile)["noshear"]
         stars = np.stack([out[j - 12:j + 13, i - 12:i + 13] for i, j in zip(ix, iy)])

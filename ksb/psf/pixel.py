@@ -133,7 +133,7 @@ class PixelPSF:
     def wing_law(self):
         """(A, alpha) of the stars' own wings (:func:`stacked_wings`), or None."""
         law = (self.meta.get("wing_amp", np.nan), self.meta.get("wing_slope", np.nan))
-        return law if np.all(np.isfinite(law)) and law[0] > 0 else None
+        return law if usable_law(law) else None
 
     def image(self, x, y):
         """PSF images (N, side, side) at 1-based (x, y): unit sum, centred."""
@@ -375,6 +375,29 @@ def star_sky(padded, ix, iy, r_in, width, max_pixels=512):
     return level, sigma
 
 
+def radial_profile(img, r_min, r_max):
+    """Azimuthal mean of an image about its middle pixel, from r_min to r_max.
+
+    The pixels with r_min <= r <= r_max in bins of the nearest whole radius;
+    each bin at the mean radius of its pixels (the end bins are half full).
+    Returns (r, profile, count), indexed by the whole radius (empty bins: 0).
+    """
+    m = img.shape[-1]
+    off = np.arange(m, dtype=float) - m // 2
+    r = np.hypot(off[:, None], off[None, :])
+    sel = (r >= r_min) & (r <= r_max)
+    bins = np.round(r[sel]).astype(int)
+    count = np.bincount(bins)
+    prof = np.bincount(bins, weights=img[sel]) / np.maximum(count, 1)
+    rr = np.bincount(bins, weights=r[sel]) / np.maximum(count, 1)
+    return rr, prof, count
+
+
+def usable_law(law):
+    """Whether (A, alpha) is a power law to continue the model by (finite, A > 0)."""
+    return law is not None and bool(np.all(np.isfinite(law))) and law[0] > 0
+
+
 def wing_fit(model):
     """Power-law wings I = A r^-alpha fitted to a PSF image's outer third.
 
@@ -383,14 +406,7 @@ def wing_fit(model):
     Returns (A, alpha); A = 0 if the profile does not fall off like wings.
     """
     m = model.shape[-1]
-    off = np.arange(m, dtype=float) - m // 2
-    r = np.hypot(off[:, None], off[None, :])
-    sel = (r >= m / 3.0) & (r <= m // 2)
-    bins = np.round(r[sel]).astype(int)
-    count = np.bincount(bins)
-    prof = np.bincount(bins, weights=model[sel]) / np.maximum(count, 1)
-    # each bin at the mean radius of its pixels (the end bins are half full)
-    rr = np.bincount(bins, weights=r[sel]) / np.maximum(count, 1)
+    rr, prof, count = radial_profile(model, m / 3.0, m // 2)
     use = (count > 0) & (prof > 0) & (rr > 0)
     if use.sum() < 3:
         return 0.0, 0.0
@@ -421,8 +437,7 @@ def wing_image(model, n, law=None):
     stars (:func:`stacked_wings`); default, or if not finite: extrapolated
     from the model's outer third (:func:`wing_fit`).
     """
-    a, alpha = law if law is not None and np.all(np.isfinite(law)) and law[0] > 0 \
-        else wing_fit(model)
+    a, alpha = law if usable_law(law) else wing_fit(model)
     m = model.shape[-1]
     out = np.zeros((n, n))
     if a == 0.0 or n <= m:
@@ -746,7 +761,7 @@ def fit(image, x, y, norm, cfg=None, gain=None, rh=np.nan, mask=None, saturate=N
                   residual=norm_res)
     meta = validate(pf)
     # the wings beyond the model, fitted to the stars' own light out to 2.5
-    # times the model's half-side (the sky of each from its outermost ring)
+    # times the model's side (the sky of each from its outermost ring)
     use = ok & (role != REJECTED) & np.isfinite(flux) & (flux > 0)
     wf = stacked_wings(image, ix + dx, iy + dy, np.where(use, flux, np.nan), side / 2.0,
                        2.5 * side, mask=mask)
