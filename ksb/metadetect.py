@@ -10,10 +10,20 @@ by its PSF, sheared about its centre and reconvolved by the round target
 five catalogues, each its own, nothing matched across them.
 
 The image is processed in tiles of ``tile`` x ``tile`` output pixels, each
-with the pixel PSF model at its centre (regions of near-constant PSF).  For
-a shear S about the field centre O, the output tile around y_t comes from
-the input around x_t = S^-1 (y_t - O) + O: the input tile is cut around the
-pixel nearest x_t, and the rest of the shift is a Fourier phase.  Per tile
+with the pixel PSF model at its centre and its gradient there: within a
+tile the image is deconvolved by the PSF to first order in its variation,
+1 / P(x) = (1 / P(x_t)) (1 - (x - x_t) . grad P / P(x_t)).  The PSF at the
+tile's centre alone is not enough where the PSF varies: the shear moves
+the content against the tile grid by dg |x - O|, so that the PSF an object
+is deconvolved by changes with the shear, by grad P . dg (x - O), and the
+response with it.  On make bias's varying family, whose anisotropy is
+quadratic across the field, with the objects on a grid aligned with the
+tiles, that was -0.012 in m (2.5 % in the response); it does not shrink
+with the tile.
+
+For a shear S about the field centre O, the output tile around y_t comes
+from the input around x_t = S^-1 (y_t - O) + O: the input tile is cut
+around the pixel nearest x_t, and the rest of the shift is a Fourier phase.  Per tile
 (all exact for band-limited images):
 
 * the input tile (background subtracted, bad pixels 0) is tapered to zero
@@ -150,14 +160,16 @@ def turn(images):
 
 
 def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=False, band=1e-4,
-                  chunk=8):
+                  gradient=True, chunk=8):
     """One sheared, reconvolved image of a whole field, tile by tile.
 
     The output tile around y_t comes from the input around the source of
     y_t under the field's shear ``g`` about the field centre (so the
     content moves with the sky); within the tile the image is sheared by
     ``g`` about the tile's centre, deconvolved by the PSF model at the tile
-    and reconvolved by the target.  ``fixnoise``: the field is white noise,
+    (``gradient``: to first order in its variation, the gradient by central
+    differences over half a tile) and reconvolved by the target.
+    ``fixnoise``: the field is white noise,
     sheared within the tile by S^2, deconvolved by the PSF turned by 90
     degrees, reconvolved by T(S k) and sheared by S^-1 (the module's notes).
     Frequencies where the target's transform in the output frame is below
@@ -189,6 +201,12 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
     if n % 2 == 0:
         tq[n // 2, :] = 0.0
         tq[:, n // 2] = 0.0
+    # the PSF's variation within a tile, to first order: its gradient by central
+    # differences over half a tile (exact for a quadratic model), and the
+    # offsets of the tile's grid from its source point
+    grad = gradient and pixel.order > 0
+    h = 0.5 * tile
+    off = np.arange(n) - n // 2
     res = np.zeros((ny, nx))
     starts = [(y0, x0) for y0 in range(0, ny, tile) for x0 in range(0, nx, tile)]
     for lo in range(0, len(starts), chunk):
@@ -199,17 +217,31 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
         r = xt - ct
         cut = np.stack([pf[c[1] + pad - n // 2:c[1] + pad - n // 2 + n,
                            c[0] + pad - n // 2:c[0] + pad - n // 2 + n] for c in ct])
-        psf = embed(pixel.image(xt[:, 0] + 1.0, xt[:, 1] + 1.0), n) + wings
+        # the PSF at the tile's source point, and (gradient) at +-h along x and y
+        x1, y1 = xt[:, 0] + 1.0, xt[:, 1] + 1.0
+        pts = [(x1, y1)]
+        if grad:
+            pts += [(x1 + h, y1), (x1 - h, y1), (x1, y1 + h), (x1, y1 - h)]
+        psf = np.stack([embed(pixel.image(px, py), n) + wings for px, py in pts])
         cut = cut * win
         if fixnoise:
             psf = turn(psf)
             cut = resample(cut, smat @ smat, n // 2, n)
-        psf /= psf.sum(axis=(1, 2), keepdims=True)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p_hat = sfft.rfft2(_centred(psf))
-            d_hat = np.where(np.abs(p_hat) > 1e-12, sfft.rfft2(_centred(cut)) / p_hat, 0.0)
+        psf /= psf.sum(axis=(-2, -1), keepdims=True)
         phase = np.exp(1j * (kx[None] * r[:, 0, None, None] + ky[None] * r[:, 1, None, None]))
-        j = np.roll(sfft.irfft2(d_hat * tq * phase, s=(n, n)), (n // 2, n // 2), axis=(1, 2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            hats = sfft.rfft2(_centred(psf))
+            p_hat = hats[0]
+            keep = np.abs(p_hat) > 1e-12
+            spec = np.where(keep, sfft.rfft2(_centred(cut)) / p_hat, 0.0) * tq * phase
+            if grad:
+                # 1 / P(x) = (1 / P0) (1 - (x - x_t) . grad P / P0) to first order
+                specs = [spec] + [np.where(keep, (hats[a] - hats[a + 1]) / (2.0 * h * p_hat),
+                                           0.0) * spec for a in (1, 3)]
+                spec = np.stack(specs)
+        j = np.roll(sfft.irfft2(spec, s=(n, n)), (n // 2, n // 2), axis=(-2, -1))
+        if grad:
+            j = j[0] - off[None, None, :] * j[1] - off[None, :, None] * j[2]
         total = resample(j, local, half_lo, tile)
         for (y0, x0), t in zip(group, total):
             h = min(tile, ny - y0)
@@ -219,7 +251,7 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
 
 
 def metacal_image(image, pixel, sigma, dg, noise=None, tile=TILE, margin=8, reach=8, bad=None,
-                  band=1e-4):
+                  band=1e-4, gradient=True):
     """The five metacalibration images of a whole (background-subtracted) image.
 
     Parameters
@@ -245,6 +277,9 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=TILE, margin=8, reac
         Bad pixels.
     band : float
         Band limit of the target's transform (:func:`sheared_field`).
+    gradient : bool
+        Deconvolve by the PSF model to first order in its variation across
+        the tile (:func:`sheared_field`), not by its value at the tile's centre.
 
     Returns
     -------
@@ -264,10 +299,11 @@ def metacal_image(image, pixel, sigma, dg, noise=None, tile=TILE, margin=8, reac
     out = {}
     for name in SHEARS:
         g = shear_steps(dg)[name]
-        res = sheared_field(img, pixel, sigma, g, tile, margin, reach, dg, band=band)
+        res = sheared_field(img, pixel, sigma, g, tile, margin, reach, dg, band=band,
+                            gradient=gradient)
         if noise is not None:
             res += sheared_field(noise, pixel, sigma, g, tile, margin, reach, dg,
-                                 fixnoise=True, band=band)
+                                 fixnoise=True, band=band, gradient=gradient)
         res = res.astype(np.float32)
         # NaN where the source pixel is bad or off the image
         si = np.linalg.inv(shear_matrix(*g))

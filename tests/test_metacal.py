@@ -382,40 +382,52 @@ def test_unshear_positions_inverts_the_fields_shear_about_its_centre():
         assert np.abs(t["xin"] - x - 0.5).max() < 0.01   # the offset turns with S^-1
 
 
-def test_whole_image_tiles_are_small_enough_for_a_varying_psf():
-    """--mode image takes the PSF as constant over a tile: a star at a tile's
-    edge keeps the PSF's change from the tile's centre.  Stars through a PSF
-    whose g1 varies by +-0.03 across a 512^2 field (as make bias's varying
-    family over 1024^2 pixels): on the noshear image, reconvolved to a round
-    target, every star is round to 0.008 with the default tile (256-pixel
-    tiles leave 0.016, and gave metadetect m = -0.02 on noise-free fields)."""
+def test_whole_image_follows_the_psf_across_a_tile():
+    """--mode image deconvolves each tile by the PSF model to first order in
+    its variation.  Stars through a PSF whose g1 varies by +-0.03 across a
+    512^2 field and whose g2 is 0.005 v^2 (make bias's varying family over
+    1024^2 pixels, scaled to 512): on each of the five images, reconvolved to
+    a round target, every star is round to 5e-4 with the default tile
+    (measured 3.3e-4; 256-pixel tiles 1.3e-3, the quadratic term's second
+    order).  The PSF at the tile's centre alone leaves a star at a tile's
+    edge the PSF's change from there (0.008), and the part of it that moves
+    with the shear gave metadetect m = -0.012 on the varying family."""
     from ksb.psf.pixel import weighted_shape
 
-    n, side, a = 512, 25, 0.03
+    n, side, a, b = 512, 25, 0.03, 0.005
 
-    def kolmo(g1):
-        return galsim.Kolmogorov(fwhm=3.5).shear(g1=g1, g2=0.0)
+    def kolmo(g1, g2=0.0):
+        return galsim.Kolmogorov(fwhm=3.5).shear(g1=g1, g2=g2)
 
     c0 = unit(draw(kolmo(0.0), side))
     cu = (draw(kolmo(a), side) - draw(kolmo(-a), side)) / 2.0
+    cvv = (draw(kolmo(0.0, b), side) - draw(kolmo(0.0, -b), side)) / 2.0
     norm = Normalisation.for_image((n, n))
-    pix = PixelPSF(coef=np.stack([c0, cu]), terms=[(0, 0), (1, 0)], norm=norm, meta={})
+    pix = PixelPSF(coef=np.stack([c0, cu, cvv]), terms=[(0, 0), (1, 0), (0, 2)], norm=norm,
+                   meta={})
     rng = np.random.default_rng(1)
-    xy = np.array([(x, y) for x in range(24, n - 24, 32) for y in range(24, n - 24, 32)],
+    xy = np.array([(x, y) for x in range(40, n - 40, 32) for y in range(40, n - 40, 32)],
                   float) + rng.uniform(-0.5, 0.5, 2)
     img = galsim.ImageD(n, n, scale=1.0)
-    for (x, y), u in zip(xy, norm(xy[:, 0], xy[:, 1])[0]):
-        kolmo(a * u).withFlux(1e4).drawImage(img, center=galsim.PositionD(x, y),
-                                              add_to_image=True)
+    u, v = norm(xy[:, 0], xy[:, 1])
+    for (x, y), uu, vv in zip(xy, u, v):
+        kolmo(a * uu, b * vv * vv).withFlux(1e4).drawImage(
+            img, center=galsim.PositionD(x, y), add_to_image=True)
     sigma = mc.target_sigma(pix.image(np.array([1.0, n]), np.array([1.0, n])), 0.01)
-    ix, iy = np.rint(xy - 1.0).astype(int).T
+    c = mc.field_centre((n, n))
     worst = {}
     default = mc.MetacalConfig().tile
-    for tile in (default, 256):
-        out = md.metacal_image(img.array, pix, sigma, 0.01, tile=tile)["noshear"]
-        stars = np.stack([out[j - 12:j + 13, i - 12:i + 13] for i, j in zip(ix, iy)])
-        e, _ = weighted_shape(stars, 3.0)
-        worst[tile] = np.abs(e).max()
-    print(f"largest star |e| by tile: {worst}")
-    assert worst[default] < 0.008
-    assert worst[256] > 0.012       # what the test is there to catch
+    for tile, gradient in ((default, True), (256, True), (default, False)):
+        out = md.metacal_image(img.array, pix, sigma, 0.01, tile=tile, gradient=gradient)
+        big = 0.0
+        for name, g in mc.shear_steps(0.01).items():
+            pos = (xy - 1.0 - c) @ mc.shear_matrix(*g).T + c    # the stars move with the sky
+            ix, iy = np.rint(pos).astype(int).T
+            stars = np.stack([out[name][j - 12:j + 13, i - 12:i + 13] for i, j in zip(ix, iy)])
+            e, _ = weighted_shape(stars, 3.0)
+            big = max(big, np.abs(e).max())
+        worst[(tile, gradient)] = big
+    print(f"largest star |e| by (tile, gradient): {worst}")
+    assert worst[(default, True)] < 5e-4
+    assert worst[(256, True)] < 2e-3
+    assert worst[(default, False)] > 0.005       # what the test is there to catch
