@@ -74,10 +74,11 @@ from . import _lazy_fft as sfft
 from .config import Config, param
 from .errors import KsbValueError
 
-#: --mode image: side of the tiles of constant PSF.  128, not 256: a PSF whose
-#: anisotropy varies by 0.06 across a 1024^2 field leaves its stars 0.016 of
-#: ellipticity at the edges of 256-pixel tiles (0.0075 at 128) and gave
-#: metadetect m1, m2 = -0.019, +0.018 on noise-free fields (128: +0.004, +0.005)
+#: --mode image: side of the tiles, each deconvolved by the PSF model and its
+#: gradient at its centre.  128, not 256: taken as constant over a tile, a PSF
+#: whose anisotropy varies by 0.06 across a 1024^2 field left its stars 0.016
+#: of ellipticity at the edges of 256-pixel tiles (0.0075 at 128); to first
+#: order, what a tile's edge keeps is the second order, 4x less at 128
 TILE = 128
 
 #: the five images, in output order
@@ -135,9 +136,9 @@ class MetacalConfig(Config):
                       "(position, rg) kept from SHAPES and its peak re-found on each image; "
                       "'image': the whole image sheared in tiles and the objects detected and "
                       "measured on each sheared image (metadetect)", choices=("stamp", "image"))
-    tile: int = param(TILE, "pix", "--mode image: side of the tiles over which the PSF is "
-                      "taken as constant (a star at a tile's edge keeps the PSF's change "
-                      "from the tile's centre)", ge=32, le=65536)
+    tile: int = param(TILE, "pix", "--mode image: side of the tiles, each deconvolved by "
+                      "the PSF model to first order about the tile's centre (a star at a "
+                      "tile's edge keeps the PSF's second-order change)", ge=32, le=65536)
     scale: str = param("image", "", "--mode stamp: 'image' = each object's position and "
                        "weight scale rg found again on each of the five images (the maximum "
                        "of ksb-findpeaks' significance nu over position and filter radius, "
