@@ -335,6 +335,46 @@ def test_whole_image_fixnoise_has_the_turned_noise_power():
         0.02 * power(img["noshear"]).max()                                  # measured 0.06
 
 
+def test_whole_image_fixnoise_follows_the_psf_across_a_tile():
+    """Where the PSF varies, the fixnoise field is deconvolved by the turned
+    PSF to first order in its variation as the image is by the PSF: for one
+    pixel 40 px from its tile's centre (a PSF whose anisotropy changes by
+    0.05 over half the field) the two transfer powers still agree, turned
+    by 90 degrees, on all five images, while the gradient moves them by
+    0.016 from the tile centre's."""
+    n, dg, side = 256, 0.01, 25
+
+    def gauss(g1, g2):
+        return galsim.Gaussian(fwhm=3.5).shear(g1=g1, g2=g2)
+
+    c0 = unit(draw(gauss(0.08, -0.05), side))
+    cu = (draw(gauss(0.13, -0.05), side) - draw(gauss(0.03, -0.05), side)) / 2.0
+    cv = (draw(gauss(0.08, 0.0), side) - draw(gauss(0.08, -0.1), side)) / 2.0
+    pix = PixelPSF(coef=np.stack([c0, cu, cv]), terms=[(0, 0), (1, 0), (0, 1)],
+                   norm=Normalisation.for_image((n, n)), meta={})
+    sigma = mc.target_sigma(pix.image(np.array([1.0, n, 1.0, n]), np.array([1.0, n, n, 1.0])), dg)
+    x0, y0 = 64 + 40, 192 - 36                 # 128-pixel tiles: centres at 64, 192
+    delta = np.zeros((n, n))
+    delta[y0, x0] = 1.0
+    c = mc.field_centre((n, n))
+
+    def power(im, p, turned=False):
+        ix, iy = np.rint(p).astype(int)
+        a = np.nan_to_num(np.asarray(im, dtype=float))[iy - 24:iy + 25, ix - 24:ix + 25]
+        return np.abs(np.fft.fft2(md.turn(a) if turned else a))
+
+    img = md.metacal_image(delta, pix, sigma, dg, tile=128)
+    fix = md.metacal_image(np.zeros((n, n)), pix, sigma, dg, noise=delta, tile=128)
+    for name, g in mc.shear_steps(dg).items():
+        p = mc.shear_matrix(*g) @ (np.array([x0, y0]) - c) + c
+        want, got = power(img[name], p, turned=True), power(fix[name], p)
+        assert np.abs(got - want).max() < 1e-3 * want.max(), name      # measured 5e-4
+    flat = md.metacal_image(np.zeros((n, n)), pix, sigma, dg, noise=delta, tile=128,
+                            gradient=False)
+    a, b = power(fix["noshear"], (x0, y0)), power(flat["noshear"], (x0, y0))
+    assert np.abs(a - b).max() > 0.008 * a.max()                       # measured 0.016
+
+
 def test_whole_image_fixnoise_moves_with_the_sky():
     """The fixnoise field is sheared about the field centre with the galaxies:
     near a corner, far from the centre, the +dg and -dg images' noise
