@@ -159,6 +159,37 @@ def turn(images):
     return np.roll(out, 1, axis=-2) if n % 2 == 0 else out
 
 
+def _psf_transforms(pixel, n, turned=False):
+    """A function (x, y) -> transforms (N, n, n // 2 + 1) of the pixel PSF model.
+
+    The model at 1-based (x, y), unit sum, continued by its wings
+    (:meth:`ksb.psf.pixel.PixelPSF.wings`) on the n x n grid centred at
+    n // 2, normalised again, and ``turned`` by 90 degrees if asked: the
+    model is linear in its coefficient images, so these are transformed
+    once and combined per position.
+    """
+    from .psf.model import design_matrix
+
+    coef = embed(pixel.coef, n)
+    wings = pixel.wings(n)   # the model continued to the tile's edge
+    if turned:
+        coef, wings = turn(coef), turn(wings)
+    coef_hat = sfft.rfft2(_centred(coef))
+    flat = coef_hat.view(np.float64).reshape(len(coef_hat), -1)
+    wing_hat = sfft.rfft2(_centred(wings))
+    csum = pixel.coef.sum(axis=(1, 2))
+    total = 1.0 + wings.sum()
+
+    def at(x, y):
+        a = design_matrix(*pixel.norm(x, y), pixel.terms)
+        # each position's model to unit sum, then the wings; a real matrix on
+        # the interleaved (re, im) view of the complex transforms
+        hats = ((a / (a @ csum)[:, None]) @ flat).view(np.complex128)
+        return (hats.reshape((len(a),) + coef_hat.shape[1:]) + wing_hat) / total
+
+    return at
+
+
 def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=False, band=1e-4,
                   gradient=True, chunk=8):
     """One sheared, reconvolved image of a whole field, tile by tile.
@@ -186,7 +217,7 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
     win = taper(n, margin)
     pad = n
     pf = np.pad(np.asarray(field, dtype=float), pad)
-    wings = pixel.wings(n)   # the model continued to the tile's edge
+    psf_hat = _psf_transforms(pixel, n, turned=fixnoise)
     ky, kx = kgrid(n)
     half_lo = tile // 2
     smat = shear_matrix(*g)
@@ -205,7 +236,7 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
     # differences over half a tile (exact for a quadratic model), and the
     # offsets of the tile's grid from its source point
     grad = gradient and pixel.order > 0
-    h = 0.5 * tile
+    step = 0.5 * tile
     off = np.arange(n) - n // 2
     res = np.zeros((ny, nx))
     starts = [(y0, x0) for y0 in range(0, ny, tile) for x0 in range(0, nx, tile)]
@@ -217,26 +248,24 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
         r = xt - ct
         cut = np.stack([pf[c[1] + pad - n // 2:c[1] + pad - n // 2 + n,
                            c[0] + pad - n // 2:c[0] + pad - n // 2 + n] for c in ct])
-        # the PSF at the tile's source point, and (gradient) at +-h along x and y
+        # the PSF at the tile's source point, and (gradient) at +-step along x and y
         x1, y1 = xt[:, 0] + 1.0, xt[:, 1] + 1.0
         pts = [(x1, y1)]
         if grad:
-            pts += [(x1 + h, y1), (x1 - h, y1), (x1, y1 + h), (x1, y1 - h)]
-        psf = np.stack([embed(pixel.image(px, py), n) + wings for px, py in pts])
+            pts += [(x1 + step, y1), (x1 - step, y1), (x1, y1 + step), (x1, y1 - step)]
+        hats = psf_hat(np.concatenate([p[0] for p in pts]), np.concatenate([p[1] for p in pts]))
+        hats = hats.reshape((len(pts), len(group)) + hats.shape[1:])
         cut = cut * win
         if fixnoise:
-            psf = turn(psf)
             cut = resample(cut, smat @ smat, n // 2, n)
-        psf /= psf.sum(axis=(-2, -1), keepdims=True)
         phase = np.exp(1j * (kx[None] * r[:, 0, None, None] + ky[None] * r[:, 1, None, None]))
         with np.errstate(divide="ignore", invalid="ignore"):
-            hats = sfft.rfft2(_centred(psf))
             p_hat = hats[0]
             keep = np.abs(p_hat) > 1e-12
             spec = np.where(keep, sfft.rfft2(_centred(cut)) / p_hat, 0.0) * tq * phase
             if grad:
                 # 1 / P(x) = (1 / P0) (1 - (x - x_t) . grad P / P0) to first order
-                specs = [spec] + [np.where(keep, (hats[a] - hats[a + 1]) / (2.0 * h * p_hat),
+                specs = [spec] + [np.where(keep, (hats[a] - hats[a + 1]) / (2.0 * step * p_hat),
                                            0.0) * spec for a in (1, 3)]
                 spec = np.stack(specs)
         j = np.roll(sfft.irfft2(spec, s=(n, n)), (n // 2, n // 2), axis=(-2, -1))
