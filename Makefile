@@ -22,6 +22,7 @@ help:
 	@echo "make table-pgsmooth - the table with ksb-shear --pg-smooth rg (P^g_smooth)"
 	@echo "make table-metacal - the table with the calibrated estimate (= make table CALIB=metacal; RING=1 cancels the shape noise all cells share)"
 	@echo "make slurm-grid - the grid and table as Slurm job arrays (rerun: only what did not finish)"
+	@echo "make slurm-bias - make bias as a Slurm job array of shards, then the table (BIAS_SHARDS, BIAS_SHARD)"
 	@echo "make gauss  - the Gaussian experiment of sect. 4 (GAUSS_N=75000, minutes)"
 	@echo "make gauss-quick - the Gaussian experiment with 5000 galaxies (~25 s)"
 	@echo "make bench  - speed benchmarks against GalSim hsm / sep (not in CI)"
@@ -95,10 +96,15 @@ bench-psfpix: $(STAMP) $(BYTECODE)
 
 # the shear-bias harness: +-g pairs of 2048^2 GalSim fields through the whole chain,
 # m c alpha with bootstrap errors (hours at the defaults; BIAS_ARGS=--help)
+# (BIAS_FIRST=K BIAS_COUNT=N: the shard of pairs K .. K + N - 1; BIAS_COMBINE=1:
+# the table from every pair recorded: the tasks and the table job of make slurm-bias)
 BIAS_ARGS ?=
+BIAS_DIR ?= $(WORK)/bias
 bias: $(STAMP) $(BYTECODE)
-	@mkdir -p $(WORK)/bias
-	$(PY) bin/bias.py --workdir $(WORK)/bias --json $(WORK)/bias/bias.json $(BIAS_ARGS)
+	@mkdir -p $(BIAS_DIR)
+	$(PY) bin/bias.py --workdir $(BIAS_DIR) --json $(BIAS_DIR)/bias.json $(BIAS_ARGS) \
+	    $(if $(BIAS_FIRST),--first-pair $(BIAS_FIRST) --pairs $(BIAS_COUNT)) \
+	    $(if $(BIAS_COMBINE),--combine)
 
 bench-measure: $(STAMP) $(BYTECODE)
 	$(PY) bin/bench_measure.py
@@ -299,6 +305,19 @@ slurm-grid: $(STAMP) $(BYTECODE)
 	    --cpus $(SLURM_CPUS) --throttle $(SLURM_THROTTLE) --sbatch-args "$(SLURM_ARGS)" \
 	    --repo "$(CURDIR)" --make-vars "$(_grid_vars)" $(SLURM_SUBMIT)
 
+# make slurm-bias: make bias on a Slurm cluster, in BIAS_DIR: an array of BIAS_SHARDS
+# tasks of BIAS_SHARD pairs each (task j: pairs j BIAS_SHARD .. (j + 1) BIAS_SHARD - 1
+# of every family, BIAS_ARGS as for make bias), then the table job (--combine).
+# Submit it again to run only the shards whose pairs are not all recorded.
+BIAS_SHARDS ?= 100
+BIAS_SHARD ?= 10
+slurm-bias: $(STAMP) $(BYTECODE)
+	@mkdir -p $(BIAS_DIR)
+	$(PY) bin/slurmbias.py $(BIAS_DIR) --shards $(BIAS_SHARDS) --shard $(BIAS_SHARD) \
+	    --bias-args '$(BIAS_ARGS)' --cpus $(SLURM_CPUS) --throttle $(SLURM_THROTTLE) \
+	    --sbatch-args "$(SLURM_ARGS)" --repo "$(CURDIR)" --make-vars "VENV='$(VENV)'" \
+	    $(SLURM_SUBMIT)
+
 # make posdiff: the paper's fig. 10 (the peak-to-centroid offset dpos of
 # step 3 (4), measured several ways on the same peaks) from the fields
 # POSDIFF_PSFS x POSDIFF_SHEARS x the grid's images -> $(GRID)/posdiff.{md,csv,png}
@@ -328,7 +347,7 @@ validation: | $(STAMP) $(BYTECODE)
 .PRECIOUS: $(GRID)/cat/s%/cat.fits $(GRID)/psf%/image.fits $(GRID)/psf%/peaks.fits \
 	$(GRID)/psf%/shapes.fits $(GRID)/psf%/psf.fits $(GRID)/psf%/mcal.fits
 
-.PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS)) slurm-grid posdiff \
+.PHONY: grid table $(addprefix table-,$(TAGS)) $(addprefix grid-,$(TAGS)) slurm-grid slurm-bias posdiff \
 	validation
 
 # ---- gauss: the Gaussian experiment (Erben et al. 2001, sect. 4) ----

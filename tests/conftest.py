@@ -1,4 +1,5 @@
-"""Test set-up: a fresh table cache for the run; the hostile-input fixture.
+"""Test set-up: a fresh table cache for the run; the hostile-input fixture; a
+one-node Slurm for the tests of make slurm-grid and make slurm-bias.
 
 The shared test objects (GalSim fields, Gaussian mixtures, the chain
 driver, the hostile files) are the importable :mod:`ksb.testing`.
@@ -49,3 +50,30 @@ def chain_reference(tmp_path_factory):
                        timeout=900, check=False)
     assert p.returncode == 0, p.stdout[-3000:]
     return ref, p.stdout
+
+
+#: the local cluster's MaxArraySize: small, so that a few tasks make several arrays
+SLURM_MAX_ARRAY = 3
+
+
+@pytest.fixture(scope="session")
+def cluster(tmp_path_factory):
+    """A one-node Slurm (Debian's slurm-wlm and munge, :mod:`ksb.testing.slurm`),
+    installed with apt-get when missing and this is root (as in CI); skipped
+    with the reason otherwise, or with KSB_SLURM_TEST=0."""
+    from ksb.testing import slurm as local_slurm
+
+    if os.environ.get("KSB_SLURM_TEST") == "0":
+        pytest.skip("KSB_SLURM_TEST=0")
+    if os.geteuid() != 0:
+        pytest.skip("a local Slurm needs root (slurmd runs as root): not root")
+    why = local_slurm.ensure_installed(log=lambda m: print(f"slurm test: {m}"))
+    if why:
+        pytest.skip(why)
+    c = local_slurm.LocalSlurm(tmp_path_factory.mktemp("slurm"), max_array=SLURM_MAX_ARRAY)
+    try:
+        c.start()
+    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        pytest.skip(f"Slurm did not start here: {' '.join(str(exc).split())[:500]}")
+    yield c
+    c.stop()

@@ -26,7 +26,8 @@ import pytest
 from ksb.cli import slurmgrid
 from ksb.experiments import slurm
 from ksb.experiments.grid import catalogue_path, field_dir
-from ksb.testing import slurm as local_slurm
+
+from conftest import SLURM_MAX_ARRAY
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -142,25 +143,7 @@ def test_without_sbatch_one_line_error(tmp_path, capsys, monkeypatch):
 
 ARGS = ["NPIX=640", "PSFS=1", "SHEARS=1 2 3 5", "N=1"]
 CANCEL = "psf1/s3/1"
-MAX_ARRAY = 3  # the cluster's MaxArraySize: four fields make two arrays
-
-
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    if os.environ.get("KSB_SLURM_TEST") == "0":
-        pytest.skip("KSB_SLURM_TEST=0")
-    if os.geteuid() != 0:
-        pytest.skip("a local Slurm needs root (slurmd runs as root): not root")
-    why = local_slurm.ensure_installed(log=lambda m: print(f"slurm test: {m}"))
-    if why:
-        pytest.skip(why)
-    c = local_slurm.LocalSlurm(tmp_path_factory.mktemp("slurm"), max_array=MAX_ARRAY)
-    try:
-        c.start()
-    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
-        pytest.skip(f"Slurm did not start here: {' '.join(str(exc).split())[:500]}")
-    yield c
-    c.stop()
+MAX_ARRAY = SLURM_MAX_ARRAY  # four fields make two arrays
 
 
 def _make(target, grid, env=None, timeout=900):

@@ -314,7 +314,23 @@ def print_table(results, args, stream=None):
                   f"{f('alpha1', 15, 3)}{f('alpha2', 15, 3)} {r['ngal']:8d}", file=stream)
 
 
-def main(argv=None):
+def records(args):
+    """The pair records a run with these arguments makes (none with ``--combine``):
+    its shard is done when they all exist."""
+    if args.combine:
+        return []
+    out = []
+    for name in args.psf:
+        out += [pair_path(args, name, "g", k)
+                for k in range(args.first_pair, args.first_pair + args.pairs)]
+        if args.alpha:
+            out += [pair_path(args, name, "a", k)
+                    for k in range(args.first_pair, args.first_pair + args.alpha_pairs)]
+    return out
+
+
+def parser():
+    """The harness's argument parser."""
     ap = argparse.ArgumentParser(prog="bias", description=__doc__.splitlines()[0])
     ap.add_argument("--psf", nargs="*", default=["round", "optics", "varying"],
                     help="PSF families (round optics varying)")
@@ -375,7 +391,11 @@ def main(argv=None):
     ap.add_argument("--workdir", default="work/bias")
     ap.add_argument("--keep", action="store_true", help="keep the images")
     ap.add_argument("--json", default=None, help="write the results here")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
     t0 = time.time()
 
     def log(msg):

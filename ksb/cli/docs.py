@@ -48,6 +48,7 @@ TOOLS = {
     "skytable": "skytable",
     "report": "report",
     "slurmgrid": "slurmgrid",
+    "slurmbias": "slurmbias",
     "posdiff": "posdiff",
     "validation": "validation",
 }

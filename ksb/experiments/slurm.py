@@ -156,6 +156,28 @@ def _write_lines(path, lines):
         fh.write("".join(f"{line}\n" for line in lines))
 
 
+@dataclass
+class Stage:
+    """One step of a submission: an array of tasks, or one job.
+
+    Attributes
+    ----------
+    role : str
+        Its name in jobs.txt and the logs (catalogue, field, table, ...).
+    lines : list of str
+        The make targets of its tasks, one line each (the array index is the line).
+    extra_vars : list of str
+        ``VARIABLE=VALUE`` for its tasks' make, after the submission's own.
+    array : bool
+        An array of tasks (cut at MaxArraySize, throttled), or one job.
+    """
+
+    role: str
+    lines: list
+    extra_vars: list = field(default_factory=list)
+    array: bool = True
+
+
 def submit(grid, the_plan, make_vars, repo, cpus=1, throttle=0, max_array=None,
            sbatch_args=(), dry_run=False, run=subprocess.run):
     """Submit the plan's arrays and the table job; return the :class:`Submission`.
@@ -168,6 +190,35 @@ def submit(grid, the_plan, make_vars, repo, cpus=1, throttle=0, max_array=None,
     make_vars : list of str
         ``VARIABLE=VALUE`` for every task's make: the grid's variables
         (GRID, PSFS, SHEARS, N, RING, NPIX, ...).
+    repo, cpus, throttle, max_array, sbatch_args, dry_run, run
+        As for :func:`submit_stages`.
+    """
+    stages = [Stage("catalogue", [catalogue_path(grid, k, i) for k, i in the_plan.catalogues]),
+              Stage("field", [f"grid FIELD={s.name}" for s in the_plan.fields],
+                    ["NO_CATALOGUES=1"]),
+              Stage("table", [os.path.join(grid, "table.md")], array=False)]
+    return submit_stages(grid, stages, make_vars, repo, cpus=cpus, throttle=throttle,
+                         max_array=max_array, sbatch_args=sbatch_args, dry_run=dry_run,
+                         run=run, what="make slurm-grid")
+
+
+def submit_stages(top, stages, make_vars, repo, cpus=1, throttle=0, max_array=None,
+                  sbatch_args=(), dry_run=False, run=subprocess.run, what="ksb"):
+    """Submit the stages, each after every job of the one before; return the :class:`Submission`.
+
+    Each stage's lines go to ``TOP/slurm/<n>/<role>s.txt`` (``<role>.txt``
+    for a single job), every task runs the task script on its line, and
+    an empty array stage submits nothing.
+
+    Parameters
+    ----------
+    top : str
+        The directory the jobs work in (the grid, the bias harness's work
+        directory): the submission's directory is made there, and the
+        jobs' name comes from it (:func:`job_name`).
+    stages : list of Stage
+    make_vars : list of str
+        ``VARIABLE=VALUE`` for every task's make.
     repo : str
         The repository (its Makefile, configs/ and venv).
     cpus : int
@@ -184,26 +235,22 @@ def submit(grid, the_plan, make_vars, repo, cpus=1, throttle=0, max_array=None,
         Write the directory and return the sbatch calls without making them.
     run : callable
         ``subprocess.run`` (tests pass their own).
+    what : str
+        The command, for the error without sbatch.
     """
     if not dry_run and shutil.which("sbatch") is None:
-        raise InputError("not found: make slurm-grid runs where Slurm's sbatch is (a login "
-                         "node)", "sbatch")
+        raise InputError(f"not found: {what} runs where Slurm's sbatch is (a login node)",
+                         "sbatch")
     if max_array is None:
         max_array = max_array_size(run)
     repo = os.path.abspath(repo)
-    d = os.path.abspath(_next_directory(grid))
+    d = os.path.abspath(_next_directory(top))
     sub = Submission(d)
     script = os.path.join(d, "task.sh")
     with open(script, "w") as fh:
         fh.write(TASK_SCRIPT.format(repo=shlex.quote(repo)))
     os.chmod(script, 0o755)
-    cats = os.path.join(d, "catalogues.txt")
-    _write_lines(cats, [catalogue_path(grid, k, i) for k, i in the_plan.catalogues])
-    fields = os.path.join(d, "fields.txt")
-    _write_lines(fields, [f"grid FIELD={s.name}" for s in the_plan.fields])
-    table = os.path.join(d, "table.txt")
-    _write_lines(table, [os.path.join(grid, "table.md")])
-    base = ["sbatch", "--parsable", f"--job-name={job_name(grid)}", f"--chdir={repo}",
+    base = ["sbatch", "--parsable", f"--job-name={job_name(top)}", f"--chdir={repo}",
             *sbatch_args]
     counter = iter(range(1, 10 ** 9))
 
@@ -234,11 +281,16 @@ def submit(grid, the_plan, make_vars, repo, cpus=1, throttle=0, max_array=None,
             jobs.append(sbatch(role, opts, list_path, offset, count, extra_vars))
         return jobs
 
-    cat_jobs = arrays("catalogue", cats, len(the_plan.catalogues), [], [])
-    field_jobs = arrays("field", fields, len(the_plan.fields), cat_jobs, ["NO_CATALOGUES=1"])
-    opts = ["--cpus-per-task=1", f"--output={os.path.join(d, 'logs', 'table_%j.log')}"]
-    if field_jobs:
-        opts.append("--dependency=afterany:" + ":".join(field_jobs))
-    sbatch("table", opts, table, 0, 1, [])
+    after = []
+    for st in stages:
+        list_path = os.path.join(d, f"{st.role}s.txt" if st.array else f"{st.role}.txt")
+        _write_lines(list_path, st.lines)
+        if st.array:
+            after = arrays(st.role, list_path, len(st.lines), after, st.extra_vars) or after
+            continue
+        opts = ["--cpus-per-task=1", f"--output={os.path.join(d, 'logs', st.role + '_%j.log')}"]
+        if after:
+            opts.append("--dependency=afterany:" + ":".join(after))
+        after = [sbatch(st.role, opts, list_path, 0, 1, st.extra_vars)]
     _write_lines(os.path.join(d, "jobs.txt"), [f"{r} {j} {n}" for r, j, n in sub.jobs])
     return sub
