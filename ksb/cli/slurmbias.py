@@ -1,13 +1,12 @@
 """slurmbias WORKDIR: make bias as a Slurm job array of shards (make slurm-bias)."""
 
 import os
-import shlex
 
 from ..config import Option
 from ..errors import InputError
 from ..experiments import slurm
-from ..fits import atomic_output
 from .common import Tool
+from .submit import DRY_RUN, JOB_OPTIONS, refuse_if_busy, report, shell_words, submit
 
 OPTIONS = (
     Option("shards", int, 100, "", "tasks: shard j runs pairs j * shard .. (j + 1) * shard - 1 "
@@ -18,19 +17,10 @@ OPTIONS = (
            "BIAS_ARGS (shell words; --pairs and --first-pair are the shard's)"),
     Option("make_vars", str, "", "", "further make variables for every task's make (shell "
            "words: VENV=...); BIAS_DIR (WORKDIR) and BIAS_ARGS are set"),
-    Option("repo", str, "", "", "the repository whose Makefile and venv the tasks use "
-           "[default: the current directory]"),
-    Option("cpus", int, 1, "", "CPUs per task (--cpus-per-task)", ge=1, le=4096),
-    Option("throttle", int, 0, "", "at most this many tasks at once (--array=...%K); 0: no "
-           "limit", ge=0, le=10**6),
-    Option("max_array", int, 0, "", "tasks per array; 0: the cluster's MaxArraySize", ge=0,
-           le=10**7),
-    Option("sbatch_args", str, "", "", "further options for every sbatch call (shell words: "
-           "--partition=... --time=... --account=...)"),
+    *JOB_OPTIONS,
     Option("all", bool, False, "", "run every shard, not only those whose pairs are not all "
            "recorded (a task reuses its recorded pairs)"),
-    Option("dry_run", bool, False, "", "write the submission's directory and print the sbatch "
-           "calls, submitting nothing"),
+    DRY_RUN,
 )
 
 DESCRIPTION = (
@@ -39,9 +29,9 @@ DESCRIPTION = (
     "j*shard --pairs shard with --bias-args, the venv never installed by a task), then "
     "the table job (make bias BIAS_COMBINE=1: the table and WORKDIR/bias.json from every "
     "pair recorded) after them (--dependency=afterany).  Each pair is recorded in "
-    "WORKDIR/pairs/ when its two fields are done, so a cancelled or failed task loses only the pair it was running, "
-    "and running slurmbias again submits only the shards whose pairs are not all "
-    "recorded.  Lists, the task script, job ids and one log per task go to "
+    "WORKDIR/pairs/ when its two fields are done, so a cancelled or failed task loses only "
+    "the pair it was running, and running slurmbias again submits only the shards whose "
+    "pairs are not all recorded.  Lists, the task script, job ids and one log per task go to "
     "WORKDIR/slurm/<n>/; the table job's log holds the table.  Prints one line per job on "
     "stdout: ROLE JOBID TASKS (ROLE shard or table)."
 )
@@ -90,37 +80,18 @@ def run(r):
     if not os.path.isdir(workdir):
         raise InputError("not a directory (the harness's work directory: make slurm-bias "
                          "makes it)", workdir)
-    try:
-        words = shlex.split(c["bias_args"])
-        make_vars, sbatch_args = shlex.split(c["make_vars"]), shlex.split(c["sbatch_args"])
-    except ValueError as exc:
-        raise InputError(f"not shell words: {exc}", "--bias-args/--make-vars/--sbatch-args") \
-            from None
+    words = shell_words(c["bias_args"], "--bias-args")
+    make_vars = shell_words(c["make_vars"], "--make-vars")
     if not c["dry_run"]:
-        busy = slurm.queued(workdir)
-        if busy:
-            raise InputError(f"jobs {', '.join(busy)} of this work directory are still queued "
-                             "or running: wait for them, or scancel them, then submit again",
-                             workdir)
+        refuse_if_busy(workdir, "work directory")
     firsts = plan(workdir, words, c["shards"], c["shard"], c["all"])
     shard = c["shard"]
     stages = [slurm.Stage("shard", [f"bias BIAS_FIRST={k} BIAS_COUNT={shard}" for k in firsts]),
               slurm.Stage("table", ["bias BIAS_COMBINE=1"], array=False)]
     tasks_vars = [*make_vars, f"BIAS_DIR={os.path.abspath(workdir)}",
                   f"BIAS_ARGS={c['bias_args']}"]
-    sub = slurm.submit_stages(workdir, stages, tasks_vars,
-                              c["repo"] or os.getcwd(), cpus=c["cpus"], throttle=c["throttle"],
-                              max_array=c["max_array"] or None, sbatch_args=sbatch_args,
-                              dry_run=c["dry_run"], what="make slurm-bias")
-    lines = [f"{role} {job} {n}" for role, job, n in sub.jobs]
-    if c["dry_run"]:
-        lines += [shlex.join(argv) for argv in sub.commands]
-    text = "\n".join(lines) + "\n"
-    if r.output:
-        with atomic_output(r.output) as tmp, open(tmp, "w") as fh:
-            fh.write(text)
-    else:
-        print(text, end="")
+    sub = submit(r, workdir, stages, tasks_vars, "make slurm-bias")
+    report(r, sub)
     r.log(f"{len(firsts)} of {c['shards']} shards of {shard} pairs to run "
           f"({c['shards'] - len(firsts)} recorded), then the table; "
           f"{'nothing submitted (dry run): ' if c['dry_run'] else ''}"
@@ -131,7 +102,7 @@ TOOL = Tool(
     "slurmbias", "slurmbias",
     "Run the shear-bias harness (make bias) on a Slurm cluster: a job array of shards of "
     "its pairs, then the table from every pair recorded; reruns of what did not finish.",
-    [("WORKDIR", "the harness's work directory (make's WORK/bias)")],
+    [("WORKDIR", "the harness's work directory (make's BIAS_DIR, default WORK/bias)")],
     OPTIONS, run, DESCRIPTION, stdout=True)
 
 

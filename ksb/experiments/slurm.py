@@ -1,7 +1,9 @@
 """The SkyMaker grid on a Slurm cluster: job arrays over the Makefile's own rules.
 
 ``make slurm-grid`` (:mod:`ksb.cli.slurmgrid`) does not schedule anything
-itself; it submits, with ``sbatch``, in one go:
+itself; it submits, with ``sbatch``, in one go (:func:`grid_stages`,
+:func:`submit_stages`; ``make slurm-bias``, :mod:`ksb.cli.slurmbias`, submits
+the bias harness's shards and its table job alike):
 
 1. an array of catalogue tasks, one per catalogue the fields to run need
    and that is missing (a catalogue is shared by every PSF: made once, by
@@ -178,28 +180,13 @@ class Stage:
     array: bool = True
 
 
-def submit(grid, the_plan, make_vars, repo, cpus=1, throttle=0, max_array=None,
-           sbatch_args=(), dry_run=False, run=subprocess.run):
-    """Submit the plan's arrays and the table job; return the :class:`Submission`.
-
-    Parameters
-    ----------
-    grid : str
-        The grid directory (as make's GRID).
-    the_plan : Plan
-    make_vars : list of str
-        ``VARIABLE=VALUE`` for every task's make: the grid's variables
-        (GRID, PSFS, SHEARS, N, RING, NPIX, ...).
-    repo, cpus, throttle, max_array, sbatch_args, dry_run, run
-        As for :func:`submit_stages`.
-    """
-    stages = [Stage("catalogue", [catalogue_path(grid, k, i) for k, i in the_plan.catalogues]),
-              Stage("field", [f"grid FIELD={s.name}" for s in the_plan.fields],
-                    ["NO_CATALOGUES=1"]),
-              Stage("table", [os.path.join(grid, "table.md")], array=False)]
-    return submit_stages(grid, stages, make_vars, repo, cpus=cpus, throttle=throttle,
-                         max_array=max_array, sbatch_args=sbatch_args, dry_run=dry_run,
-                         run=run, what="make slurm-grid")
+def grid_stages(grid, the_plan):
+    """The grid's stages (:func:`submit_stages`): the catalogue array, the field
+    array (``make grid FIELD=...``, never a catalogue), the table job."""
+    return [Stage("catalogue", [catalogue_path(grid, k, i) for k, i in the_plan.catalogues]),
+            Stage("field", [f"grid FIELD={s.name}" for s in the_plan.fields],
+                  ["NO_CATALOGUES=1"]),
+            Stage("table", [os.path.join(grid, "table.md")], array=False)]
 
 
 def submit_stages(top, stages, make_vars, repo, cpus=1, throttle=0, max_array=None,
