@@ -262,13 +262,15 @@ def sheared_field(field, pixel, sigma, g, tile, margin, reach, dg, fixnoise=Fals
         with np.errstate(divide="ignore", invalid="ignore"):
             p_hat = hats[0]
             keep = np.abs(p_hat) > 1e-12
-            spec = np.where(keep, sfft.rfft2(_centred(cut)) / p_hat, 0.0) * tq * phase
+            # the PSF is centred at index 0, the tile is not: its centre n // 2 stays
+            # where it is through the products (no roll there and back)
+            spec = np.where(keep, sfft.rfft2(cut) / p_hat, 0.0) * tq * phase
             if grad:
                 # 1 / P(x) = (1 / P0) (1 - (x - x_t) . grad P / P0) to first order
                 specs = [spec] + [np.where(keep, (hats[a] - hats[a + 1]) / (2.0 * step * p_hat),
                                            0.0) * spec for a in (1, 3)]
                 spec = np.stack(specs)
-        j = np.roll(sfft.irfft2(spec, s=(n, n)), (n // 2, n // 2), axis=(-2, -1))
+        j = sfft.irfft2(spec, s=(n, n))
         if grad:
             j = j[0] - off[None, None, :] * j[1] - off[None, :, None] * j[2]
         total = resample(j, local, half_lo, tile)
