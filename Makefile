@@ -309,6 +309,7 @@ slurm-grid: $(STAMP) $(BYTECODE)
 # tasks of BIAS_SHARD pairs each (task j: pairs j BIAS_SHARD .. (j + 1) BIAS_SHARD - 1
 # of every family, BIAS_ARGS as for make bias), then the table job (--combine).
 # Submit it again to run only the shards whose pairs are not all recorded.
+# BIAS_ARGS goes to the tasks in single quotes: quote inside it with double ones.
 BIAS_SHARDS ?= 100
 BIAS_SHARD ?= 10
 slurm-bias: $(STAMP) $(BYTECODE)

@@ -1,5 +1,6 @@
 """slurmbias WORKDIR: make bias as a Slurm job array of shards (make slurm-bias)."""
 
+import argparse
 import os
 
 from ..config import Option
@@ -62,14 +63,13 @@ def plan(workdir, bias_args, shards, shard, everything=False):
     (all of them with ``everything``)."""
     from ..bench.bias import records
 
-    base = [*bias_args, "--workdir", workdir]
     if "--combine" in bias_args:
         raise InputError("--combine is the table job's, not a shard's", "--bias-args")
+    args = vars(_parse([*bias_args, "--workdir", workdir]))
     todo = []
-    for j in range(shards):
-        first = j * shard
-        args = _parse([*base, "--first-pair", str(first), "--pairs", str(shard)])
-        if everything or not all(os.path.exists(p) for p in records(args)):
+    for first in range(0, shards * shard, shard):
+        mine = argparse.Namespace(**{**args, "first_pair": first, "pairs": shard})
+        if everything or not all(os.path.exists(p) for p in records(mine)):
             todo.append(first)
     return todo
 

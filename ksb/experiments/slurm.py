@@ -1,4 +1,4 @@
-"""The SkyMaker grid on a Slurm cluster: job arrays over the Makefile's own rules.
+"""The grid and the bias harness on a Slurm cluster: job arrays over the Makefile's rules.
 
 ``make slurm-grid`` (:mod:`ksb.cli.slurmgrid`) does not schedule anything
 itself; it submits, with ``sbatch``, in one go (:func:`grid_stages`,
